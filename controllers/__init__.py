@@ -1,0 +1,83 @@
+"""Discrete-time control laws of Kikuuwe's PSMC2 paper, pure numpy.
+
+>>> from controllers import Gains, make_controller, VARIANTS, Admittance
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .admittance import Admittance
+from .base import Servo
+from .gains import GAIN_FIELDS, GainError, Gains, GainWarning, check_dt
+from .psmc2 import PSMC, PSMC2, PSMC2AFF, PSMCAFF, PSMC2NoAFF, psmc2_coefficients
+from .spid import SPID, SPIDNoAFF
+
+VARIANTS = ("psmc2+aff", "psmc2", "psmc+aff", "psmc", "spid+aff", "spid")
+
+_CLASSES: dict[str, type[Servo]] = {
+    "psmc2+aff": PSMC2AFF,
+    "psmc2": PSMC2NoAFF,
+    "psmc+aff": PSMCAFF,
+    "psmc": PSMC,
+    "spid+aff": SPID,
+    "spid": SPIDNoAFF,
+}
+
+#: Human labels, as the paper writes them.
+LABELS = {
+    "psmc2+aff": "PSMC2+AFF",
+    "psmc2": "PSMC2",
+    "psmc+aff": "PSMC+AFF",
+    "psmc": "PSMC",
+    "spid+aff": "SPID+AFF",
+    "spid": "SPID",
+}
+
+
+def make_controller(variant: str, gains: Gains, dt: float = 1e-3, dof: int = 1) -> Servo:
+    """Build one of the six schemes of Sec. V-A.
+
+    Args:
+        variant: one of :data:`VARIANTS`.
+        gains: the gains; the variant forces M and/or J to 0 as in ERRATA's table.
+        dt: sample time T in [s].
+        dof: number of joints (last axis of the state).
+
+    Raises:
+        ValueError: unknown variant (the message names the valid ones) or bad gains.
+    """
+    try:
+        cls = _CLASSES[variant]
+    except (KeyError, TypeError):
+        raise ValueError(
+            f"unknown variant {variant!r}; valid variants are: {', '.join(VARIANTS)}"
+        ) from None
+    ctrl = cls(gains, dt, dof)
+    ctrl.variant = variant  # type: ignore[attr-defined]
+    ctrl.reset(np.zeros(dof), np.zeros(dof))
+    return ctrl
+
+
+
+
+__all__ = [
+    "Admittance",
+    "GAIN_FIELDS",
+    "GainError",
+    "GainWarning",
+    "Gains",
+    "LABELS",
+    "PSMC",
+    "PSMC2",
+    "PSMC2AFF",
+    "PSMC2NoAFF",
+    "PSMCAFF",
+    "SPID",
+    "SPIDNoAFF",
+    "Servo",
+    "VARIANTS",
+    "check_dt",
+    "make_controller",
+    "psmc2_coefficients",
+]
