@@ -1,0 +1,139 @@
+"""The ``psmc-tuner`` command line (also ``python -m app``).
+
+Subcommands:
+    serve (default)   start the web app on http://127.0.0.1:8080
+    experiment NAME   run a headless reproduction of Experiments I-IV (exp1..exp4)
+    bench             print the performance figures
+    preset ...        list, show, check, convert presets
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from pathlib import Path
+
+EXPERIMENTS = ("exp1", "exp2", "exp3", "exp4")
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="psmc-tuner",
+        description="Tune Kikuuwe's PSMC2 admittance servo in the browser, or reproduce the "
+        "paper's experiments headless.",
+    )
+    sub = p.add_subparsers(dest="command")
+
+    s = sub.add_parser("serve", help="start the web app (default)")
+    _serve_args(s)
+
+    e = sub.add_parser("experiment", help="run a headless experiment (exp1..exp4)",
+                       add_help=False)
+    e.add_argument("name", nargs="?", help=" | ".join(EXPERIMENTS))
+    e.add_argument("rest", nargs=argparse.REMAINDER)
+
+    b = sub.add_parser("bench", help="print the performance figures", add_help=False)
+    b.add_argument("rest", nargs=argparse.REMAINDER)
+
+    pr = sub.add_parser("preset", help="list, show, check and convert presets")
+    psub = pr.add_subparsers(dest="preset_command")
+    psub.add_parser("list", help="names of the shipped presets")
+    c = psub.add_parser("check", help="validate a preset: prints OK or the problem (exit 2)")
+    c.add_argument("file", nargs="+", help="preset file(s) or shipped preset name(s)")
+    sh = psub.add_parser("show", help="print a preset as normalized TOML (all defaults filled in)")
+    sh.add_argument("file")
+    cv = psub.add_parser("convert", help="normalize a preset and write it to OUT")
+    cv.add_argument("file")
+    cv.add_argument("out")
+    psub.add_parser("schema", help="list every section's keys and defaults")
+    return p
+
+
+def _serve_args(s: argparse.ArgumentParser) -> None:
+    s.add_argument("--host", default="127.0.0.1",
+                   help="address to bind (default 127.0.0.1; use 0.0.0.0 only if you mean it)")
+    s.add_argument("--port", type=int, default=8080, help="viser port (default 8080)")
+    s.add_argument("--robot", default=None, help="example-robot-data arm: ur5 (default), ur10, panda")
+    s.add_argument("--preset", default=None, help="preset name or TOML file (default: 'default')")
+    s.add_argument("--rerun", default="serve",
+                   help="serve (default) | spawn | save:FILE.rrd | off")
+
+
+def _preset_cmd(args) -> int:
+    from app.presets import PresetError, list_presets, load_preset, preset_to_toml, schema_text
+
+    cmd = args.preset_command
+    if cmd in (None, "list"):
+        for name in list_presets():
+            p = load_preset(name)
+            print(f"{name:16s} {p.description}")
+        return 0
+    if cmd == "schema":
+        print(schema_text())
+        return 0
+    if cmd == "check":
+        status = 0
+        for f in args.file:
+            try:
+                load_preset(f)
+                print(f"{f}: OK")
+            except PresetError as exc:
+                print(f"{f}: {exc}", file=sys.stderr)
+                status = 2
+        return status
+    try:
+        preset = load_preset(args.file)
+    except PresetError as exc:
+        print(str(exc), file=sys.stderr)
+        return 2
+    text = preset_to_toml(preset)
+    if cmd == "show":
+        print(text, end="")
+        return 0
+    out = Path(args.out)
+    try:
+        out.write_text(text)
+    except OSError as exc:
+        print(f"cannot write {out}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {out}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the console script; returns the exit status."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0].startswith("-") and argv[0] not in ("-h", "--help"):
+        argv = ["serve", *argv]
+    args = _parser().parse_args(argv)
+    try:
+        if args.command == "serve":
+            from app.server.app import serve
+
+            return serve(host=args.host, port=args.port, preset=args.preset, robot=args.robot,
+                         rerun=args.rerun) or 0
+        if args.command == "experiment":
+            if args.name not in EXPERIMENTS:
+                print(f"psmc-tuner experiment: choose one of {', '.join(EXPERIMENTS)}"
+                      + (f" (got {args.name!r})" if args.name else ""), file=sys.stderr)
+                return 2
+            module = importlib.import_module(f"app.experiments.{args.name}")
+            return module.main(args.rest) or 0
+        if args.command == "bench":
+            from app.bench import main as bench_main
+
+            return bench_main(args.rest) or 0
+        if args.command == "preset":
+            return _preset_cmd(args)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    except ValueError as exc:  # validation errors carry a user-facing message
+        print(f"psmc-tuner: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

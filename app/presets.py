@@ -1,0 +1,571 @@
+"""TOML presets: load, validate, export, and build the closed loop they describe.
+
+A preset is one TOML file with these tables (all optional except ``[controller]``)::
+
+    name = "exp1-rubber"            # free text
+    description = "..."
+    dt = 0.001                      # sample time T [s], shared by servo, admittance, plant
+
+    [controller]                    # variant and the gains of (36) / (7)
+    variant = "psmc2+aff"           # one of controllers.VARIANTS
+    compare = ["psmc2+aff", "psmc+aff", "spid+aff"]   # lanes for side-by-side runs
+    K = 60000.0                     # scalar, or one value per joint: [30000.0, 100000.0, ...]
+    B = 1000.0 ; L = 90000.0 ; M = 10.0 ; H = 0.4 ; J = 0.04 ; F = 20.0
+
+    [virtual_object]                # admittance (6)/(40): m [kg], b [N·s/m] (per joint allowed)
+    m = 1.0
+    b = 1.0
+
+    [plant]                         # kind = "joint1dof" | "arm"; other keys: the plant's parameters
+    [environment]                   # kind = "none" | "wall" | "rubber" (1-DOF), "none" | "wall" | "pole" (arm)
+    [hand]                          # spring-damper hand: stiffness, damping, max_force
+    [sensor]                        # force sensor: noise_std, cutoff_hz, seed
+    [scenario]                      # kind, duration, f_d schedule, scripted hand motion, start state
+
+The keys of ``[plant]``, ``[environment]``, ``[hand]`` and ``[sensor]`` are exactly the
+constructor parameters of the classes in ``plants/`` (``psmc-tuner preset schema`` prints
+them), so the preset loader can never drift from the code. Every value is validated: an
+unknown key is an error naming it and the nearest valid key; a wrong type or an
+out-of-range value names the field and the allowed range.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import importlib
+import inspect
+import math
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+from controllers import GAIN_FIELDS, VARIANTS, GainError, Gains
+from presets import PRESET_DIR
+
+try:  # Python 3.11+
+    import tomllib
+except ModuleNotFoundError:  # pragma: no cover - Python 3.10
+    import tomli as tomllib  # type: ignore[no-redef]
+
+import tomli_w
+
+MAX_PRESET_BYTES = 1 << 20
+
+
+class PresetError(ValueError):
+    """A preset file or value is invalid; the message is shown to the user as it is."""
+
+
+# --------------------------------------------------------------------------------------
+# Scenario: what happens over time (f_d schedule, scripted hand, start state)
+# --------------------------------------------------------------------------------------
+SCENARIO_KINDS = ("free", "exp1", "exp2", "exp3", "exp4")
+HAND_MOTIONS = ("none", "back_and_forth", "circle")
+
+
+@dataclasses.dataclass(frozen=True)
+class Scenario:
+    """Time-varying inputs of a run.
+
+    Attributes:
+        kind: label of the scenario ("free" = nothing scripted, or the experiment it mimics).
+        duration: length of a headless run [s].
+        f_d: constant desired force [N] (used when ``f_d_switch`` is empty).
+        f_d_switch: desired forces cycled through every ``f_d_period`` seconds [N]
+            (Exp. I: ``[-8.0, -3.0]``).
+        f_d_period: switching period of ``f_d_switch`` [s].
+        start_gap: initial distance from the environment surface [m] (Exp. II: 0.01;
+            0 = light initial contact).
+        hand_motion: scripted hand target: "none", "back_and_forth" (Exp. III) or "circle" (Exp. IV).
+        hand_amplitude: back-and-forth amplitude [m] / circle radius [m].
+        hand_frequency: motion frequency [Hz].
+        hand_fade_in: the motion's amplitude ramps up over this time [s].
+    """
+
+    kind: str = "free"
+    duration: float = 5.0
+    f_d: float = 0.0
+    f_d_switch: tuple = ()
+    f_d_period: float = 0.5
+    start_gap: float = 0.0
+    hand_motion: str = "none"
+    hand_amplitude: float = 0.1
+    hand_frequency: float = 1.0
+    hand_fade_in: float = 2.0
+
+    def __post_init__(self) -> None:
+        if self.kind not in SCENARIO_KINDS:
+            raise ValueError(f"kind = {self.kind!r} is not one of {', '.join(SCENARIO_KINDS)}")
+        if self.hand_motion not in HAND_MOTIONS:
+            raise ValueError(
+                f"hand_motion = {self.hand_motion!r} is not one of {', '.join(HAND_MOTIONS)}"
+            )
+        for name, low, strict in (("duration", 0.0, True), ("f_d_period", 0.0, True),
+                                  ("start_gap", 0.0, False), ("hand_amplitude", 0.0, False),
+                                  ("hand_frequency", 0.0, False), ("hand_fade_in", 0.0, False)):
+            v = getattr(self, name)
+            if not math.isfinite(v) or (v <= low if strict else v < low):
+                rng = f"({low:g}, inf)" if strict else f"[{low:g}, inf)"
+                raise ValueError(f"{name} = {v!r} is out of range; allowed range {rng}")
+        if not math.isfinite(self.f_d) or any(not math.isfinite(x) for x in self.f_d_switch):
+            raise ValueError("f_d and f_d_switch must be finite numbers")
+        object.__setattr__(self, "f_d_switch", tuple(float(x) for x in self.f_d_switch))
+
+    def f_d_schedule(self) -> Callable[[float], float]:
+        """The desired force as a function of time [N]."""
+        if not self.f_d_switch:
+            value = self.f_d
+            return lambda t: value
+        values, period = self.f_d_switch, self.f_d_period
+        n = len(values)
+        return lambda t: values[int(t // period) % n]
+
+
+@dataclasses.dataclass(frozen=True)
+class VirtualObject:
+    """Admittance virtual object (6): mass ``m`` [kg] (> 0) and damping ``b`` [N·s/m] (≥ 0)."""
+
+    m: Any = 1.0
+    b: Any = 1.0
+
+    def __post_init__(self) -> None:
+        from controllers.gains import check_value
+
+        object.__setattr__(self, "m", check_value("m", self.m, strict=True))
+        object.__setattr__(self, "b", check_value("b", self.b))
+
+
+# --------------------------------------------------------------------------------------
+# Registries: preset sections -> classes in plants/ (imported lazily)
+# --------------------------------------------------------------------------------------
+PLANT_KINDS = {
+    "joint1dof": ("plants.joint1dof", "Joint1DOFParams"),
+    "arm": ("plants.arm", "ArmParams"),
+}
+ENV_KINDS = {
+    "joint1dof": {
+        "none": ("plants.contact", "NoContact"),
+        "wall": ("plants.contact", "Wall"),
+        "rubber": ("plants.contact", "RubberSheet"),
+    },
+    "arm": {
+        "none": ("plants.task_env", "NoContact"),
+        "wall": ("plants.task_env", "PlaneWall"),
+        "pole": ("plants.task_env", "Pole"),
+    },
+}
+HAND_CLASS = ("plants.hand", "HandParams")
+SENSOR_CLASS = ("plants.sensor", "SensorParams")
+
+
+def _load_class(spec: tuple[str, str]) -> type:
+    module, name = spec
+    return getattr(importlib.import_module(module), name)
+
+
+def _signature_fields(cls: type) -> dict[str, Any]:
+    """Constructor parameters of ``cls`` with their defaults (``inspect.Parameter.empty`` if none)."""
+    if dataclasses.is_dataclass(cls):
+        out = {}
+        for f in dataclasses.fields(cls):
+            if not f.init:
+                continue
+            if f.default is not dataclasses.MISSING:
+                out[f.name] = f.default
+            elif f.default_factory is not dataclasses.MISSING:  # type: ignore[misc]
+                out[f.name] = f.default_factory()  # type: ignore[misc]
+            else:
+                out[f.name] = inspect.Parameter.empty
+        return out
+    sig = inspect.signature(cls)
+    return {
+        n: p.default
+        for n, p in sig.parameters.items()
+        if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY) and n not in ("self", "dt")
+    }
+
+
+def _nearest(key: str, valid) -> str:
+    match = difflib.get_close_matches(key, list(valid), n=1, cutoff=0.5)
+    return f" (did you mean {match[0]!r}?)" if match else f"; valid keys: {', '.join(sorted(valid))}"
+
+
+def _coerce(where: str, value: Any, default: Any) -> Any:
+    """Check ``value`` against the type of ``default``; return it normalized."""
+    def bad(expected: str) -> PresetError:
+        return PresetError(f"{where} must be {expected}, got {value!r}")
+
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise bad("true or false")
+        return value
+    if isinstance(default, int) and not isinstance(default, bool):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise bad("an integer")
+        return value
+    if isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float, list)):
+            raise bad("a number")
+        if isinstance(value, list):  # per-joint values where a scalar is the default
+            if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in value):
+                raise bad("a number or a list of numbers")
+            return [float(x) for x in value]
+        return float(value)
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise bad("a string")
+        return value
+    if isinstance(default, (tuple, list, np.ndarray)) or default is None:
+        if isinstance(value, bool):
+            raise bad("a number or a list of numbers")
+        if isinstance(value, (int, float)):
+            return float(value)
+        if isinstance(value, str) and default is None:
+            return value
+        if isinstance(value, list):
+            if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in value):
+                raise bad("a list of numbers")
+            return [float(x) for x in value]
+        raise bad("a number or a list of numbers")
+    return value
+
+
+def _check_section(section: str, data: Mapping[str, Any], cls: type, skip=("kind",)) -> dict:
+    """Validate ``data`` against the constructor of ``cls``; return the normalized dict."""
+    if not isinstance(data, Mapping):
+        raise PresetError(f"[{section}] must be a table, got {data!r}")
+    fields = _signature_fields(cls)
+    out: dict[str, Any] = {}
+    for key, value in data.items():
+        if key in skip:
+            continue
+        if key not in fields:
+            raise PresetError(f"unknown key {section}.{key}{_nearest(key, fields)}")
+        out[key] = _coerce(f"{section}.{key}", value, fields[key])
+    try:
+        _instantiate(cls, out)
+    except PresetError:
+        raise
+    except (ValueError, TypeError) as exc:
+        raise PresetError(f"[{section}] {exc}") from None
+    return out
+
+
+def _instantiate(cls: type, values: Mapping[str, Any]) -> Any:
+    kwargs = {k: (tuple(v) if isinstance(v, list) else v) for k, v in values.items()}
+    return cls(**kwargs) if dataclasses.is_dataclass(cls) else _call_env(cls, kwargs)
+
+
+def _call_env(cls: type, kwargs: dict) -> Any:
+    kw = {k: (np.asarray(v) if isinstance(v, tuple) else v) for k, v in kwargs.items()}
+    return cls(**kw)
+
+
+# --------------------------------------------------------------------------------------
+# The preset
+# --------------------------------------------------------------------------------------
+@dataclasses.dataclass(eq=False)
+class Preset:
+    """A validated preset. Build it with :func:`load_preset` or :func:`parse_preset`."""
+
+    name: str = "untitled"
+    description: str = ""
+    dt: float = 1e-3
+    variant: str = "psmc2+aff"
+    compare: tuple[str, ...] = ("psmc2+aff", "psmc+aff", "spid+aff")
+    gains: Gains = dataclasses.field(default_factory=Gains)
+    virtual_object: VirtualObject = dataclasses.field(default_factory=VirtualObject)
+    plant: dict = dataclasses.field(default_factory=lambda: {"kind": "joint1dof"})
+    environment: dict = dataclasses.field(default_factory=lambda: {"kind": "none"})
+    hand: dict = dataclasses.field(default_factory=dict)
+    sensor: dict = dataclasses.field(default_factory=dict)
+    scenario: Scenario = dataclasses.field(default_factory=Scenario)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The preset as plain TOML-able data (what :func:`preset_to_toml` writes)."""
+        def plain(v):
+            if isinstance(v, np.ndarray):
+                return [float(x) for x in v.ravel()]
+            if isinstance(v, tuple):
+                return [plain(x) for x in v]
+            return v
+
+        controller = {"variant": self.variant, "compare": list(self.compare)}
+        controller.update({k: plain(v) for k, v in self.gains.as_dict().items()})
+        scenario = {f.name: plain(getattr(self.scenario, f.name))
+                    for f in dataclasses.fields(Scenario)}
+        out: dict[str, Any] = {"name": self.name, "description": self.description, "dt": self.dt,
+                               "controller": controller,
+                               "virtual_object": {"m": plain(self.virtual_object.m),
+                                                  "b": plain(self.virtual_object.b)},
+                               "plant": dict(self.plant), "environment": dict(self.environment),
+                               "hand": dict(self.hand), "sensor": dict(self.sensor),
+                               "scenario": scenario}
+        return out
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Preset) and self.to_dict() == other.to_dict()
+
+    @property
+    def dof(self) -> int:
+        """Number of servo coordinates: 1 for the 1-DOF robot and the arm's base-joint mode."""
+        if self.plant.get("kind") == "arm" and self.plant.get("mode", "joint_space") != "base_joint":
+            return build_plant(self).dof
+        return 1
+
+    def replace(self, **changes) -> "Preset":
+        """A copy with some fields changed, validated again through the TOML path."""
+        changed = dataclasses.replace(self, **changes)
+        return parse_preset(preset_to_toml(changed), source=f"<{self.name}>")
+
+
+def _drop_none(d: dict) -> dict:
+    return {k: (_drop_none(v) if isinstance(v, dict) else v) for k, v in d.items() if v is not None}
+
+
+TOP_KEYS = ("name", "description", "dt", "controller", "virtual_object", "plant",
+            "environment", "hand", "sensor", "scenario")
+
+
+def preset_from_dict(data: Mapping[str, Any], source: str = "<preset>") -> Preset:
+    """Validate plain data (as read from TOML) into a :class:`Preset`."""
+    try:
+        return _preset_from_dict(data)
+    except PresetError as exc:
+        raise PresetError(f"{source}: {exc}") from None
+
+
+def _preset_from_dict(data: Mapping[str, Any]) -> Preset:
+    for key in data:
+        if key not in TOP_KEYS:
+            raise PresetError(f"unknown key {key!r}{_nearest(key, TOP_KEYS)}")
+    name = data.get("name", "untitled")
+    description = data.get("description", "")
+    if not isinstance(name, str) or not isinstance(description, str):
+        raise PresetError("name and description must be strings")
+    dt = _coerce("dt", data.get("dt", 1e-3), 1e-3)
+    if isinstance(dt, list) or not (math.isfinite(dt) and 0 < dt <= 0.1):
+        raise PresetError(f"dt = {dt!r} is out of range; allowed range (0, 0.1] s")
+
+    ctrl = dict(data.get("controller", {}))
+    if not isinstance(data.get("controller", {}), Mapping):
+        raise PresetError("[controller] must be a table")
+    valid = ("variant", "compare") + tuple(GAIN_FIELDS)
+    for key in ctrl:
+        if key not in valid:
+            raise PresetError(f"unknown key controller.{key}{_nearest(key, valid)}")
+    variant = ctrl.pop("variant", "psmc2+aff")
+    compare = ctrl.pop("compare", ["psmc2+aff", "psmc+aff", "spid+aff"])
+    for v in [variant, *(compare if isinstance(compare, list) else [compare])]:
+        if v not in VARIANTS:
+            raise PresetError(f"controller variant {v!r} is not one of {', '.join(VARIANTS)}")
+    if not isinstance(compare, list) or not 1 <= len(compare) <= 3:
+        raise PresetError("controller.compare must be a list of 1 to 3 variants")
+    gain_values = {}
+    for key, value in ctrl.items():
+        gain_values[key] = _coerce(f"controller.{key}", value, 1.0)
+    try:
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            gains = Gains(**{k: (np.asarray(v) if isinstance(v, list) else v)
+                             for k, v in gain_values.items()})
+    except GainError as exc:
+        raise PresetError(f"controller: {exc}") from None
+
+    vo_data = data.get("virtual_object", {})
+    if not isinstance(vo_data, Mapping):
+        raise PresetError("[virtual_object] must be a table")
+    for key in vo_data:
+        if key not in ("m", "b"):
+            raise PresetError(f"unknown key virtual_object.{key}{_nearest(key, ('m', 'b'))}")
+    try:
+        vo = VirtualObject(**{k: (np.asarray(_coerce(f"virtual_object.{k}", v, 1.0))
+                                  if isinstance(v, list) else _coerce(f"virtual_object.{k}", v, 1.0))
+                              for k, v in vo_data.items()})
+    except GainError as exc:
+        raise PresetError(f"virtual_object: {exc}") from None
+
+    plant_data = data.get("plant", {"kind": "joint1dof"})
+    if not isinstance(plant_data, Mapping):
+        raise PresetError("[plant] must be a table")
+    kind = plant_data.get("kind", "joint1dof")
+    if kind not in PLANT_KINDS:
+        raise PresetError(f"plant.kind = {kind!r} is not one of {', '.join(PLANT_KINDS)}")
+    plant = {"kind": kind, **_check_section("plant", plant_data, _load_class(PLANT_KINDS[kind]))}
+
+    env_data = data.get("environment", {"kind": "none"})
+    if not isinstance(env_data, Mapping):
+        raise PresetError("[environment] must be a table")
+    env_kind = env_data.get("kind", "none")
+    env_classes = ENV_KINDS[kind]
+    if env_kind not in env_classes:
+        raise PresetError(
+            f"environment.kind = {env_kind!r} is not one of {', '.join(env_classes)} for a {kind} plant"
+        )
+    environment = {"kind": env_kind,
+                   **_check_section("environment", env_data, _load_class(env_classes[env_kind]))}
+
+    hand = _check_section("hand", data.get("hand", {}), _load_class(HAND_CLASS), skip=())
+    sensor = _check_section("sensor", data.get("sensor", {}), _load_class(SENSOR_CLASS), skip=())
+
+    sc_data = data.get("scenario", {})
+    if not isinstance(sc_data, Mapping):
+        raise PresetError("[scenario] must be a table")
+    sc_fields = {f.name: f.default for f in dataclasses.fields(Scenario)}
+    sc = {}
+    for key, value in sc_data.items():
+        if key not in sc_fields:
+            raise PresetError(f"unknown key scenario.{key}{_nearest(key, sc_fields)}")
+        sc[key] = _coerce(f"scenario.{key}", value, sc_fields[key])
+    try:
+        scenario = Scenario(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in sc.items()})
+    except (ValueError, TypeError) as exc:
+        raise PresetError(f"[scenario] {exc}") from None
+
+    preset = Preset(name=name, description=description, dt=float(dt), variant=variant,
+                    compare=tuple(compare), gains=gains, virtual_object=vo, plant=plant,
+                    environment=environment, hand=hand, sensor=sensor, scenario=scenario)
+    _check_dof(preset)
+    return preset
+
+
+def _check_dof(preset: Preset) -> None:
+    """Per-joint lists must have one value per servo coordinate."""
+    n = None
+    per_joint = {f"controller.{k}": v for k, v in preset.gains.as_dict().items()}
+    per_joint.update({"virtual_object.m": preset.virtual_object.m,
+                      "virtual_object.b": preset.virtual_object.b})
+    lengths = {k: np.size(v) for k, v in per_joint.items() if np.ndim(v) > 0}
+    if not lengths:
+        return
+    n = preset.dof
+    for key, size in lengths.items():
+        if size != n:
+            raise PresetError(f"{key} has {size} values but the plant has {n} joints")
+
+
+def parse_preset(text: str | bytes, source: str = "<upload>") -> Preset:
+    """Parse and validate TOML text. Raises :class:`PresetError` with a one-line message."""
+    if isinstance(text, bytes):
+        if len(text) > MAX_PRESET_BYTES:
+            raise PresetError(f"{source}: file is larger than {MAX_PRESET_BYTES // 1024} KiB")
+        try:
+            text = text.decode("utf-8")
+        except UnicodeDecodeError:
+            raise PresetError(f"{source}: not a UTF-8 text file") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise PresetError(f"{source}: not valid TOML: {exc}") from None
+    return preset_from_dict(data, source)
+
+
+def list_presets() -> list[str]:
+    """Names of the shipped presets (files in ``presets/``)."""
+    return sorted(p.stem for p in PRESET_DIR.glob("*.toml"))
+
+
+def load_preset(name_or_path: str | Path) -> Preset:
+    """Load a shipped preset by name, or a TOML file by path."""
+    path = Path(name_or_path)
+    if not path.suffix and not path.exists():
+        path = PRESET_DIR / f"{name_or_path}.toml"
+        if not path.exists():
+            raise PresetError(
+                f"no preset named {str(name_or_path)!r}; shipped presets: {', '.join(list_presets())}"
+            )
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise PresetError(f"cannot read {path}: {exc.strerror or exc}") from None
+    return parse_preset(data, source=str(path))
+
+
+def preset_to_toml(preset: Preset) -> str:
+    """Export: TOML text such that ``parse_preset(preset_to_toml(p)) == p``."""
+    return tomli_w.dumps(_drop_none(preset.to_dict()))
+
+
+def schema_text() -> str:
+    """Human-readable listing of every section's keys and defaults (``preset schema``)."""
+    lines = ["top level: name, description, dt (0 < dt <= 0.1 s)"]
+    lines.append("[controller] variant (" + "|".join(VARIANTS) + "), compare (list of 1-3 variants), "
+                 + ", ".join(f"{k} {r} {u}" for k, (r, u) in GAIN_FIELDS.items()))
+    lines.append("[virtual_object] m (0, inf) kg, b [0, inf) N·s/m")
+    for kind, spec in PLANT_KINDS.items():
+        lines.append(f"[plant] kind = \"{kind}\": " + _fields_text(spec))
+        for env, espec in ENV_KINDS[kind].items():
+            lines.append(f"[environment] kind = \"{env}\" ({kind}): " + _fields_text(espec))
+    lines.append("[hand] " + _fields_text(HAND_CLASS))
+    lines.append("[sensor] " + _fields_text(SENSOR_CLASS))
+    lines.append("[scenario] " + ", ".join(f"{f.name} = {f.default!r}" for f in dataclasses.fields(Scenario)))
+    return "\n".join(lines)
+
+
+def _fields_text(spec: tuple[str, str]) -> str:
+    try:
+        fields = _signature_fields(_load_class(spec))
+    except Exception as exc:  # noqa: BLE001 - schema listing must not crash
+        return f"(unavailable: {exc})"
+    return ", ".join(f"{k} = {v!r}" for k, v in fields.items()) or "(no parameters)"
+
+
+# --------------------------------------------------------------------------------------
+# Building what a preset describes
+# --------------------------------------------------------------------------------------
+def build_environment(preset: Preset):
+    """The contact environment object of the preset."""
+    env = dict(preset.environment)
+    kind = env.pop("kind")
+    cls = _load_class(ENV_KINDS[preset.plant["kind"]][kind])
+    return _instantiate(cls, env)
+
+
+def build_plant(preset: Preset):
+    """The plant of the preset, with its environment, hand and sensor (not yet reset)."""
+    from plants.hand import HandParams
+    from plants.sensor import ForceSensor, SensorParams
+
+    params = dict(preset.plant)
+    kind = params.pop("kind")
+    cls = _load_class(PLANT_KINDS[kind])
+    plant_params = _instantiate(cls, params)
+    sensor = ForceSensor(_instantiate(SensorParams, preset.sensor), preset.dt)
+    hand_params = _instantiate(HandParams, preset.hand)
+    environment = build_environment(preset)
+    if kind == "joint1dof":
+        from plants.hand import SpringHand1D
+        from plants.joint1dof import Joint1DOF
+
+        return Joint1DOF(plant_params, environment=environment, sensor=sensor,
+                         hand=SpringHand1D(hand_params), dt=preset.dt)
+    from plants.arm import Arm
+    from plants.hand import SpringHand
+
+    return Arm(plant_params, dt=preset.dt, environment=environment,
+               hand=SpringHand(hand_params), sensor=sensor)
+
+
+def build_lanes(preset: Preset, variants=None, dt: float | None = None):
+    """One :class:`app.loop.Lane` per variant (default: the preset's ``compare`` list).
+
+    Every lane gets its own plant, servo and virtual object, all with the preset's values.
+    """
+    from app.loop import Lane
+    from controllers import LABELS, Admittance, make_controller
+
+    if dt is not None and dt != preset.dt:
+        preset = preset.replace(dt=dt)
+    variants = tuple(variants) if variants is not None else preset.compare
+    lanes = []
+    for variant in variants:
+        plant = build_plant(preset)
+        dof = plant.dof
+        servo = make_controller(variant, preset.gains, preset.dt, dof)
+        adm = Admittance(preset.virtual_object.m, preset.virtual_object.b, preset.dt, dof)
+        lanes.append(Lane(LABELS[variant], servo, adm, plant, preset.scenario.f_d_schedule()))
+    return lanes
