@@ -263,9 +263,10 @@ def test_coefficients_match_an_independent_expansion():
 
         def tau_star(sigma, a1, a2, a3):
             # h(a) = sigma - s(a) is affine in a: solve s(a) = sigma exactly.
-            s = lambda a: (a - a1) / T + H * (a - 2 * a1 + a2) / T**2 + J * (  # noqa: E731
-                a - 3 * a1 + 3 * a2 - a3
-            ) / T**3
+            def s(a):
+                d3 = (a - 3 * a1 + 3 * a2 - a3) / T**3
+                return (a - a1) / T + H * (a - 2 * a1 + a2) / T**2 + J * d3
+
             s0, s1 = s(0.0), s(1.0)
             a = (sigma - s0) / (s1 - s0)
             return B * (a - 2 * a1 + a2) / T**2 + K * (a - a1) / T + L * a
@@ -295,7 +296,9 @@ def test_spid_matches_reference(variant, scalar):
     ref = ReferenceSPID(g["K"], g["B"], g["L"], M, g["F"], T)
     ref.reset(p_d[0], p[0])
     for x, y in zip(p_d, p):
-        got = ctrl.step_scalar(x, y) if scalar else float(ctrl.step(np.array([x]), np.array([y]))[0])
+        got = (
+            ctrl.step_scalar(x, y) if scalar else float(ctrl.step(np.array([x]), np.array([y]))[0])
+        )
         assert got == pytest.approx(ref.step(x, y), rel=1e-12, abs=1e-12 * g["F"])
 
 
@@ -320,10 +323,14 @@ def test_six_schemes_agree_while_unsaturated(scalar, M):
     scale = np.max(np.abs(ref))
     assert scale > 1.0  # a meaningful signal, far from F
     assert np.max(np.abs(ref)) < 1e-3 * g.F
-    groups = [VARIANTS] if M == 0 else [("psmc2+aff", "psmc+aff", "spid+aff"), ("psmc2", "psmc", "spid")]
+    groups = (
+        [VARIANTS] if M == 0 else [("psmc2+aff", "psmc+aff", "spid+aff"), ("psmc2", "psmc", "spid")]
+    )
     for group in groups:
         for v in group:
-            np.testing.assert_allclose(taus[v], taus[group[0]], rtol=0, atol=1e-8 * scale, err_msg=v)
+            np.testing.assert_allclose(
+                taus[v], taus[group[0]], rtol=0, atol=1e-8 * scale, err_msg=v
+            )
     if M:
         # AFF adds exactly M∇²p_d/T² (36a).
         p_d, _ = _inputs_unsat()
@@ -388,8 +395,12 @@ def test_m_j_zero_reduces_to_psmc(scalar):
 
 
 FORCED = {
-    "psmc2+aff": (), "psmc2": ("M",), "psmc+aff": ("J",), "psmc": ("M", "J"),
-    "spid+aff": (), "spid": ("M",),
+    "psmc2+aff": (),
+    "psmc2": ("M",),
+    "psmc+aff": ("J",),
+    "psmc": ("M", "J"),
+    "spid+aff": (),
+    "spid": ("M",),
 }
 
 
@@ -486,4 +497,3 @@ def test_gain_warning_still_runs():
     tau = _run_any(ctrl, p_d, p, False)
     assert np.all(np.isfinite(tau)) and np.max(np.abs(tau)) <= 20.0
     assert np.max(np.abs(tau)) > 0.1
-
