@@ -55,7 +55,13 @@ def make_controller(variant: str, gains: Gains, dt: float = 1e-3, dof: int = 1) 
         ) from None
     ctrl = cls(gains, dt, dof)
     ctrl.variant = variant  # type: ignore[attr-defined]
-    ctrl.reset(np.zeros(dof), np.zeros(dof))
+    # Start at rest in the state shape the gains imply: (dof,), or (batch, dof) when the
+    # gains are per batch row, so a batch of parameter sets can step at once.
+    try:
+        shape = np.broadcast_shapes((int(dof),), *(np.shape(v) for v in gains.as_dict().values()))
+    except ValueError:
+        shape = (int(dof),)  # reset() then names the gain that does not fit
+    ctrl.reset(np.zeros(shape), np.zeros(shape))
     return ctrl
 
 
