@@ -1,0 +1,622 @@
+"""A serial arm of example-robot-data simulated with pinocchio at the loop's sample time.
+
+The arm is the plant of Experiment IV (Sec. V-E, joint-space admittance) and of the web app.
+pinocchio's ``model``, ``data`` and ``visual_model`` are kept together so the app renders
+exactly what is simulated.
+
+Dynamics, one (sub)step of length ``h`` (semi-implicit Euler, friction and viscous
+damping implicit)::
+
+    (M(q) + A_rot + h D) v⁺ = (M(q) + A_rot) v + h (τ + τ_ext + τ_lim − n(q, v)) − λ
+    q⁺ = q + h v⁺
+
+* ``A_rot`` is the armature, the reflected rotor inertia ``gear_ratio² · rotor_inertia``
+  (on the diagonal of M, as pinocchio's ``model.armature``).
+* ``D`` is the viscous friction, ``τ_lim`` the soft joint limits (spring-damper beyond the
+  URDF limits), ``τ_ext = −J(q)ᵀ f`` with ``f`` the force from the robot to the hand and the
+  environment (ERRATA sign), ``n = C(q, v) v + g(q)`` (``g`` only in "uncompensated" mode).
+* ``λ`` is the Coulomb friction impulse, ``|λ_i| ≤ h F_c,i``, solved exactly and implicitly:
+  a joint whose required holding impulse is within its bound gets ``v_i⁺ = 0`` exactly.
+  Because joints couple through the mass matrix this is a box-constrained problem; see
+  :func:`solve_friction`.
+
+Gravity modes:
+
+* ``"compensated"`` (default): the motor torque is ``τ_servo + g(q)``, the compensation
+  being added outside the servo's bound, so the servo's ``|τ| ≤ F`` holds as in the paper.
+  Since the compensation is exact, the net dynamics is gravity free; ``motor_torque()``
+  reports ``τ + g(q)``.
+* ``"zero"``: no gravity at all (motor torque = servo torque).
+* ``"uncompensated"``: gravity acts and the servo alone must hold the arm.
+
+Modes: ``"joint_space"`` moves every joint (``dof = nv``); ``"base_joint"`` moves only joint 1
+and holds the others exactly (``dof = 1``): the paper's Experiments I-III on the arm.
+
+Defaults (documented choices, all overridable in :class:`ArmParams`):
+
+* ``gear_ratio = 100`` (the HP3J's harmonic drives, Sec. V-A) and rotor inertias of
+  6e-4 kg·m² for joints 1-3 and 8e-5 kg·m² for the others, so the armature is 6 kg·m² and
+  0.8 kg·m². With the UR5's link inertia at the default pose this makes the effective joint
+  inertia ≈ 7.6, 8.6, 6.9, 1.0, 1.0, 0.8 kg·m², the values that Table I's M (8, 8, 8, 1, 1, 1)
+  hints at for the paper's robot.
+* Coulomb friction 4.4 N·m for joints 1 and 2 (the paper's base joint, Sec. V-A), 2 N·m for
+  joint 3 and 1 N·m for the rest, all below Table I's F; viscous 0.5 N·m·s/rad for joints
+  1-3 and 0.1 for the rest.
+* Soft limits 2e4 N·m/rad and 200 N·m·s/rad beyond the URDF position limits.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Optional, Sequence, Union
+
+import numpy as np
+import pinocchio as pin
+
+Vector = Union[float, Sequence[float]]
+
+GRAVITY_MODES = ("compensated", "zero", "uncompensated")
+MODES = ("joint_space", "base_joint")
+
+#: Default configurations [rad] (tool in front of the robot, wrist down, far from
+#: singularities). Robots not listed use the robot's reference ``q0``.
+DEFAULT_Q0 = {
+    "ur5": (0.0, -1.2, 1.6, -1.97, -1.57, 0.0),
+    "ur10": (0.0, -1.2, 1.6, -1.97, -1.57, 0.0),
+    "ur3": (0.0, -1.2, 1.6, -1.97, -1.57, 0.0),
+}
+#: Tool frame by robot; otherwise the last frame of the (reduced) model.
+TOOL_FRAMES = {"ur5": "tool0", "ur10": "tool0", "ur3": "tool0", "panda": "panda_hand_tcp"}
+#: Joints held in place by :func:`load_robot` (the panda's fingers).
+LOCKED_JOINTS = {"panda": ("panda_finger_joint1", "panda_finger_joint2")}
+
+
+class ArmParamError(ValueError):
+    """An arm parameter is out of its allowed range (the message names the field)."""
+
+
+def _per_joint(name: str, value, n: int, default_major: float, default_minor: float,
+               low: float = 0.0) -> np.ndarray:
+    """Expand a scalar / sequence / None (defaults: joints 1-3 major, others minor) to (n,)."""
+    if value is None:
+        arr = np.array([default_major if i < 3 else default_minor for i in range(n)], float)
+    else:
+        try:
+            arr = np.array(value, dtype=float)
+        except (TypeError, ValueError):
+            raise ArmParamError(f"{name} must be a number or a list of numbers, got {value!r}") from None
+        if arr.ndim == 0:
+            arr = np.full(n, float(arr))
+        if arr.shape != (n,):
+            raise ArmParamError(f"{name} must have {n} entries (one per joint), got {arr.shape[0]}")
+    if not np.all(np.isfinite(arr)) or np.any(arr < low):
+        raise ArmParamError(f"{name} = {value!r} is out of range; allowed range [{low:g}, inf)")
+    return arr
+
+
+def _check_scalar(name: str, value, low: float, strict: bool = False) -> float:
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise ArmParamError(f"{name} must be a number, got {value!r}") from None
+    bad = (x <= low) if strict else (x < low)
+    if not math.isfinite(x) or bad:
+        rng = f"({low:g}, inf)" if strict else f"[{low:g}, inf)"
+        raise ArmParamError(f"{name} = {value!r} is out of range; allowed range {rng}")
+    return x
+
+
+@dataclasses.dataclass(frozen=True)
+class ArmParams:
+    """Parameters of :class:`Arm` (SI units, joint quantities in N·m, rad, kg·m²).
+
+    Per-joint fields accept a scalar (all joints), a list (one per joint) or None (the
+    documented default of the module docstring).
+
+    Attributes:
+        robot: example-robot-data name (``ur5``, ``ur10``, ``panda``, ...).
+        q0: initial configuration [rad] (None: :data:`DEFAULT_Q0` or the robot's ``q0``).
+        coulomb: Coulomb friction bound F_c per joint [N·m].
+        viscous: viscous friction D per joint [N·m·s/rad].
+        gear_ratio: reduction ratio of every joint (armature = ratio² · rotor_inertia).
+        rotor_inertia: motor rotor inertia per joint [kg·m²].
+        armature: reflected inertia per joint [kg·m²]; overrides gear_ratio/rotor_inertia.
+        gravity: ``"compensated"`` | ``"zero"`` | ``"uncompensated"``.
+        mode: ``"joint_space"`` (all joints) | ``"base_joint"`` (joint 1 only).
+        limit_stiffness: soft joint-limit spring [N·m/rad].
+        limit_damping: soft joint-limit damper [N·m·s/rad] (acts only beyond a limit).
+        substeps: integration substeps per sample (stiff contacts may need more).
+        tool_frame: frame name of the tool point (None: :data:`TOOL_FRAMES`).
+    """
+
+    robot: str = "ur5"
+    q0: Optional[tuple] = None
+    coulomb: Optional[Vector] = None
+    viscous: Optional[Vector] = None
+    gear_ratio: float = 100.0
+    rotor_inertia: Optional[Vector] = None
+    armature: Optional[Vector] = None
+    gravity: str = "compensated"
+    mode: str = "joint_space"
+    limit_stiffness: float = 2e4
+    limit_damping: float = 200.0
+    substeps: int = 1
+    tool_frame: Optional[str] = None
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.robot, str) or not self.robot:
+            raise ArmParamError(f"robot must be an example-robot-data name, got {self.robot!r}")
+        if self.gravity not in GRAVITY_MODES:
+            raise ArmParamError(f"gravity = {self.gravity!r}; allowed: {', '.join(GRAVITY_MODES)}")
+        if self.mode not in MODES:
+            raise ArmParamError(f"mode = {self.mode!r}; allowed: {', '.join(MODES)}")
+        _check_scalar("gear_ratio", self.gear_ratio, 0.0, strict=True)
+        _check_scalar("limit_stiffness", self.limit_stiffness, 0.0)
+        _check_scalar("limit_damping", self.limit_damping, 0.0)
+        if isinstance(self.substeps, bool) or int(self.substeps) != self.substeps or not (
+            1 <= self.substeps <= 100
+        ):
+            raise ArmParamError(f"substeps = {self.substeps!r}; allowed: integers in [1, 100]")
+        for name in ("coulomb", "viscous", "rotor_inertia", "armature"):
+            value = getattr(self, name)
+            if value is not None:
+                try:
+                    arr = np.asarray(value, dtype=float)
+                except (TypeError, ValueError):
+                    raise ArmParamError(f"{name} must be a number or a list of numbers") from None
+                if not np.all(np.isfinite(arr)) or np.any(arr < 0):
+                    raise ArmParamError(f"{name} = {value!r} is out of range; allowed range [0, inf)")
+                if arr.ndim == 1:
+                    object.__setattr__(self, name, tuple(float(x) for x in arr))
+        if self.q0 is not None:
+            arr = np.asarray(self.q0, dtype=float)
+            if arr.ndim != 1 or not np.all(np.isfinite(arr)):
+                raise ArmParamError(f"q0 must be a finite list of joint angles, got {self.q0!r}")
+            object.__setattr__(self, "q0", tuple(float(x) for x in arr))
+
+
+def load_robot(name: str):
+    """Load ``name`` from example-robot-data; return ``(model, visual_model, q_ref)``.
+
+    Joints of :data:`LOCKED_JOINTS` are removed with ``pinocchio.buildReducedModel`` at
+    the robot's reference configuration (the panda's fingers are locked this way).
+
+    Raises:
+        ArmParamError: the robot is unknown, or not a fixed-base arm with 1-DOF joints.
+    """
+    import example_robot_data as erd
+
+    try:
+        robot = erd.load(name)
+    except Exception as exc:  # noqa: BLE001 - the loader raises several types
+        raise ArmParamError(f"robot = {name!r} cannot be loaded from example-robot-data ({exc})") from None
+    model, visual = robot.model, robot.visual_model
+    q_ref = np.array(robot.q0, dtype=float) if robot.q0 is not None else pin.neutral(model)
+    lock = [model.getJointId(j) for j in LOCKED_JOINTS.get(name, ()) if model.existJointName(j)]
+    if lock:
+        model, (visual,) = pin.buildReducedModel(model, [visual], lock, q_ref)
+        keep = [i for i in range(robot.model.nq)
+                if not any(robot.model.idx_qs[j] == i for j in lock)]
+        q_ref = q_ref[keep]
+    if model.nq != model.nv or model.joints[1].shortname() in ("JointModelFreeFlyer",):
+        raise ArmParamError(f"robot = {name!r} is not a fixed-base arm with 1-DOF joints")
+    return model, visual, q_ref
+
+
+def solve_friction(W: np.ndarray, u: np.ndarray, c: np.ndarray,
+                   stuck_hint: np.ndarray | None = None, sign_hint: np.ndarray | None = None,
+                   Wu_inv: np.ndarray | None = None, A=None, max_pivots: int = 8,
+                   max_sweeps: int = 500) -> tuple[np.ndarray, np.ndarray]:
+    """Exact implicit Coulomb friction coupled through the inverse inertia ``W``.
+
+    Find the friction impulse ``λ`` and velocity ``v = u − W λ`` with ``|λ_i| ≤ c_i`` and
+    ``λ_i = c_i sgn(v_i)`` whenever ``v_i ≠ 0`` (the maximal-dissipation / box-LCP
+    conditions; ``W`` symmetric positive definite makes the solution unique). ``u`` is the
+    velocity the joints would have without Coulomb friction.
+
+    Method (exact for the active set): guess which joints stick (``S``, ``v_S = 0``) and the
+    signs of the sliding ones (``R``, ``λ_R = c_R s_R``); then ``λ_S`` solves the small
+    linear system ``W_SS λ_S = u_S − W_SR λ_R`` (or, when fewer joints slide than stick,
+    ``A_RR v_R = (A u)_R − λ_R`` with ``A = W⁻¹``). The guess is accepted only if every KKT
+    condition holds (``|λ_S| ≤ c_S``, ``s_R v_R ≥ 0``); otherwise the violating joints are
+    flipped (block principal pivoting). If that does not settle within ``max_pivots``,
+    projected Gauss-Seidel sweeps on ``λ`` (convergent for SPD ``W``) produce a new guess,
+    which is polished the same way. Stuck joints get exactly ``v_i = 0``.
+
+    Args:
+        W: inverse of the (damped) inertia of the moving joints, (n, n).
+        u: friction-free velocity, (n,).
+        c: impulse bounds ``h F_c`` (≥ 0), (n,).
+        stuck_hint, sign_hint: warm start (e.g. the previous step's ``v == 0`` and signs).
+        Wu_inv: ``W⁻¹ u`` if known (it is ``h τ`` when the arm starts at rest); used to
+            test "everything sticks" without a solve.
+        A: ``W⁻¹`` or a callable returning it (only called when it saves work).
+
+    Returns:
+        ``(v, lam)``.
+    """
+    n = u.shape[0]
+    if Wu_inv is not None and (np.abs(Wu_inv) <= c).all():
+        return np.zeros(n), Wu_inv.copy()
+    if stuck_hint is None:
+        stuck = np.zeros(n, bool)
+        sign = np.sign(u)
+    else:
+        stuck = stuck_hint
+        sign = sign_hint
+        if not stuck.any() and not sign.all():
+            sign = np.where(sign == 0, np.sign(u), sign)
+            stuck = sign == 0
+    cache = [A]
+    for _ in range(max_pivots):
+        ok, v, lam, flip_stuck, flip_slide = _polish(W, u, c, stuck, sign, Wu_inv, cache)
+        if ok:
+            return v, lam
+        stuck = (stuck & ~flip_slide) | flip_stuck
+        sign = np.where(stuck, 0.0, np.where(flip_slide, np.sign(lam), sign))
+    # Projected Gauss-Seidel on λ (dual coordinate descent), then polish its active set.
+    lam = np.zeros(n)
+    v = u.copy()
+    diag = np.diag(W).copy()
+    for sweep in range(max_sweeps):
+        for i in range(n):
+            new = min(max(lam[i] + v[i] / diag[i], -c[i]), c[i])
+            d = new - lam[i]
+            if d != 0.0:
+                v -= W[:, i] * d
+                lam[i] = new
+        if sweep % 5 == 4:
+            stuck = np.abs(lam) < c * (1.0 - 1e-12)
+            sign = np.where(stuck, 0.0, np.sign(lam))
+            ok, v2, lam2, _, _ = _polish(W, u, c, stuck, sign, Wu_inv, cache)
+            if ok:
+                return v2, lam2
+    return v, lam
+
+
+def _polish(W, u, c, stuck, sign, Wu_inv, cache):
+    """Solve the linear system of one active-set guess and check its KKT conditions."""
+    n = u.shape[0]
+    n_stuck = int(np.count_nonzero(stuck))
+    lam = c * sign
+    if n_stuck == 0:
+        v = u - W @ lam
+    else:
+        if n_stuck == n:
+            lam = Wu_inv.copy() if Wu_inv is not None else np.linalg.solve(W, u)
+            v = np.zeros(n)
+        elif n_stuck == 1:
+            i = int(stuck.argmax())
+            lam[i] = (u[i] - W[i] @ lam) / W[i, i]
+            v = u - W @ lam
+        elif n - n_stuck < n_stuck and cache[0] is not None:
+            if callable(cache[0]):
+                cache[0] = cache[0]()
+            A = cache[0]
+            R = np.flatnonzero(~stuck)
+            S = np.flatnonzero(stuck)
+            r = A @ u
+            if R.size == 1:
+                i = R[0]
+                v_R = (r[i] - lam[i]) / A[i, i]
+                lam = r - A[:, i] * v_R
+                lam[i] = c[i] * sign[i]
+                v = np.zeros(n)
+                v[i] = v_R
+            else:
+                v_R = np.linalg.solve(A[np.ix_(R, R)], r[R] - lam[R])
+                lam[S] = r[S] - A[np.ix_(S, R)] @ v_R
+                v = np.zeros(n)
+                v[R] = v_R
+        else:
+            S = np.flatnonzero(stuck)
+            R = np.flatnonzero(~stuck)
+            lam[S] = np.linalg.solve(W[np.ix_(S, S)], u[S] - W[np.ix_(S, R)] @ lam[R])
+            v = u - W @ lam
+        v[stuck] = 0.0
+    flip_stuck = (sign * v < 0.0) & ~stuck  # sliding against its friction: make it stick
+    flip_slide = (np.abs(lam) > c) & stuck  # holding needs more than F_c: let it slide
+    ok = not (flip_stuck | flip_slide).any()
+    return ok, v, lam, flip_stuck, flip_slide
+
+
+_ZERO3 = np.zeros(3)
+_ZERO3.setflags(write=False)
+_ZERO_N = np.zeros(64)
+_ZERO_N.setflags(write=False)
+
+
+class _FallbackSensor:
+    """Seeded noise + first-order low-pass (used when ``plants.sensor`` is unavailable)."""
+
+    def __init__(self, noise_std: float = 0.0, cutoff_hz: float | None = None, seed: int = 0,
+                 dt: float = 1e-3) -> None:
+        self.noise_std = float(noise_std)
+        self.cutoff_hz = cutoff_hz
+        self.dt = dt
+        self._rng = np.random.default_rng(seed)
+        self._seed = seed
+        self._y = None
+
+    def reset(self) -> None:
+        self._rng = np.random.default_rng(self._seed)
+        self._y = None
+
+    def read(self, f: np.ndarray) -> np.ndarray:
+        y = f + self._rng.normal(0.0, self.noise_std, f.shape) if self.noise_std > 0 else f.copy()
+        if self.cutoff_hz:
+            tau = 1.0 / (2 * math.pi * self.cutoff_hz)
+            if self._y is None:
+                self._y = y
+            else:
+                self._y = self._y + self.dt / (tau + self.dt) * (y - self._y)
+            return self._y.copy()
+        return y
+
+
+def _sensor_reader(sensor):
+    """Return ``read(f) -> f_measured`` for a sensor object (H2's ForceSensor or fallback)."""
+    if sensor is None:
+        return None
+    for name in ("read", "measure", "__call__"):
+        fn = getattr(sensor, name, None)
+        if callable(fn):
+            return fn
+    raise ArmParamError(f"sensor {type(sensor).__name__} has no read/measure method")
+
+
+class Arm:
+    """A pinocchio arm with friction, armature, soft limits, hand, environment and sensor.
+
+    Args:
+        params: :class:`ArmParams`.
+        dt: sample time [s] (one :meth:`step`).
+        environment: task-space contact with ``force(x, v) -> f_env`` (3,), the force from
+            the robot to the environment (e.g. :mod:`plants.task_env`), or None.
+        hand: spring-damper hand with ``stiffness``, ``damping``, ``max_force`` (a
+            ``plants.hand`` hand or its params), or None. Active while
+            :attr:`hand_target` is not None.
+        sensor: force sensor with ``read(f)`` (noise / low-pass), or None (ideal).
+    """
+
+    def __init__(self, params: ArmParams | None = None, dt: float = 1e-3, environment=None,
+                 hand=None, sensor=None) -> None:
+        self.params = params = params if params is not None else ArmParams()
+        self.dt = _check_scalar("dt", dt, 0.0, strict=True)
+        self.model, self.visual_model, q_ref = load_robot(params.robot)
+        self.data = self.model.createData()
+        nv = self.nv = self.model.nv
+        self.joint_names = [self.model.names[i] for i in range(1, self.model.njoints)]
+        frame = params.tool_frame or TOOL_FRAMES.get(params.robot) or self.model.frames[-1].name
+        if not self.model.existFrame(frame):
+            raise ArmParamError(f"tool_frame = {frame!r} is not a frame of {params.robot}")
+        self.tool_frame = frame
+        self.tool_frame_id = self.model.getFrameId(frame)
+
+        if params.q0 is not None:
+            q0 = np.array(params.q0)
+        elif params.robot in DEFAULT_Q0 and len(DEFAULT_Q0[params.robot]) == nv:
+            q0 = np.array(DEFAULT_Q0[params.robot])
+        else:
+            q0 = q_ref.copy()
+        if q0.shape != (nv,):
+            raise ArmParamError(f"q0 must have {nv} entries for {params.robot}, got {q0.shape[0]}")
+        self.q0 = q0
+
+        self.coulomb = _per_joint("coulomb", params.coulomb, nv, 4.4, 1.0)
+        if params.coulomb is None and nv >= 3:
+            self.coulomb[2] = 2.0
+        self.viscous = _per_joint("viscous", params.viscous, nv, 0.5, 0.1)
+        if params.armature is not None:
+            self.armature = _per_joint("armature", params.armature, nv, 0, 0)
+        else:
+            rotor = _per_joint("rotor_inertia", params.rotor_inertia, nv, 6e-4, 8e-5)
+            self.armature = params.gear_ratio ** 2 * rotor
+        self.model.armature[:] = self.armature
+        self.lower = np.array(self.model.lowerPositionLimit, float)
+        self.upper = np.array(self.model.upperPositionLimit, float)
+        self._check_limits = params.limit_stiffness > 0 or params.limit_damping > 0
+
+        n_sub = int(params.substeps)
+        self._h = self.dt / n_sub
+        self._n_sub = n_sub
+        # Dynamics model: armature + h·D on the diagonal makes viscous friction implicit;
+        # gravity dropped when it is compensated exactly (or absent).
+        self._dyn = pin.Model(self.model)
+        self._dyn.armature[:] = self.armature + self._h * self.viscous
+        if params.gravity != "uncompensated":
+            self._dyn.gravity.linear[:] = 0.0
+        self._dd = self._dyn.createData()
+
+        if params.mode == "base_joint":
+            self.active = np.array([0])
+        else:
+            self.active = np.arange(nv)
+        self.dof = int(self.active.size)
+        self._all_active = self.dof == nv
+        self._c = self._h * self.coulomb[self.active]
+
+        self.environment = environment
+        self.hand = hand
+        self._hand_k, self._hand_d, self._hand_cap = self._hand_law(hand)
+        self._sensor = sensor
+        self._read = _sensor_reader(sensor)
+        self.hand_target: np.ndarray | None = None
+        self.reset()
+
+    # -- set-up ----------------------------------------------------------------------------
+    @staticmethod
+    def _hand_law(hand):
+        if hand is None:
+            return 0.0, 0.0, math.inf
+        p = getattr(hand, "params", hand)
+        try:
+            k, d = float(p.stiffness), float(p.damping)
+            cap = getattr(p, "max_force", None)
+        except AttributeError:
+            raise ArmParamError("hand must have stiffness, damping and max_force") from None
+        return k, d, (math.inf if cap is None else float(cap))
+
+    def set_hand(self, stiffness: float, damping: float, max_force: float | None) -> None:
+        """Change the hand's spring [N/m], damper [N·s/m] and force cap [N] live."""
+        self._hand_k = _check_scalar("hand stiffness", stiffness, 0.0)
+        self._hand_d = _check_scalar("hand damping", damping, 0.0)
+        self._hand_cap = math.inf if max_force is None else _check_scalar("hand max_force", max_force, 0.0)
+
+    def reset(self, q0=None) -> None:
+        """Put the arm at rest at ``q0`` (default: :attr:`q0`); the sensor restarts."""
+        q = np.array(self.q0 if q0 is None else q0, dtype=float)
+        if q.shape != (self.nv,) or not np.all(np.isfinite(q)):
+            raise ArmParamError(f"q0 must be {self.nv} finite joint angles")
+        self.q = q
+        self.v = np.zeros(self.nv)
+        self._tau_full = np.zeros(self.nv)
+        self._stuck = np.ones(self.dof, bool)
+        self._sign = np.zeros(self.dof)
+        self.lam = np.zeros(self.dof)
+        reset = getattr(self._sensor, "reset", None)
+        if callable(reset):
+            reset()
+        self._observe(sample=True)
+
+    # -- observation -------------------------------------------------------------------------
+    def _observe(self, sample: bool) -> None:
+        """Kinematics and interaction forces at the current state (sensor read if sample)."""
+        m, d, fid = self.model, self.data, self.tool_frame_id
+        self.J = J = pin.computeFrameJacobian(m, d, self.q, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
+        self.x = x = pin.updateFramePlacement(m, d, fid).translation.copy()
+        self.xdot = xdot = J @ self.v
+        f = None
+        if self.hand_target is not None:
+            on_robot = self._hand_k * (self.hand_target - x) - self._hand_d * xdot
+            norm = math.sqrt(on_robot @ on_robot)
+            if norm > self._hand_cap:
+                on_robot *= self._hand_cap / norm
+            self.f_hand = f = -on_robot
+        else:
+            self.f_hand = _ZERO3
+        if self.environment is not None:
+            self.f_env = np.asarray(self.environment.force(x, xdot), float)
+            f = self.f_env if f is None else f + self.f_env
+        else:
+            self.f_env = _ZERO3
+        if f is None:
+            self.f_true = _ZERO3
+            self._JTf = None
+        else:
+            self.f_true = f
+            self._JTf = J.T @ f
+        if sample:
+            if self._read is not None:
+                self.f_sensor = np.asarray(self._read(self.f_true), float)
+                self._f_joint = (J.T @ self.f_sensor)[self.active]
+            else:
+                self.f_sensor = self.f_true
+                self._f_joint = _ZERO_N[: self.nv] if self._JTf is None else self._JTf
+                if not self._all_active:
+                    self._f_joint = self._f_joint[self.active]
+
+    # -- the Plant protocol ------------------------------------------------------------------
+    def position(self) -> np.ndarray:
+        """Joint angles of the moving joints [rad], shape ``(dof,)`` (servo coordinates)."""
+        return self.q[self.active] if not self._all_active else self.q.copy()
+
+    def measured_force(self) -> np.ndarray:
+        """``J(q)ᵀ f_sensor`` restricted to the moving joints [N·m] (Sec. V-E), ``(dof,)``."""
+        return self._f_joint.copy()
+
+    def step(self, tau) -> None:
+        """Apply the servo torque ``τ`` (``(dof,)``, [N·m]) over one sample."""
+        if self._all_active:
+            self._tau_full = np.asarray(tau, float)
+        else:
+            self._tau_full[self.active] = tau
+        for i in range(self._n_sub):
+            if i:
+                self._observe(sample=False)
+            self._substep(self._tau_full)
+        self._observe(sample=True)
+
+    def _substep(self, tau: np.ndarray) -> None:
+        h, q, v, dyn, dd = self._h, self.q, self.v, self._dyn, self._dd
+        tau_net = tau - pin.nonLinearEffects(dyn, dd, q, v)
+        if self._JTf is not None:
+            tau_net -= self._JTf  # force on the robot is −f
+        if self._check_limits and ((q - self.lower).min() < 0.0 or (self.upper - q).min() < 0.0):
+            tau_net += self._limit_torque(q, v)
+        if self._all_active:
+            W = pin.computeMinverse(dyn, dd, q)
+            rest = not v.any()
+            u = v + W @ (h * (tau_net - self.viscous * v))
+            v_new, self.lam = solve_friction(W, u, self._c, self._stuck, self._sign,
+                                             h * tau_net if rest else None,
+                                             lambda: pin.crba(dyn, dd, q))
+            self.v = v_new
+        else:
+            a = self.active
+            A = pin.crba(dyn, dd, q)[np.ix_(a, a)]
+            W = np.linalg.inv(A)
+            va = v[a]
+            ta = tau_net[a]
+            rest = not va.any()
+            u = va + W @ (h * (ta - self.viscous[a] * va))
+            v_new, self.lam = solve_friction(W, u, self._c, self._stuck, self._sign,
+                                             h * ta if rest else None, A)
+            self.v = np.zeros(self.nv)
+            self.v[a] = v_new
+        self._stuck = v_new == 0.0
+        self._sign = np.sign(v_new)
+        self.q = q + h * self.v
+
+    def _limit_torque(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Soft joint limits: spring-damper pushing back beyond the URDF limits [N·m]."""
+        over = np.maximum(q - self.upper, 0.0)
+        under = np.maximum(self.lower - q, 0.0)
+        outside = (over > 0) | (under > 0)
+        k, d = self.params.limit_stiffness, self.params.limit_damping
+        return -k * over + k * under - d * v * outside
+
+    def is_finite(self) -> bool:
+        """False once q or v is non-finite or runs away (|v| > 1e3 rad/s)."""
+        return bool(np.all(np.isfinite(self.q)) and np.all(np.abs(self.v) < 1e3))
+
+    # -- extras for the app and the tests ----------------------------------------------------
+    def tool_position(self) -> np.ndarray:
+        """Tool point in the world frame [m], (3,)."""
+        return self.x.copy()
+
+    def tool_velocity(self) -> np.ndarray:
+        """Tool point velocity [m/s], (3,)."""
+        return self.xdot.copy()
+
+    def jacobian(self) -> np.ndarray:
+        """Translational tool Jacobian (world-aligned) at the current state, (3, nv)."""
+        return self.J.copy()
+
+    def gravity_torque(self, q=None) -> np.ndarray:
+        """``g(q)`` of the real arm [N·m], (nv,) (what "compensated" adds to the servo)."""
+        return pin.computeGeneralizedGravity(self.model, self.data, self.q if q is None else q).copy()
+
+    def motor_torque(self, tau) -> np.ndarray:
+        """Torque the motors deliver for servo torque ``τ`` (``τ + g(q)`` if compensated)."""
+        full = np.zeros(self.nv)
+        full[self.active] = tau
+        if self.params.gravity == "compensated":
+            full += self.gravity_torque()
+        return full
+
+    def energy(self) -> float:
+        """Kinetic (links + rotors) plus gravitational potential energy [J] of the real arm.
+
+        In "compensated" and "zero" modes the potential is left out (gravity is cancelled).
+        """
+        M = pin.crba(self.model, self.data, self.q)
+        e = 0.5 * float(self.v @ M @ self.v)
+        if self.params.gravity == "uncompensated":
+            e += float(pin.computePotentialEnergy(self.model, self.data, self.q))
+        return e
+
+    def mass_matrix(self) -> np.ndarray:
+        """``M(q)`` including the armature [kg·m²], (nv, nv)."""
+        return pin.crba(self.model, self.data, self.q).copy()
