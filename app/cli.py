@@ -79,7 +79,7 @@ def _preset_cmd(args) -> int:
                 load_preset(f)
                 print(f"{f}: OK")
             except PresetError as exc:
-                print(f"{f}: {exc}", file=sys.stderr)
+                print(str(exc), file=sys.stderr)
                 status = 2
         return status
     try:

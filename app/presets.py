@@ -250,7 +250,14 @@ def _check_section(section: str, data: Mapping[str, Any], cls: type, skip=("kind
         raise
     except (ValueError, TypeError) as exc:
         raise PresetError(f"[{section}] {exc}") from None
-    return out
+    # Fill in the defaults, so an exported preset documents every value it runs with.
+    full = {}
+    for key, default in fields.items():
+        value = out.get(key, default)
+        if value is None or value is inspect.Parameter.empty:
+            continue
+        full[key] = list(value) if isinstance(value, tuple) else value
+    return full
 
 
 def _instantiate(cls: type, values: Mapping[str, Any]) -> Any:
