@@ -42,9 +42,9 @@ class Servo(abc.ABC):
         effective = gains.replace(**{n: 0.0 for n in self.forced_zero}) if self.forced_zero else gains
         if self._shape is not None:
             self._check_broadcast(effective, self._shape)
+        self._update_coefficients(effective)  # may refuse: then the old gains stay in force
         self._gains = gains
         self.effective_gains = effective
-        self._update_coefficients(effective)
 
     def _check_broadcast(self, gains: Gains, shape: tuple[int, ...]) -> None:
         for name, value in gains.as_dict().items():

@@ -16,10 +16,13 @@ is one case of the sgn), so brentq solves (26b) exactly, saturated or not.
 
 from __future__ import annotations
 
+import math
 import warnings
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.optimize import brentq
 
 from controllers import VARIANTS, Gains, GainWarning, make_controller, psmc2_coefficients
@@ -497,3 +500,71 @@ def test_gain_warning_still_runs():
     tau = _run_any(ctrl, p_d, p, False)
     assert np.all(np.isfinite(tau)) and np.max(np.abs(tau)) <= 20.0
     assert np.max(np.abs(tau)) > 0.1
+
+
+# ---------------------------------------------------------------------------------------
+# Live retune under hypothesis: any sequence of gain changes, incl. zeros for M, H, J
+# ---------------------------------------------------------------------------------------
+
+_gain_sets = st.fixed_dictionaries(
+    {
+        "K": st.floats(1e2, 1e6),
+        "B": st.floats(1.0, 1e4),
+        "L": st.one_of(st.just(0.0), st.floats(1.0, 1e6)),
+        "M": st.one_of(st.just(0.0), st.floats(0.01, 20.0)),
+        "H": st.one_of(st.just(0.0), st.floats(0.01, 1.0)),
+        "J": st.one_of(st.just(0.0), st.floats(1e-4, 0.1)),
+        "F": st.floats(0.5, 100.0),
+    }
+)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    variant=st.sampled_from(VARIANTS),
+    schedule=st.lists(st.tuples(st.integers(1, 40), _gain_sets), min_size=1, max_size=4),
+    seed=st.integers(0, 2**16),
+)
+def test_live_retune_keeps_state_and_bounds(variant, schedule, seed):
+    """Retune at arbitrary steps: τ equals the reference that keeps its state and switches
+    gains at the same step; never NaN; |τ| ≤ the F in force."""
+    rng = np.random.default_rng(seed)
+    n = sum(k for k, _ in schedule) + 20
+    p_d, p = random_inputs(rng, n, 1e-3)
+    g0 = schedule[0][1]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", GainWarning)
+        ctrl = make_controller(variant, Gains(**g0), 1e-3, 1)
+    ctrl.reset(np.array([p_d[0]]), np.array([p[0]]))
+    forced = {n: 0.0 for n in FORCED[variant]}
+    if variant.startswith("psmc"):
+        ref = ReferencePSMC2(T=1e-3, **{**g0, **forced})
+    else:
+        ref = ReferenceSPID(g0["K"], g0["B"], g0["L"], 0.0 if forced else g0["M"], g0["F"], 1e-3)
+    ref.reset(p_d[0], p[0])
+    changes, k_change = {}, 0
+    for k_after, g in schedule[1:]:
+        k_change += k_after
+        changes[k_change] = g
+    F, a_hist = g0["F"], []
+    for k in range(n):
+        if k in changes:
+            g = changes[k]
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", GainWarning)
+                ctrl.gains = Gains(**g)
+            F = g["F"]
+            if variant.startswith("psmc"):
+                ref.set_gains(**{**g, **forced})
+            else:
+                ref.K, ref.B, ref.L, ref.F = g["K"], g["B"], g["L"], g["F"]
+                ref.M = 0.0 if forced else g["M"]
+        tau = float(ctrl.step(np.array([p_d[k]]), np.array([p[k]]))[0])
+        assert math.isfinite(tau) and abs(tau) <= F
+        if variant.startswith("psmc"):
+            tau_ref, _ = ref.step(p_d[k], p[k])
+            a_hist.append(float(ctrl.proxy_state()[0]))
+            ref.a = [a_hist[k - i] if k >= i else 0.0 for i in range(3)]  # per-step check
+        else:
+            tau_ref = ref.step(p_d[k], p[k])
+        assert tau == pytest.approx(tau_ref, abs=1e-9 * F), k
