@@ -1,0 +1,305 @@
+"""Helpers for the web-app tests (``test_server.py``, ``test_browser.py``).
+
+- ``free_port`` / ``wait_for_port``: pick a free TCP port on localhost, wait until a
+  server answers on it.
+- ``ServerProcess``: ``python -m app serve --port P --rerun off`` as a subprocess with its
+  output captured to a log file (shown when it fails to come up).
+- ``FakeViserClient``: a minimal websocket client that speaks viser's wire protocol
+  (msgpack, subprotocol ``viser-v<version>``), so server tests can send what a browser
+  sends (transform-control drags, GUI edits) and then drop the connection, without
+  a browser.
+- ``launch_chromium``: Debian's chromium via playwright with the flags from DESIGN.md;
+  a missing binary is a test FAILURE with a clear message, never a skip.
+- ``pixel_variance`` / ``scene_clip``: how "the 3D canvas is not blank" is measured.
+- ``wait_until``: poll a predicate (no timing assertions: the timeout only bounds a hang).
+- ``screenshot_dir``: where screenshots go (env ``PSMC_SCREENSHOT_DIR``, default a
+  ``psmc-screenshots`` folder in the system temp dir).
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import re
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any, Callable, Optional
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--enable-unsafe-swiftshader",
+    "--use-angle=swiftshader",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+VIEWPORT = {"width": 1280, "height": 800}
+
+
+# --------------------------------------------------------------------------- ports
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    """A TCP port that was free a moment ago (bind to 0, read it back, release)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+def port_answers(host: str, port: int) -> bool:
+    """True if something accepts TCP connections on ``host:port``."""
+    try:
+        with socket.create_connection((host, port), timeout=0.5):
+            return True
+    except OSError:
+        return False
+
+
+def wait_until(pred: Callable[[], Any], timeout: float, what: str, interval: float = 0.05,
+               on_fail: Optional[Callable[[], str]] = None) -> Any:
+    """Poll ``pred()`` until truthy and return its value; AssertionError naming ``what``.
+
+    The timeout only bounds a hang (a broken feature); it is not a speed requirement.
+    """
+    deadline = time.monotonic() + timeout
+    last_exc: Optional[BaseException] = None
+    while True:
+        try:
+            value = pred()
+            if value:
+                return value
+        except Exception as exc:  # keep polling; report the last error on timeout
+            last_exc = exc
+        if time.monotonic() > deadline:
+            extra = f" (last error: {last_exc!r})" if last_exc is not None else ""
+            if on_fail is not None:
+                extra += "\n" + on_fail()
+            raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}{extra}")
+        time.sleep(interval)
+
+
+def wait_for_port(host: str, port: int, timeout: float = 60.0,
+                  proc: Optional[subprocess.Popen] = None,
+                  log: Optional[Callable[[], str]] = None) -> None:
+    """Wait until ``host:port`` accepts connections; fail early if ``proc`` exits."""
+
+    def up() -> bool:
+        if proc is not None and proc.poll() is not None:
+            text = log() if log is not None else ""
+            raise AssertionError(
+                f"server process exited with code {proc.returncode} before port {port} "
+                f"answered; its output:\n{text}")
+        return port_answers(host, port)
+
+    deadline = time.monotonic() + timeout
+    while not up():
+        if time.monotonic() > deadline:
+            text = log() if log is not None else ""
+            raise AssertionError(f"nothing answered on {host}:{port} after {timeout:.0f} s; "
+                                 f"server output:\n{text}")
+        time.sleep(0.1)
+
+
+# --------------------------------------------------------------------------- subprocess
+
+
+class ServerProcess:
+    """``python -m app serve`` on a free port, output captured to ``log_path``.
+
+    Use as a context manager; ``.url`` is the page address. On exit the process (only
+    the one started here, by its pid) is terminated, then killed if it hangs.
+    """
+
+    def __init__(self, *extra_args: str, port: Optional[int] = None, host: str = "127.0.0.1",
+                 timeout: float = 90.0, log_dir: Optional[Path] = None) -> None:
+        self.host = host
+        self.port = port or free_port(host)
+        self.args = [sys.executable, "-m", "app", "serve", "--host", host,
+                     "--port", str(self.port), "--rerun", "off", *extra_args]
+        self.timeout = timeout
+        log_dir = Path(log_dir or tempfile.mkdtemp(prefix="psmc-serve-"))
+        log_dir.mkdir(parents=True, exist_ok=True)
+        self.log_path = log_dir / f"serve-{self.port}.log"
+        self.proc: Optional[subprocess.Popen] = None
+
+    @property
+    def url(self) -> str:
+        return f"http://{self.host}:{self.port}/"
+
+    def log_text(self) -> str:
+        try:
+            return self.log_path.read_text(errors="replace")[-6000:]
+        except OSError:
+            return "<no log>"
+
+    def __enter__(self) -> "ServerProcess":
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        self._log = open(self.log_path, "wb")
+        self.proc = subprocess.Popen(self.args, cwd=REPO, stdout=self._log,
+                                     stderr=subprocess.STDOUT, env=env)
+        try:
+            wait_for_port(self.host, self.port, self.timeout, proc=self.proc, log=self.log_text)
+        except BaseException:
+            self.__exit__(None, None, None)
+            raise
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout=10)
+        self._log.close()
+
+
+# --------------------------------------------------------------------------- fake client
+
+
+class FakeViserClient:
+    """A headless stand-in for a browser tab: connects to a viser server over its
+    websocket and sends the same messages the web client sends.
+
+    Incoming messages are drained in a background thread (and counted), so the server
+    never blocks on this client. ``close()`` drops the connection, as closing a tab does.
+    """
+
+    def __init__(self, port: int, host: str = "127.0.0.1", timeout: float = 20.0) -> None:
+        import viser
+        import websockets.sync.client
+
+        self._ws = websockets.sync.client.connect(
+            f"ws://{host}:{port}", subprotocols=[f"viser-v{viser.__version__}"],
+            open_timeout=timeout, max_size=None)
+        self.received_bytes = 0
+        self.received_frames = 0
+        self.closed = False
+        self._thread = threading.Thread(target=self._drain, daemon=True)
+        self._thread.start()
+        # viser counts a websocket as a connected client (on_client_connect, GUI
+        # callbacks, synthesized drag ends on disconnect) only after its first camera
+        # message, which the web client sends as soon as it renders.
+        self.send_camera()
+
+    def send_camera(self, position=(1.5, -1.5, 1.2), look_at=(0.0, 0.0, 0.4)) -> None:
+        """Report a viewer camera pose, as the web client does on load and on orbit."""
+        from viser import _messages as m
+
+        self.send(m.ViewerCameraMessage(
+            wxyz=(1.0, 0.0, 0.0, 0.0), position=tuple(map(float, position)), fov=1.0,
+            near=0.01, far=100.0, image_height=800, image_width=1280,
+            look_at=tuple(map(float, look_at)), up_direction=(0.0, 0.0, 1.0)))
+
+    def _drain(self) -> None:
+        try:
+            for frame in self._ws:
+                self.received_frames += 1
+                self.received_bytes += len(frame)
+        except Exception:
+            pass
+        self.closed = True
+
+    def send(self, message: Any) -> None:
+        """Send a viser ``Message`` the way the JS client does (plain msgpack)."""
+        import msgspec.msgpack
+
+        self._ws.send(msgspec.msgpack.encode(message.as_serializable_dict()))
+
+    def drag(self, name: str, positions: list, wxyz=(1.0, 0.0, 0.0, 0.0),
+             end: bool = True) -> None:
+        """Drag the transform control ``name`` through ``positions`` (world, metres)."""
+        from viser import _messages as m
+
+        self.send(m.TransformControlsDragStartMessage(name=name))
+        for pos in positions:
+            self.send(m.TransformControlsUpdateMessage(
+                name=name, wxyz=tuple(float(x) for x in wxyz),
+                position=tuple(float(x) for x in pos)))
+        if end:
+            self.send(m.TransformControlsDragEndMessage(name=name))
+
+    def set_gui(self, uuid: str, value: Any) -> None:
+        """Edit a GUI input as a user would (``GuiUpdateMessage`` from the client)."""
+        from viser import _messages as m
+
+        self.send(m.GuiUpdateMessage(uuid=uuid, updates={"value": value}))
+
+    def click(self, uuid: str) -> None:
+        self.set_gui(uuid, True)
+
+    def close(self) -> None:
+        try:
+            self._ws.close()
+        finally:
+            self._thread.join(timeout=5)
+            self.closed = True
+
+    def __enter__(self) -> "FakeViserClient":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+# --------------------------------------------------------------------------- browser
+
+
+def launch_chromium(playwright: Any) -> Any:
+    """Debian's chromium with DESIGN.md's flags. Missing chromium is a failure, not a skip."""
+    import pytest
+
+    if not (os.path.isfile(CHROMIUM) and os.access(CHROMIUM, os.X_OK)):
+        pytest.fail(f"{CHROMIUM} not found: the browser tests need Debian's chromium "
+                    "(`apt-get install -y chromium`; .ci/run installs it). Not skipping.",
+                    pytrace=False)
+    return playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+
+
+def screenshot_dir() -> Path:
+    """``$PSMC_SCREENSHOT_DIR`` or ``<tmp>/psmc-screenshots``; created if missing."""
+    d = Path(os.environ.get("PSMC_SCREENSHOT_DIR")
+             or Path(tempfile.gettempdir()) / "psmc-screenshots")
+    d.mkdir(parents=True, exist_ok=True)
+    return d
+
+
+def scene_clip(viewport: dict = VIEWPORT) -> dict:
+    """Part of the page where only the 3D canvas shows: leaves out viser's control panel
+    (top right, ~340 px wide), the notifications (top left) and the orientation gizmo
+    (bottom left)."""
+    w, h = viewport["width"], viewport["height"]
+    return {"x": 80, "y": 160, "width": w - 80 - 380, "height": h - 160 - 80}
+
+
+def pixel_variance(png: bytes) -> float:
+    """Variance of the grey levels (0..255) of a PNG image."""
+    from PIL import Image
+
+    img = np.asarray(Image.open(io.BytesIO(png)).convert("L"), dtype=float)
+    return float(img.var())
+
+
+def label_row(page: Any, label: str) -> Any:
+    """The panel row (label + input) of a viser GUI element whose label is ``label``."""
+    exact = re.compile(rf"^\s*{re.escape(label)}\s*$")
+    return page.locator("label").filter(has_text=exact).first.locator(
+        "xpath=ancestor::div[.//input][1]")
+
+
+def visible_input(row: Any) -> Any:
+    """The typeable input of a panel row (sliders also carry a hidden input)."""
+    return row.locator("input:not([type=hidden])").first
