@@ -358,10 +358,12 @@ def _send_extra(rec, base: str, times, value: np.ndarray, n: int) -> None:
 def read_rrd_scalars(
     path: str | os.PathLike, timeline: str = "time"
 ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """All scalar entities of an .rrd file: ``{entity_path: (t [s], values)}``, sorted by time.
+    """All scalar entities of an .rrd file: ``{entity_path: (t, values)}``, sorted by ``t``.
 
+    ``t`` is in [s] for a time timeline (``time``) and the raw index for a sequence (``step``).
     Used by the tests and handy in a notebook; reads with ``rr.chunk.RrdReader`` (no datafusion).
     """
+    import pyarrow as pa
     import rerun as rr
 
     acc: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
@@ -371,7 +373,10 @@ def read_rrd_scalars(
         batch = chunk.to_record_batch()
         if "Scalars:scalars" not in batch.schema.names:
             continue
-        t = batch.column(timeline).cast("int64").to_numpy(zero_copy_only=False) * 1e-9
+        col = batch.column(timeline)
+        t = col.cast("int64").to_numpy(zero_copy_only=False).astype(float)
+        if pa.types.is_duration(col.type) or pa.types.is_timestamp(col.type):
+            t *= 1e-9  # [ns] -> [s]
         v = batch.column("Scalars:scalars").flatten().to_numpy(zero_copy_only=False)
         acc.setdefault(chunk.entity_path, []).append((t, v))
     out = {}
