@@ -76,12 +76,15 @@ class Scenario:
         f_d_switch: desired forces cycled through every ``f_d_period`` seconds [N]
             (Exp. I: ``[-8.0, -3.0]``).
         f_d_period: switching period of ``f_d_switch`` [s].
-        start_gap: initial distance from the environment surface [m] (Exp. II: 0.01;
-            0 = light initial contact).
+        start_gap: initial distance from the environment surface [m] (Exp. II: 0.01).
+        start_force: with ``start_gap = 0``, the robot starts at rest pressing the
+            environment with this force [N] (Exp. I's "light initial contact").
         hand_motion: scripted hand target: "none", "back_and_forth" (Exp. III) or "circle" (Exp. IV).
         hand_amplitude: back-and-forth amplitude [m] / circle radius [m].
         hand_frequency: motion frequency [Hz].
         hand_fade_in: the motion's amplitude ramps up over this time [s].
+        hand_axis: direction of the back-and-forth motion of an arm's hand (3-D).
+        hand_normal: normal of the circle's plane (3-D).
     """
 
     kind: str = "free"
@@ -90,10 +93,13 @@ class Scenario:
     f_d_switch: tuple = ()
     f_d_period: float = 0.5
     start_gap: float = 0.0
+    start_force: float = 0.0
     hand_motion: str = "none"
     hand_amplitude: float = 0.1
     hand_frequency: float = 1.0
     hand_fade_in: float = 2.0
+    hand_axis: tuple = (1.0, 0.0, 0.0)
+    hand_normal: tuple = (0.0, 0.0, 1.0)
 
     def __post_init__(self) -> None:
         if self.kind not in SCENARIO_KINDS:
@@ -103,7 +109,8 @@ class Scenario:
                 f"hand_motion = {self.hand_motion!r} is not one of {', '.join(HAND_MOTIONS)}"
             )
         for name, low, strict in (("duration", 0.0, True), ("f_d_period", 0.0, True),
-                                  ("start_gap", 0.0, False), ("hand_amplitude", 0.0, False),
+                                  ("start_gap", 0.0, False), ("start_force", 0.0, False),
+                                  ("hand_amplitude", 0.0, False),
                                   ("hand_frequency", 0.0, False), ("hand_fade_in", 0.0, False)):
             v = getattr(self, name)
             if not math.isfinite(v) or (v <= low if strict else v < low):
@@ -112,6 +119,11 @@ class Scenario:
         if not math.isfinite(self.f_d) or any(not math.isfinite(x) for x in self.f_d_switch):
             raise ValueError("f_d and f_d_switch must be finite numbers")
         object.__setattr__(self, "f_d_switch", tuple(float(x) for x in self.f_d_switch))
+        for name in ("hand_axis", "hand_normal"):
+            v = np.asarray(getattr(self, name), dtype=float)
+            if v.shape != (3,) or not np.all(np.isfinite(v)) or not np.any(v):
+                raise ValueError(f"{name} must be 3 finite numbers, not all zero")
+            object.__setattr__(self, name, tuple(float(x) for x in v))
 
     def f_d_schedule(self) -> Callable[[float], float]:
         """The desired force as a function of time [N]."""
@@ -571,8 +583,83 @@ def build_lanes(preset: Preset, variants=None, dt: float | None = None):
     lanes = []
     for variant in variants:
         plant = build_plant(preset)
+        place_at_start(preset, plant)
         dof = plant.dof
         servo = make_controller(variant, preset.gains, preset.dt, dof)
         adm = Admittance(preset.virtual_object.m, preset.virtual_object.b, preset.dt, dof)
         lanes.append(Lane(LABELS[variant], servo, adm, plant, preset.scenario.f_d_schedule()))
     return lanes
+
+
+def start_position(preset: Preset, environment) -> float:
+    """Where a 1-DOF robot starts [m]: ``start_gap`` off the surface, or at rest pressing
+    it with ``start_force`` (0: just touching). Free space: 0."""
+    from plants.contact import RubberSheet, Wall
+
+    sc = preset.scenario
+    if isinstance(environment, Wall):
+        if sc.start_gap > 0:
+            return environment.surface + sc.start_gap
+        return environment.surface - sc.start_force / environment.stiffness
+    if isinstance(environment, RubberSheet):
+        if sc.start_gap > 0:
+            return environment.surface + sc.start_gap
+        return environment.surface - environment.indentation_for(sc.start_force)
+    return 0.0
+
+
+def place_at_start(preset: Preset, plant) -> None:
+    """Reset ``plant`` at rest at the scenario's start state."""
+    if preset.plant["kind"] == "joint1dof":
+        plant.reset(start_position(preset, plant.environment))
+    else:
+        plant.reset()
+
+
+def hand_motion(preset: Preset, plant):
+    """The scripted hand of the scenario for ``plant`` (an object with ``target(t)``), or None.
+
+    The motion is centred on where the plant's tool starts, so each lane's hand moves
+    relative to its own robot.
+    """
+    from plants.hand import BackAndForth, Circle
+
+    sc = preset.scenario
+    if sc.hand_motion == "none":
+        return None
+    if preset.plant["kind"] == "joint1dof":
+        if sc.hand_motion != "back_and_forth":
+            raise PresetError("scenario.hand_motion = 'circle' needs an arm plant")
+        return BackAndForth(sc.hand_amplitude, sc.hand_frequency, sc.hand_fade_in,
+                            center=float(plant.position_scalar()))
+    home = np.asarray(plant.tool_position(), dtype=float).copy()
+    if sc.hand_motion == "circle":
+        period = 1.0 / sc.hand_frequency if sc.hand_frequency > 0 else 1e9
+        return Circle(center=tuple(home), radius=sc.hand_amplitude, period=period,
+                      normal=sc.hand_normal, fade_in=sc.hand_fade_in)
+    return _Line(home, np.asarray(sc.hand_axis) / np.linalg.norm(sc.hand_axis),
+                 BackAndForth(sc.hand_amplitude, sc.hand_frequency, sc.hand_fade_in))
+
+
+class _Line:
+    """A 1-D motion along ``axis`` through ``home`` (back and forth for an arm's hand)."""
+
+    def __init__(self, home: np.ndarray, axis: np.ndarray, motion) -> None:
+        self.home, self.axis, self.motion = home, axis, motion
+
+    def target(self, t: float) -> np.ndarray:
+        return self.home + self.axis * self.motion.target(t)
+
+
+def scenario_driver(preset: Preset, lanes) -> Callable[[float, int], None] | None:
+    """``before_step(t, k)`` for :func:`app.loop.run` that moves every lane's scripted hand."""
+    motions = [(lane.plant, hand_motion(preset, lane.plant)) for lane in lanes]
+    motions = [(plant, m) for plant, m in motions if m is not None]
+    if not motions:
+        return None
+
+    def before_step(t: float, k: int) -> None:
+        for plant, motion in motions:
+            plant.hand_target = motion.target(t)
+
+    return before_step
