@@ -34,8 +34,14 @@ class Admittance:
         b = check_value("b", b)
         if self._shape is not None:
             for name, v in (("m", m), ("b", b)):
-                if np.broadcast_shapes(np.shape(v), self._shape) != self._shape:
-                    raise GainError(f"{name} with shape {np.shape(v)} does not fit state {self._shape}")
+                try:
+                    fits = np.broadcast_shapes(np.shape(v), self._shape) == self._shape
+                except ValueError:
+                    fits = False
+                if not fits:
+                    raise GainError(
+                        f"{name} with shape {np.shape(v)} does not fit state {self._shape}"
+                    )
         self.m, self.b = m, b
         T = self.dt
         den = m + b * T
