@@ -178,9 +178,15 @@ class FakeViserClient:
     never blocks on this client. ``close()`` drops the connection, as closing a tab does.
     """
 
+    #: server -> client message types kept (decoded) in ``self.messages``.
+    KEEP = ("NotificationShowMessage", "FileTransferStartDownload", "FileTransferPart",
+            "FileTransferPartAck")
+
     def __init__(self, port: int, host: str = "127.0.0.1", timeout: float = 20.0) -> None:
         import viser
         import websockets.sync.client
+
+        self.messages: list[dict] = []
 
         self._ws = websockets.sync.client.connect(
             f"ws://{host}:{port}", subprotocols=[f"viser-v{viser.__version__}"],
@@ -209,9 +215,47 @@ class FakeViserClient:
             for frame in self._ws:
                 self.received_frames += 1
                 self.received_bytes += len(frame)
+                self._decode(frame)
         except Exception:
             pass
         self.closed = True
+
+    def _decode(self, frame: bytes) -> None:
+        """Keep the messages listed in KEEP. Wire format (viser infra): 8-byte inner
+        length, 8-byte compressed length, zstd-compressed msgpack, raw binary buffers."""
+        import msgspec.msgpack
+        import zstandard
+
+        if not isinstance(frame, bytes) or len(frame) < 16:
+            return
+        n_inner = int.from_bytes(frame[:8], "little")
+        n_comp = int.from_bytes(frame[8:16], "little")
+        inner = zstandard.ZstdDecompressor().decompress(frame[16:16 + n_comp],
+                                                         max_output_size=n_inner)
+        payload = msgspec.msgpack.decode(inner)
+        for msg in payload.get("messages", ()):
+            if isinstance(msg, dict) and msg.get("type") in self.KEEP:
+                self.messages.append(msg)
+
+    def notifications(self) -> list[tuple[str, str]]:
+        """(title, body) of every notification this tab was shown."""
+        return [(m["props"]["title"], m["props"]["body"]) for m in list(self.messages)
+                if m["type"] == "NotificationShowMessage"]
+
+    def downloads(self) -> dict[str, bytes]:
+        """Files the server sent to this tab (``send_file_download``), complete ones only."""
+        starts = {m["transfer_uuid"]: m for m in list(self.messages)
+                  if m["type"] == "FileTransferStartDownload"}
+        parts: dict[str, dict[int, bytes]] = {}
+        for m in list(self.messages):
+            if m["type"] == "FileTransferPart" and m["transfer_uuid"] in starts:
+                parts.setdefault(m["transfer_uuid"], {})[m["part_index"]] = bytes(m["content"])
+        out = {}
+        for tid, start in starts.items():
+            got = parts.get(tid, {})
+            if len(got) == start["part_count"]:
+                out[start["filename"]] = b"".join(got[i] for i in range(start["part_count"]))
+        return out
 
     def send(self, message: Any) -> None:
         """Send a viser ``Message`` the way the JS client does (plain msgpack)."""
@@ -240,6 +284,21 @@ class FakeViserClient:
 
     def click(self, uuid: str) -> None:
         self.set_gui(uuid, True)
+
+    def upload(self, uuid: str, filename: str, content: bytes, chunk: int = 4096) -> None:
+        """Upload a file through the upload button ``uuid``, in parts as the web client does."""
+        import uuid as uuid_mod
+
+        from viser import _messages as m
+
+        tid = str(uuid_mod.uuid4())
+        parts = [content[i:i + chunk] for i in range(0, len(content), chunk)]
+        self.send(m.FileTransferStartUpload(
+            source_component_uuid=uuid, transfer_uuid=tid, filename=filename,
+            mime_type="application/toml", part_count=len(parts), size_bytes=len(content)))
+        for i, part in enumerate(parts):
+            self.send(m.FileTransferPart(source_component_uuid=uuid, transfer_uuid=tid,
+                                         part_index=i, content=part))
 
     def close(self) -> None:
         try:
