@@ -513,10 +513,11 @@ class LiveStream:
             raise ValueError("LiveStream: lanes must name at least one lane")
         if dof is None:
             dof = len(joint_names) if joint_names is not None else 1
-        self.lanes = lanes
-        self._lane_keys = dict(zip(lanes, lane_keys(lanes)))
-        self.joints = joint_keys(dof, joint_names)
-        self.dof = dof
+        joints = joint_keys(dof, joint_names)
+        # One tuple, swapped atomically, so log_block on the simulation thread never sees the
+        # lanes of one layout with the joints of another while reset_blueprint runs elsewhere.
+        self._layout = (dict(zip(lanes, lane_keys(lanes))), tuple(joints), dof)
+        self.lanes, self.joints, self.dof = lanes, joints, dof
 
     def _blueprint(self):
         return make_blueprint(self.lanes, self.joints, window_s=self._window_s)
@@ -576,7 +577,6 @@ class LiveStream:
                     "--rerun serve: the 'rerun' binary of rerun-sdk was not found; "
                     "use web_server='inprocess' or --rerun save:FILE.rrd"
                 )
-            env = dict(os.environ, RERUN_ANALYTICS="0")
             self._web_proc = subprocess.Popen(
                 [
                     exe,
@@ -590,7 +590,6 @@ class LiveStream:
                 stdin=subprocess.DEVNULL,
                 stdout=subprocess.DEVNULL,
                 stderr=subprocess.PIPE,
-                env=env,
             )
         else:
             raise ValueError(f"web_server: {web_server!r} (allowed: 'cli', 'inprocess')")
@@ -664,28 +663,31 @@ class LiveStream:
                 (``StepSample``/``Trace`` field names; ``saturated`` may be boolean). Missing ones
                 are logged as NaN (a gap in the plot).
 
+        A lane that is not (or no longer) in ``lanes`` is skipped and counted in ``stats.errors``:
+        that can happen for one block while the server switches lanes with ``reset_blueprint``.
+
         Raises:
-            ValueError: unknown lane or wrongly shaped arrays (never for rerun/transport errors).
+            ValueError: wrongly shaped arrays (a bug in the caller; never for rerun errors).
         """
         if not self.enabled:
             return
-        if lane_name not in self._lane_keys:
-            raise ValueError(f"log_block: unknown lane {lane_name!r} (lanes: {self.lanes})")
+        keys, joints, dof = self._layout
+        if lane_name not in keys:
+            self._count_error(f"log_block: unknown lane {lane_name!r} (lanes: {list(keys)})")
+            return
         t = np.array(t, dtype=float, copy=True).reshape(-1)
         n = t.shape[0]
         if n == 0:
             return
-        data = np.full((n, len(SIGNALS), self.dof), np.nan)
+        data = np.full((n, len(SIGNALS), dof), np.nan)
         for i, name in enumerate(SIGNALS):
             if name not in signals:
                 continue
             a = np.asarray(signals[name], dtype=float)
-            if a.shape not in ((n, self.dof),) + (((n,),) if self.dof == 1 else ()):
-                raise ValueError(
-                    f"log_block: {name} has shape {a.shape}, expected ({n}, {self.dof})"
-                )
-            data[:, i, :] = a.reshape(n, self.dof)
-        block = _Block(self._lane_keys[lane_name], tuple(self.joints), t, data)
+            if a.shape not in ((n, dof),) + (((n,),) if dof == 1 else ()):
+                raise ValueError(f"log_block: {name} has shape {a.shape}, expected ({n}, {dof})")
+            data[:, i, :] = a.reshape(n, dof)
+        block = _Block(keys[lane_name], joints, t, data)
         with self._lock:
             self._counts["blocks_in"] += 1
             self._queue.append(block)
@@ -839,14 +841,16 @@ class LiveStream:
             fn()
             return True
         except Exception as exc:  # the server's loop must survive any rerun failure
-            msg = f"{type(exc).__name__}: {exc}"
-            with self._lock:
-                self._counts["errors"] += 1
-                first = msg != self._last_error
-                self._last_error = msg
-            if first:
-                log.warning("rerun live stream: %s", msg)
+            self._count_error(f"{type(exc).__name__}: {exc}")
             return False
+
+    def _count_error(self, msg: str) -> None:
+        with self._lock:
+            self._counts["errors"] += 1
+            first = msg != self._last_error
+            self._last_error = msg
+        if first:
+            log.warning("rerun live stream: %s", msg)
 
 
 def _scalar_field(path: str):

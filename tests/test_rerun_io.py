@@ -229,8 +229,9 @@ def test_missing_signals_are_gaps_and_1dof_accepts_flat_arrays(tmp_path):
 
 def test_log_block_rejects_malformed_input(tmp_path):
     with R.LiveStream(f"save:{tmp_path / 'bad.rrd'}", lanes=["a"], dof=2, threaded=False) as s:
-        with pytest.raises(ValueError, match="unknown lane 'b'"):
-            s.log_block("b", [0.0], {})
+        s.log_block("b", [0.0], {"tau": [[1.0, 2.0]]})  # a lane just removed: skipped, counted
+        assert s.stats.errors == 1 and "unknown lane 'b'" in s.stats.last_error
+        assert s.stats.blocks_in == 0
         with pytest.raises(ValueError, match=r"tau has shape \(3,\), expected \(3, 2\)"):
             s.log_block("a", [0.0, 1.0, 2.0], {"tau": np.zeros(3)})
 
@@ -281,11 +282,12 @@ def test_reset_blueprint_switches_lanes_and_joints(tmp_path):
         stream.log_block("psmc2+aff", [0.0, 0.001], {"p": [[0.1], [0.2]]})
         stream.reset_blueprint(["psmc2+aff", "spid+aff"], joint_names=["q1", "q2"])
         stream.log_block("spid+aff", [0.002], {"p": [[0.3, 0.4]]})
-        with pytest.raises(ValueError, match="unknown lane"):
-            stream.log_block("psmc+aff", [0.002], {})
+        stream.log_block("psmc+aff", [0.002], {"p": [[9.0, 9.0]]})  # not a lane: skipped
+        assert stream.stats.errors == 1
     data = R.read_rrd_scalars(path)
     np.testing.assert_array_equal(data["/psmc2_aff/j1/p"][1], [0.1, 0.2])
     np.testing.assert_array_equal(data["/spid_aff/q2/p"][1], [0.4])
+    assert not any(p.startswith("/psmc_aff/") for p in data)
     assert ["/psmc2_aff/q1/tau", "/spid_aff/q1/tau"] in view_contents(path)
 
 
