@@ -132,7 +132,7 @@ class RubberSheet:
 
     ``φ(x) = c3 x^n + c1 x`` for indentation ``x = surface - p >= 0`` with the paper's
     fit ``c3 = 7.02e7``, ``n = 3.28``, ``c1 = 600 N/m`` and ``surface = -0.137 m``. About
-    600 N/m at shallow indentation, ~1900 N/m at 5 N, ~4000 N/m at 8 N.
+    600 N/m at shallow indentation, ~1900 N/m at 5 N, ~2800 N/m at 8 N.
 
     The fit is quasi-static; sponge rubber is lossy, so a linear damper ``d`` is added
     (default 20 N·s/m, ζ ≈ 0.07 at the 5 N operating point against 10 kg, i.e. a loss

@@ -1,6 +1,6 @@
 """Experiment I (Sec. V-B, Fig. 5 and 6): pushing with a desired force that switches.
 
-The robot starts in light contact (0.5 N) with the environment; ``f_d`` switches between
+The robot starts in light contact (1 N, as presets/exp1-*.toml) with the environment; ``f_d`` switches between
 -8 N and -3 N every 0.5 s (starting at -8 N). Both environments (the aluminium pole with
 m = b = 5, the rubber sheet with m = b = 1), all six schemes, the gains of Sec. V-A.
 
@@ -35,10 +35,10 @@ from controllers import LABELS, VARIANTS, Gains
 from plants.joint1dof import Joint1DOFParams
 
 NAME = "exp1"
-DURATION = 3.0
+DURATION = 4.0
 QUICK_DURATION = 1.5
 #: Contact force [N] of the "light initial contact".
-INITIAL_FORCE = 0.5
+INITIAL_FORCE = 1.0
 SWITCH_PERIOD = 0.5
 F_D_VALUES = (-8.0, -3.0)
 

@@ -1,0 +1,196 @@
+"""Experiment II (Sec. V-C, Fig. 7): pushing after a collision.
+
+The robot starts at rest 0.01 m from the surface with ``f_d = -5 N`` (ERRATA: the
+paper's "5 N" pushes toward the environment). PSMC2+AFF with M swept over 0, 5, 10 kg
+(J = 0.04 s²) and J swept over 0, 0.02, 0.04 s² (M = 10 kg), on both environments.
+
+Metrics from the first contact on: ``bounces`` (contact -> no-contact transitions),
+``lost`` (fraction of time out of contact), ``osc`` (RMS of ``f - f_d``: the size of
+the oscillation around the target), ``peak_f`` and ``settled_std`` (std of f over the
+last second).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from app import metrics
+from app.experiments.common import (
+    DT,
+    ENV_LABELS,
+    PAPER_GAINS,
+    VIRTUAL_OBJECT,
+    ConstantSchedule,
+    ExperimentResult,
+    cli,
+    format_table,
+    make_environment,
+    make_lane,
+    run_1dof,
+)
+from controllers import Gains
+from plants.joint1dof import Joint1DOFParams
+
+NAME = "exp2"
+DURATION = 3.0
+QUICK_DURATION = 1.5
+START_GAP = 0.01
+F_D = -5.0
+M_VALUES = (0.0, 5.0, 10.0)
+J_VALUES = (0.0, 0.02, 0.04)
+
+COLUMNS = [
+    ("t_contact", "t contact", ".3f"),
+    ("bounces", "bounces", ".0f"),
+    ("lost", "lost", ".3f"),
+    ("osc", "osc N", ".2f"),
+    ("peak_f", "peak|f| N", ".1f"),
+    ("settled_std", "std last1s", ".3f"),
+    ("sat", "sat", ".3f"),
+]
+
+
+def sweeps(gains: Gains = PAPER_GAINS) -> dict[str, list[tuple[str, Gains]]]:
+    """The two sweeps of Fig. 7: ``{"M": [(label, gains), ...], "J": [...]}``."""
+    return {
+        "M": [(f"M = {m:g}", gains.replace(M=m)) for m in M_VALUES],
+        "J": [(f"J = {j:g}", gains.replace(J=j)) for j in J_VALUES],
+    }
+
+
+def run(
+    duration: float = DURATION,
+    quick: bool = False,
+    progress: bool = True,
+    environments: Sequence[str] = ("pole", "rubber"),
+    gains: Gains = PAPER_GAINS,
+    plant: Joint1DOFParams | None = None,
+    start_gap: float = START_GAP,
+    dt: float = DT,
+) -> ExperimentResult:
+    """Run Experiment II; groups are ``"<env>/M"`` and ``"<env>/J"``, lanes the swept values."""
+    if quick:
+        duration = QUICK_DURATION
+    n = int(round(duration / dt))
+    sw = sweeps(gains)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        total = n * len(environments) * sum(len(v) for v in sw.values())
+        bar = tqdm(total=total, desc=NAME, unit="step", unit_scale=True, leave=False)
+    traces, all_metrics, tables = {}, {}, []
+    for env_name in environments:
+        env = make_environment(env_name)
+        p0 = env.surface + start_gap
+        for sweep, items in sw.items():
+            lanes = [
+                make_lane(
+                    "psmc2+aff", g, env, VIRTUAL_OBJECT[env_name], p0, ConstantSchedule(F_D),
+                    name=label, plant_params=plant, dt=dt,
+                )
+                for label, g in items
+            ]
+            trs = run_1dof(lanes, duration, dt, on_diverge="stop", bar=bar)
+            group = f"{env_name}/{sweep}"
+            traces[group] = trs
+            rows = {tr.name: _metrics(tr) for tr in trs}
+            all_metrics[group] = rows
+            m, b = VIRTUAL_OBJECT[env_name]
+            tables.append(
+                format_table(
+                    f"Experiment II, {ENV_LABELS[env_name]} (m = {m:g}, b = {b:g}), PSMC2+AFF, "
+                    f"{sweep} sweep, {duration:g} s",
+                    rows,
+                    COLUMNS,
+                )
+            )
+    if bar is not None:
+        bar.close()
+    import dataclasses
+
+    params = {
+        "duration": duration,
+        "dt": dt,
+        "f_d": F_D,
+        "start_gap": start_gap,
+        "M_values": list(M_VALUES),
+        "J_values": list(J_VALUES),
+        "gains": {k: float(v) for k, v in gains.as_dict().items()},
+        "virtual_object": {e: list(VIRTUAL_OBJECT[e]) for e in environments},
+        "plant": dataclasses.asdict(plant if plant is not None else Joint1DOFParams()),
+    }
+    return ExperimentResult(NAME, traces, all_metrics, params, "\n\n".join(tables))
+
+
+def _metrics(tr) -> dict[str, float]:
+    f = tr.f[:, 0]
+    k0 = metrics.first_contact_index(f)
+    if k0 is None:
+        return {"t_contact": float("nan"), "bounces": 0.0, "lost": float("nan"),
+                "osc": float("nan"), "peak_f": metrics.peak_abs(f), "settled_std": float("nan"),
+                "sat": metrics.saturation_fraction(tr.saturated)}
+    after = slice(k0, None)
+    dt = float(tr.t[1] - tr.t[0])
+    last = max(k0, len(f) - int(round(1.0 / dt)))
+    return {
+        "t_contact": float(tr.t[k0]),
+        "bounces": float(metrics.bounce_count(f[after])),
+        "lost": float(np.mean(f[after] >= 0.0)),
+        "osc": metrics.rms(f[after] - tr.f_d[after, 0]),
+        "peak_f": metrics.peak_abs(f),
+        "settled_std": float(np.std(f[last:])),
+        "sat": metrics.saturation_fraction(tr.saturated[after]),
+        "diverged": float("diverged_at" in tr.extra),
+    }
+
+
+def plot(result: ExperimentResult, path: Path) -> None:
+    """Fig. 7: f for the M sweep (top) and the J sweep (bottom), per environment (columns)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    envs = sorted({g.split("/")[0] for g in result.traces}, key=["pole", "rubber"].index)
+    fig, axes = plt.subplots(2, len(envs), figsize=(6.0 * len(envs), 6.4), squeeze=False)
+    styles = [dict(color="k", lw=1.0, ls=":"), dict(color="0.45", lw=1.0, ls="--"),
+              dict(color="k", lw=1.2, ls="-")]
+    for j, env in enumerate(envs):
+        for i, sweep in enumerate(("M", "J")):
+            ax = axes[i][j]
+            group = f"{env}/{sweep}"
+            lo = 0.0
+            for tr, st in zip(result.traces.get(group, []), styles):
+                m = result.metrics[group][tr.name]
+                ax.plot(tr.t, tr.f[:, 0], label=f"{tr.name}: {m['bounces']:.0f} bounces, "
+                        f"osc {m['osc']:.1f} N", **st)
+                lo = min(lo, float(np.nanmin(tr.f[:, 0])))
+            ax.axhline(F_D, color="0.7", lw=3.0, zorder=0, label="$f_d$")
+            ax.axhline(0.0, color="0.85", lw=0.5, zorder=0)
+            ax.set_ylim(max(lo * 1.05, -60.0) - 1.0, 5.0)
+            if lo < -60.0:
+                ax.text(0.99, 0.03, f"min f = {lo:.0f} N (clipped)", transform=ax.transAxes,
+                        ha="right", fontsize=7, color="firebrick")
+            ax.set_title(f"{ENV_LABELS[env]}: {sweep} sweep (PSMC2+AFF)", fontsize=9, loc="left")
+            ax.set_xlabel("t [s]")
+            ax.set_ylabel("f [N]")
+            ax.legend(fontsize=7, loc="lower right" if lo > -60 else "center right")
+    fig.suptitle("Experiment II (Fig. 7): measured force after a collision from 0.01 m, "
+                 f"$f_d$ = {F_D:g} N", fontsize=10)
+    fig.tight_layout(rect=(0, 0, 1, 0.96))
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``psmc-tuner experiment exp2 [--json FILE] [--png FILE] [--rrd FILE] [--out DIR] ...``."""
+    return cli(NAME, "Experiment II: pushing after a collision; M and J sweeps (Fig. 7).",
+               DURATION, run, plot, argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
