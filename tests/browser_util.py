@@ -180,7 +180,7 @@ class FakeViserClient:
 
     #: server -> client message types kept (decoded) in ``self.messages``.
     KEEP = ("NotificationShowMessage", "FileTransferStartDownload", "FileTransferPart",
-            "FileTransferPartAck")
+            "FileTransferPartAck", "GuiUpdateMessage")
 
     def __init__(self, port: int, host: str = "127.0.0.1", timeout: float = 20.0) -> None:
         import viser
@@ -241,6 +241,12 @@ class FakeViserClient:
         """(title, body) of every notification this tab was shown."""
         return [(m["props"]["title"], m["props"]["body"]) for m in list(self.messages)
                 if m["type"] == "NotificationShowMessage"]
+
+    def gui_values(self, uuid: str) -> list:
+        """Values the server pushed to this tab for the GUI element ``uuid`` (oldest first)."""
+        return [m["updates"]["value"] for m in list(self.messages)
+                if m["type"] == "GuiUpdateMessage" and m.get("uuid") == uuid
+                and "value" in m.get("updates", {})]
 
     def downloads(self) -> dict[str, bytes]:
         """Files the server sent to this tab (``send_file_download``), complete ones only."""

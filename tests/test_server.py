@@ -215,3 +215,222 @@ def test_sim_refuses_bad_panel_values_and_changes_nothing(sim):
     assert sim.scenario == scenario and sim.variant == variant
     assert sim.hand_displacement is None
     assert sim.lanes[0].lane.admittance.m == vo.m  # the live virtual object kept too
+
+
+# =========================================================================== part 3: the app
+
+
+PAPER_GAINS = dict(K=6e4, B=1e3, L=9e4, M=10.0, H=0.4, J=0.04, F=20.0)  # Sec. VI, 1-DOF
+TABLE_I_MAX = dict(K=1e5, B=600.0, L=3e4, M=8.0, H=0.2, J=0.04, F=25.0)  # Table I, arm
+TABLE_I_MIN_F = 7.0
+#: SI units of each gain: translational (1-DOF) and rotational (joint space) reading.
+UNITS = dict(K=("N/m", "N·m/rad"), B=("N·s/m", "N·m·s/rad"), L=("N/(m·s)", "N·m/(rad·s)"),
+             M=("kg", "kg·m²"), H=("s",), J=("s²",), F=("N", "N·m"))
+
+
+class Tuner:
+    """A TunerApp on a free port (rerun off), its Simulation stepped by the test."""
+
+    def __init__(self, preset=None) -> None:
+        from app.server.app import TunerApp
+        from app.server.sim import Simulation
+
+        self.port = free_port()
+        self.server = viser.ViserServer(host="127.0.0.1", port=self.port, verbose=False)
+        self.sim = Simulation(preset)
+        self.app = TunerApp(self.server, self.sim)  # with its 30 Hz display thread
+        self.clients: list[FakeViserClient] = []
+
+    def client(self) -> FakeViserClient:
+        c = FakeViserClient(self.port)
+        self.clients.append(c)
+        wait_until(lambda: len(self.server.get_clients()) >= len(self.clients), 10,
+                   "the tab to connect")
+        return c
+
+    def close(self) -> None:
+        for c in self.clients:
+            c.close()
+        self.app.close()
+        self.sim.stop()
+        self.server.stop()
+
+
+@pytest.fixture
+def tuner():
+    t = Tuner()
+    yield t
+    t.close()
+
+
+def _uuid(handle) -> str:
+    return handle._impl.uuid
+
+
+def test_app_panel_sliders_are_the_papers_gains(tuner):
+    """Sliders labelled exactly K B L M H J F, hints with units, ranges that cover the
+    paper's 1-DOF values and Table I, showing the gains in force."""
+    app, sim = tuner.app, tuner.sim
+    assert list(app.sliders) == ["K", "B", "L", "M", "H", "J", "F"]
+    for name, s in app.sliders.items():
+        assert s.label == name
+        for unit in UNITS[name]:
+            assert unit in (s.hint or ""), f"{name}: hint lacks the unit {unit}: {s.hint!r}"
+        for v in (PAPER_GAINS[name], TABLE_I_MAX[name]):
+            assert s.min <= v <= s.max, f"{name} slider [{s.min}, {s.max}] misses {v}"
+        assert s.value == pytest.approx(float(np.ravel(getattr(sim.gains, name))[0]))
+    assert app.sliders["F"].min <= TABLE_I_MIN_F
+
+
+def test_app_slider_changes_gain_from_the_next_step(tuner):
+    """Moving the F slider bounds |tau| from the next sample; with a joint selected the K
+    slider edits only that joint."""
+    app, sim = tuner.app, tuner.sim
+    sim.hand_displacement = [0.05, 0.0, 0.0]
+    sim.advance(0.05)
+    assert np.abs(_lane_snap(sim)["tau"]).max() > 3.0
+    app.sliders["F"].value = 3.0
+    assert float(sim.gains.F) == 3.0
+    assert float(np.max(sim.lanes[0].lane.servo.gains.F)) == 3.0
+    sim.single_step(1)
+    tau = _lane_snap(sim)["tau"]
+    assert np.abs(tau).max() == pytest.approx(3.0, abs=1e-12)
+    options = app.joint_dropdown.options
+    assert len(options) == 1 + sim.dof  # "all joints" + one per joint
+    app.joint_dropdown.value = options[3]  # third joint
+    app.sliders["K"].value = 4321.0
+    K = np.broadcast_to(np.asarray(sim.gains.K, dtype=float), (sim.dof,))
+    assert K[2] == 4321.0 and np.all(np.delete(K, 2) == PAPER_GAINS["K"]), K
+    np.testing.assert_array_equal(np.asarray(sim.lanes[0].lane.servo.gains.K), K)
+
+
+def test_app_tab_edits_apply_refusals_notify_and_other_tabs_follow(tuner):
+    """A slider edit from one tab reaches the simulation and is pushed to a second tab; an
+    out-of-range number is refused with a one-line notification naming the field, the
+    gain stays, and the slider snaps back."""
+    sim, app = tuner.sim, tuner.app
+    tab_a, tab_b = tuner.client(), tuner.client()
+    k = _uuid(app.sliders["K"])
+    tab_a.set_gui(k, 12300.0)
+    wait_until(lambda: float(np.max(sim.gains.K)) == 12300.0, 10, "K from the tab")
+    wait_until(lambda: 12300.0 in tab_b.gui_values(k), 10, "the other tab to see K")
+    for name, bad in (("K", -5.0), ("F", 0.0), ("B", -1.0)):
+        before = sim.gains
+        n = len(tab_a.notifications())
+        tab_a.set_gui(_uuid(app.sliders[name]), bad)
+        wait_until(lambda: len(tab_a.notifications()) > n, 10, f"the refusal of {name}={bad}")
+        title, body = tab_a.notifications()[-1]
+        assert name in body and "\n" not in body, (title, body)
+        _assert_same_gains(sim.gains, before)
+        wait_until(lambda: app.sliders[name].value == float(np.max(getattr(sim.gains, name))),
+                   10, f"the {name} slider to snap back")
+    assert float(np.max(sim.gains.K)) == 12300.0
+    # number inputs too: virtual mass must be > 0
+    m_before = sim.virtual_object.m
+    n = len(tab_a.notifications())
+    tab_a.set_gui(_uuid(app.vo_numbers["m"]), 0.0)
+    wait_until(lambda: len(tab_a.notifications()) > n, 10, "the refusal of m = 0")
+    assert "m" in tab_a.notifications()[-1][1]
+    assert sim.virtual_object.m == m_before
+
+
+def test_app_dragging_the_handle_moves_the_arm_and_a_dropped_tab_releases_it(tuner):
+    """A drag of the hand handle from a tab puts the hand target there; the hand force
+    appears and the arm follows; when the tab disconnects mid-drag the hand lets go."""
+    sim, app = tuner.sim, tuner.app
+    tab = tuner.client()
+    home = app._home_world()
+    np.testing.assert_allclose(app.handle.position, home, atol=1e-3)  # handle at the tool
+    d = np.array([0.05, 0.0, 0.0])
+    tab.drag("/hand", [home + d / 2, home + d], end=False)
+    wait_until(lambda: sim.hand_displacement is not None
+               and np.allclose(sim.hand_displacement, d, atol=1e-9), 10, "the hand target")
+    tool0 = _lane_snap(sim)["tool"].copy()
+    sim.advance(0.25)
+    snap = _lane_snap(sim)
+    assert np.linalg.norm(snap["f_hand"]) > 1.0
+    assert (snap["tool"] - tool0) @ d / np.linalg.norm(d) > 0.02
+    tab.close()  # the tab goes away while still dragging
+    wait_until(lambda: sim.hand_displacement is None, 10, "the hand to be released")
+    sim.single_step(1)
+    np.testing.assert_array_equal(_lane_snap(sim)["f_hand"], 0.0)
+    assert _lane_snap(sim)["hand_target"] is None
+
+
+def test_app_drag_end_releases_unless_hold(tuner):
+    sim, app = tuner.sim, tuner.app
+    tab = tuner.client()
+    home = app._home_world()
+    tab.drag("/hand", [home + [0.0, 0.03, 0.0]], end=True)
+    wait_until(lambda: sim.hand_displacement is None and app._drag_client is None, 10,
+               "release at drag end")
+    app.hold_checkbox.value = True
+    tab.drag("/hand", [home + [0.0, 0.03, 0.0]], end=True)
+    wait_until(lambda: app._drag_client is None and sim.hand_displacement is not None, 10,
+               "the drag to end")
+    np.testing.assert_allclose(sim.hand_displacement, [0.0, 0.03, 0.0], atol=1e-9)
+    app.release_button.value = True  # "release hand"
+    assert sim.hand_displacement is None
+
+
+BAD_FILES = {
+    "broken.toml": b"[controller\nK = 1.0\n",                         # not TOML
+    "unknown.toml": b"[controller]\nKK = 1.0\n",                      # unknown key
+    "range.toml": b"[controller]\nK = -1.0\n",                        # out of range
+    "zero_f.toml": b"[controller]\nF = 0.0\n",                        # F must be > 0
+    "type.toml": b"[virtual_object]\nm = \"heavy\"\n",                # wrong type
+    "variant.toml": b"[controller]\nvariant = \"pid\"\n",             # unknown scheme
+    "binary.toml": bytes(range(256)),                                  # not text
+}
+
+
+def test_app_bad_import_is_refused_and_changes_nothing(tuner):
+    from app.presets import preset_to_toml
+
+    sim, app = tuner.sim, tuner.app
+    app.sliders["K"].value = 23400.0  # a non-default state to protect
+    tab = tuner.client()
+    before = preset_to_toml(sim.to_preset())
+    lanes_before = list(sim.lanes)
+    for name, content in BAD_FILES.items():
+        n = len(tab.notifications())
+        tab.upload(_uuid(app.import_button), name, content)
+        wait_until(lambda: len(tab.notifications()) > n, 10, f"the refusal of {name}")
+        title, body = tab.notifications()[-1]
+        assert title == "Refused" and name in body and "\n" not in body, (name, title, body)
+        assert preset_to_toml(sim.to_preset()) == before, f"{name} changed the state"
+        assert sim.lanes == lanes_before, f"{name} rebuilt the lanes"
+    assert float(np.max(sim.gains.K)) == 23400.0
+
+
+def test_app_export_then_import_restores_the_state(tuner):
+    """Export (download to the tab) -> change things -> import the file: same state."""
+    from app.presets import parse_preset, preset_to_toml
+
+    sim, app = tuner.sim, tuner.app
+    app.sliders["K"].value = 45600.0
+    app.sliders["F"].value = 12.5
+    app.vo_numbers["m"].value = 2.5
+    app.hand_numbers["stiffness"].value = 800.0
+    app.variant_dropdown.value = "PSMC+AFF"
+    assert sim.variant == "psmc+aff"
+    tab = tuner.client()
+    tab.click(_uuid(app.export_button))
+    files = wait_until(lambda: tab.downloads(), 10, "the export download")
+    (fname, text), = files.items()
+    assert fname.endswith(".toml")
+    exported = text.decode()
+    assert preset_to_toml(parse_preset(exported)) == exported  # normalized already
+    assert preset_to_toml(sim.to_preset()) == exported
+    app.sliders["K"].value = 1000.0
+    app.vo_numbers["m"].value = 7.0
+    app.variant_dropdown.value = "SPID"
+    assert preset_to_toml(sim.to_preset()) != exported
+    n = len(tab.notifications())
+    tab.upload(_uuid(app.import_button), fname, text)
+    wait_until(lambda: len(tab.notifications()) > n, 10, "the import")
+    assert tab.notifications()[-1][0] == "Imported", tab.notifications()[-1]
+    assert preset_to_toml(sim.to_preset()) == exported
+    assert float(np.max(sim.gains.K)) == 45600.0 and float(sim.gains.F) == 12.5
+    assert sim.variant == "psmc+aff" and sim.lanes[0].variant == "psmc+aff"
+    assert app.sliders["K"].value == 45600.0  # the panel shows the imported state
