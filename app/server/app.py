@@ -1,0 +1,323 @@
+"""The viser web app: scene + panel around a :class:`~app.server.sim.Simulation`.
+
+``serve()`` is what ``psmc-tuner serve`` runs. :class:`TunerApp` builds the scene
+(:mod:`app.server.scene`) and the panel (:mod:`app.server.panel`) on a
+``viser.ViserServer``, and runs one display thread at ~30 Hz that draws the simulation's
+snapshot, refreshes readouts and plots, and turns simulation events (a diverged lane) into
+notifications. The simulation thread itself is the Simulation's; this module holds no
+control logic (DESIGN.md: a thin UI).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import sys
+import threading
+import time
+import traceback
+from typing import Any
+
+import numpy as np
+
+from app.server.panel import PanelMixin
+from app.server.scene import LaneView, add_environment
+from app.server.sim import Simulation
+
+log = logging.getLogger(__name__)
+
+#: Display refresh of the scene [Hz]; readouts and plots refresh at READOUT_HZ.
+SCENE_HZ = 30.0
+READOUT_HZ = 4.0
+
+
+class TunerApp(PanelMixin):
+    """The web app on ``server`` driving ``sim``.
+
+    Handles kept for tests: ``sliders["K"]`` … ``sliders["F"]``, ``variant_dropdown``,
+    ``compare_checkbox``, ``mode_dropdown``, ``joint_dropdown``, ``vo_numbers``,
+    ``hand_numbers``, ``env_dropdown``, ``scenario_dropdown``, ``scenario_button``,
+    ``play_button``, ``pause_button``, ``step_button``, ``reset_button``, ``speed_dropdown``,
+    ``preset_dropdown``, ``load_button``, ``export_button``, ``import_button``, ``handle``
+    (the hand's transform controls), ``plots``, ``readout``; ``messages`` lists every
+    notification sent (title, body).
+    """
+
+    def __init__(self, server, sim: Simulation, start_thread: bool = True) -> None:
+        self.server, self.sim = server, sim
+        self.messages: list[tuple[str, str]] = []
+        self.last_export: str | None = None
+        self._syncing = False
+        self._lock = threading.RLock()
+        self._drag_client: int | None = None
+        self._stop = threading.Event()
+        self._views: list[LaneView] = []
+        self._env_nodes: list = []
+        self._generation = -1
+        self._env_key: Any = None
+        server.scene.set_up_direction("+z")
+        server.scene.add_grid("/grid", width=6.0, height=6.0, cell_size=0.25,
+                              position=(0.0, 0.0, 0.0))
+        self.handle = server.scene.add_transform_controls(
+            "/hand", scale=0.22, disable_rotations=True, depth_test=False, line_width=3.0)
+        self.handle.on_update(self._on_handle)
+        server.on_client_connect(self._on_connect)
+        server.on_client_disconnect(self._on_disconnect)
+        self.build_panel()
+        self.refresh()
+        self._thread = None
+        if start_thread:
+            self._thread = threading.Thread(target=self._display_loop, name="psmc-display",
+                                            daemon=True)
+            self._thread.start()
+
+    # ------------------------------------------------------------------ notifications
+    def notify(self, title: str, body: str, client=None, color: str | None = None,
+               auto_close: float | None = 6.0) -> None:
+        """Show a notification to ``client`` (or every connected tab); remember it."""
+        self.messages.append((title, body))
+        targets = [client] if client is not None else list(self.server.get_clients().values())
+        for c in targets:
+            try:
+                c.add_notification(title, body, color=color, auto_close_seconds=auto_close)
+            except Exception:  # noqa: BLE001 - a gone client must not break the others
+                pass
+
+    # ------------------------------------------------------------------ clients
+    def _on_connect(self, client) -> None:
+        try:
+            self._place_camera([client])
+        except Exception:  # noqa: BLE001
+            log.debug("camera placement failed", exc_info=True)
+
+    def _on_disconnect(self, client) -> None:
+        # A tab closed mid-drag releases the hand (viser also synthesizes a drag end).
+        if self._drag_client is not None and self._drag_client == client.client_id:
+            self.release_hand()
+
+    def _place_camera(self, clients=None) -> None:
+        n = len(self.sim.lanes)
+        if n > 1:
+            pos, look = (3.6, -0.2, 2.2), (0.2, 0.0, 0.3)
+        else:
+            pos, look = (1.55, -1.25, 0.95), (0.25, 0.05, 0.3)
+        self.server.initial_camera.position = pos
+        self.server.initial_camera.look_at = look
+        for c in clients if clients is not None else self.server.get_clients().values():
+            c.camera.position = pos
+            c.camera.look_at = look
+
+    # ------------------------------------------------------------------ the hand handle
+    def _home_world(self) -> np.ndarray:
+        sl = self.sim.lanes[0]
+        return sl.offset + sl.home_tool
+
+    def _on_handle(self, event) -> None:
+        try:
+            if self.sim.scenario.hand_motion != "none":
+                if event.phase == "start":
+                    self.notify("Scripted hand", "the scenario moves the hand; press "
+                                "'stop script' to drag it yourself", client=event.client)
+                return
+            if event.phase == "end":
+                self._drag_client = None
+                if not self.hold_checkbox.value:
+                    self.release_hand()
+                return
+            self._drag_client = event.client_id
+            self.move_hand(np.asarray(event.target.position, float))
+        except Exception as exc:  # noqa: BLE001
+            log.error("hand callback failed:\n%s", traceback.format_exc())
+            self.notify("Error", f"{type(exc).__name__}: {exc}", client=event.client, color="red")
+
+    def move_hand(self, world_position) -> None:
+        """Put the hand target at ``world_position`` [m] (in lane 1's scene frame); every
+        lane gets the same displacement relative to its own home tool point."""
+        self.sim.hand_displacement = np.asarray(world_position, float) - self._home_world()
+
+    def release_hand(self) -> None:
+        """Let go of the arm: hand force goes to zero."""
+        self._drag_client = None
+        self.sim.hand_displacement = None
+
+    # ------------------------------------------------------------------ drawing
+    def refresh(self) -> None:
+        """Rebuild the scene if the lanes changed, then draw the current snapshot."""
+        with self._lock:
+            snap = self.sim.snapshot()
+            gen = getattr(self.sim, "generation", None)
+            if gen != self._generation or len(self._views) != len(snap["lanes"]):
+                self._rebuild_views(snap)
+                self._generation = gen
+            env_key = repr(sorted(self.sim.environment.items()))
+            if env_key != self._env_key:
+                self._draw_environment()
+                self._env_key = env_key
+            with self.server.atomic():
+                for view, lane in zip(self._views, snap["lanes"]):
+                    view.update(lane)
+                self._place_handle(snap)
+            return snap
+
+    def _rebuild_views(self, snap) -> None:
+        for view in self._views:
+            self.server.scene.remove_by_name(view.root)
+        self._views = []
+        plant = self.sim.lanes[0].plant
+        for i, (sl, lane) in enumerate(zip(self.sim.lanes, snap["lanes"])):
+            self._views.append(LaneView(self.server.scene, i, sl.name, plant.model,
+                                        plant.visual_model, sl.offset))
+        self._env_key = None
+        self._place_camera()
+        self.sync_panel()
+
+    def _draw_environment(self) -> None:
+        for node in self._env_nodes:
+            try:
+                node.remove()
+            except Exception:  # noqa: BLE001
+                pass
+        self._env_nodes = []
+        env = self.sim.environment
+        for view in self._views:
+            self._env_nodes += add_environment(self.server.scene, view.root, env)
+
+    def _place_handle(self, snap) -> None:
+        if self._drag_client is not None:
+            return
+        lane = snap["lanes"][0]
+        target = lane["hand_target"]
+        world = lane["offset"] + (target if target is not None else lane["tool"])
+        if np.all(np.isfinite(world)) and not np.allclose(self.handle.position, world, atol=1e-4):
+            self.handle.position = tuple(float(x) for x in world)
+
+    def _display_loop(self) -> None:
+        period = 1.0 / SCENE_HZ
+        next_readout = 0.0
+        while not self._stop.is_set():
+            t0 = time.perf_counter()
+            try:
+                snap = self.refresh()
+                for ev in self.sim.drain_events():
+                    color = "red" if ev.kind in ("diverged", "error") else None
+                    self.notify("Lane diverged" if ev.kind == "diverged" else "Simulation",
+                                ev.message, color=color, auto_close=None if color else 6.0)
+                if t0 >= next_readout:
+                    next_readout = t0 + 1.0 / READOUT_HZ
+                    self.update_readouts(snap)
+                    self.update_plots(self.sim.history(5.0))
+            except Exception:  # noqa: BLE001 - drawing trouble must not stop the app
+                log.error("display loop:\n%s", traceback.format_exc())
+                time.sleep(0.5)
+            self._stop.wait(max(0.0, period - (time.perf_counter() - t0)))
+
+    def close(self) -> None:
+        """Stop the display thread (the server and the simulation are the caller's)."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+
+
+# ---------------------------------------------------------------------------------- serve
+def _resize_per_joint(preset, dof: int):
+    """Fit per-joint gains and virtual-object arrays to ``dof`` (pad with the last value)."""
+    from app.presets import VirtualObject
+    from controllers import GAIN_FIELDS, Gains
+
+    def fit(v):
+        if np.ndim(v) == 0:
+            return v
+        a = np.ravel(np.asarray(v, float))
+        if a.size == dof:
+            return a
+        return np.concatenate([a, np.full(max(0, dof - a.size), a[-1])])[:dof]
+
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        gains = Gains(**{n: fit(getattr(preset.gains, n)) for n in GAIN_FIELDS})
+    vo = VirtualObject(m=fit(preset.virtual_object.m), b=fit(preset.virtual_object.b))
+    return dataclasses.replace(preset, gains=gains, virtual_object=vo)
+
+
+def resolve_preset(preset=None, robot: str | None = None):
+    """The preset to serve: a name, a path, a Preset, or None (the default); ``robot``
+    overrides the arm (per-joint values are refitted to its joint count)."""
+    from app.presets import Preset, load_preset
+    from app.server.sim import default_preset
+
+    if preset is None:
+        p = default_preset()
+    elif isinstance(preset, Preset):
+        p = preset
+    else:
+        p = load_preset(preset)
+    if robot:
+        from plants.arm import load_robot
+
+        if p.plant.get("kind") != "arm":
+            raise ValueError(f"--robot {robot}: preset {p.name!r} is not an arm preset")
+        model = load_robot(robot)[0]
+        dof = model.nv if p.plant.get("mode", "joint_space") != "base_joint" else 1
+        p = _resize_per_joint(dataclasses.replace(p, plant={**p.plant, "robot": robot}), dof)
+    return p
+
+
+def make_live(rerun: str, preset):
+    """The rerun stream for ``--rerun`` (None when off); a failure to start is reported
+    and the app runs without rerun."""
+    if rerun in (None, "off"):
+        return None
+    from app.rerun_io import LiveStream
+    from controllers import LABELS
+
+    try:
+        return LiveStream(rerun, lanes=[LABELS[preset.variant]], dof=1)
+    except ValueError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - the app is useful without rerun
+        print(f"psmc-tuner: rerun disabled: {exc}", file=sys.stderr)
+        return None
+
+
+def serve(host: str = "127.0.0.1", port: int = 8080, preset=None, robot: str | None = None,
+          rerun: str = "serve", block: bool = True):
+    """Start the web app (``psmc-tuner serve``) and print its URL.
+
+    Args:
+        host: address to bind (localhost unless the user asks otherwise).
+        port: viser port.
+        preset: preset name, TOML path, ``Preset`` or None (the default preset: UR5,
+            joint-space admittance, PSMC2+AFF).
+        robot: example-robot-data arm overriding the preset's (ur5, ur10, panda).
+        rerun: ``serve`` | ``spawn`` | ``save:FILE.rrd`` | ``off``.
+        block: run until Ctrl-C (False: return the running ``TunerApp``).
+    """
+    import viser
+
+    p = resolve_preset(preset, robot)
+    live = make_live(rerun, p)
+    sim = Simulation(p, live=live)
+    server = viser.ViserServer(host=host, port=port, verbose=False)
+    app = TunerApp(server, sim)
+    sim.start()
+    sim.play()
+    shown = "127.0.0.1" if host in ("0.0.0.0", "") else host
+    print(f"psmc-tuner: web app on http://{shown}:{server.get_port()}/", flush=True)
+    if live is not None and getattr(live, "viewer_url", None):
+        print(f"psmc-tuner: rerun viewer on {live.viewer_url}", flush=True)
+    if not block:
+        return app
+    try:
+        while True:
+            time.sleep(3600)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        app.close()
+        sim.stop()
+        server.stop()
+        if live is not None:
+            live.close()
+    return 0

@@ -1,0 +1,523 @@
+"""The control panel: every widget edits a parameter of the Simulation, nothing else.
+
+Built by :class:`app.server.app.TunerApp` (this module only lays out widgets and binds
+their callbacks to ``Simulation`` setters). Every callback is wrapped: a refused value
+(``ValueError`` from the validators) shows its one-line message as a notification to the
+tab that sent it and the widget snaps back to the value in force; any other exception is
+reported the same way and never reaches viser's worker thread.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import math
+import traceback
+from typing import Any, Callable
+
+import numpy as np
+
+from controllers import GAIN_FIELDS, LABELS, VARIANTS
+
+log = logging.getLogger(__name__)
+
+#: Slider ranges (min, max, step). They cover the paper's 1-DOF values (K = 6e4 N/m,
+#: B = 1e3, L = 9e4, M = 10, H = 0.4, J = 0.04, F = 20) and Table I (K up to 1e5 N·m/rad,
+#: B up to 600, L up to 3e4, M up to 8, F 7..25, H = 0.2, J = 0.04).
+GAIN_SLIDERS: dict[str, tuple[float, float, float]] = {
+    "K": (0.0, 200000.0, 100.0),
+    "B": (0.0, 3000.0, 1.0),
+    "L": (0.0, 200000.0, 100.0),
+    "M": (0.0, 20.0, 0.1),
+    "H": (0.0, 1.0, 0.005),
+    "J": (0.0, 0.2, 0.001),
+    "F": (0.5, 50.0, 0.5),
+}
+#: Units per gain in joint-space mode (rotational reading of footnote 1).
+JOINT_UNITS = {"K": "N·m/rad", "B": "N·m·s/rad", "L": "N·m/(rad·s)", "M": "kg·m²",
+               "H": "s", "J": "s²", "F": "N·m"}
+SPEEDS = {"real time (1×)": 1.0, "slow motion (0.25×)": 0.25, "slow motion (0.1×)": 0.1,
+          "0.5×": 0.5, "2×": 2.0}
+MODE_LABELS = {"6-DOF joint space": "joint_space", "base joint": "base_joint"}
+SCENARIOS = {
+    "free (drag the hand)": dict(kind="free", hand_motion="none"),
+    "Exp I: f_d switching −8 / −3 N·m": dict(kind="exp1", hand_motion="none",
+                                              f_d_switch=(-8.0, -3.0), f_d_period=0.5),
+    "Exp II: constant f_d": dict(kind="exp2", hand_motion="none", f_d=-5.0, f_d_switch=()),
+    "Exp III: hand back and forth 1 Hz": dict(kind="exp3", hand_motion="back_and_forth",
+                                               hand_amplitude=0.1, hand_frequency=1.0,
+                                               f_d=0.0, f_d_switch=()),
+    "Exp IV: hand draws a circle": dict(kind="exp4", hand_motion="circle", hand_amplitude=0.1,
+                                        hand_frequency=0.5, f_d=0.0, f_d_switch=()),
+}
+LANE_COLORS = ("#1f77b4", "#d62728", "#2ca02c")
+
+
+def label_to_variant(label: str) -> str:
+    """"PSMC2+AFF" -> "psmc2+aff"."""
+    for v, lab in LABELS.items():
+        if lab == label:
+            return v
+    raise ValueError(f"unknown scheme {label!r}; schemes are {', '.join(LABELS.values())}")
+
+
+class PanelMixin:
+    """Widgets of :class:`~app.server.app.TunerApp` (expects ``self.server``, ``self.sim``)."""
+
+    server: Any
+    sim: Any
+
+    # ------------------------------------------------------------------ plumbing
+    def guarded(self, fn: Callable) -> Callable:
+        """Wrap a callback: refused values and errors become notifications."""
+
+        @functools.wraps(fn)
+        def wrapper(event=None, *args, **kwargs):
+            if getattr(self, "_syncing", False):
+                return None
+            client = getattr(event, "client", None)
+            try:
+                return fn(event, *args, **kwargs)
+            except ValueError as exc:
+                self.notify("Refused", str(exc), client=client, color="yellow")
+                self.sync_panel()
+            except Exception as exc:  # noqa: BLE001 - never let a callback kill the server
+                log.error("callback %s failed:\n%s", fn.__name__, traceback.format_exc())
+                self.notify("Error", f"{type(exc).__name__}: {exc}", client=client, color="red")
+                self.sync_panel()
+            return None
+
+        return wrapper
+
+    def _on(self, handle, fn: Callable) -> None:
+        for method in ("on_upload", "on_click", "on_update"):
+            bind = getattr(type(handle), method, None)
+            if bind is not None:
+                getattr(handle, method)(self.guarded(fn))
+                return
+        raise TypeError(f"cannot bind a callback to {type(handle).__name__}")
+
+    # ------------------------------------------------------------------ layout
+    def build_panel(self) -> None:
+        """Create every widget (server-scoped: all tabs share them)."""
+        gui = self.server.gui
+        gui.configure_theme(control_width="large", dark_mode=False, show_logo=False)
+        self.status = gui.add_markdown("starting…")
+        self.play_button = gui.add_button("play", color="green")
+        self.pause_button = gui.add_button("pause")
+        self.step_button = gui.add_button("single step", hint="pause and advance one sample (1 ms)")
+        self.reset_button = gui.add_button("reset", hint="every lane back to rest at home")
+        self.speed_dropdown = gui.add_dropdown("speed", tuple(SPEEDS), initial_value="real time (1×)",
+                                               hint="sim seconds per wall second")
+        self._on(self.play_button, lambda e: self.sim.play())
+        self._on(self.pause_button, lambda e: self.sim.pause())
+        self._on(self.step_button, lambda e: (self.sim.pause(), self.sim.single_step(1)))
+        self._on(self.reset_button, lambda e: self.sim.reset())
+        self._on(self.speed_dropdown, self._on_speed)
+
+        tabs = gui.add_tab_group()
+        with tabs.add_tab("Controller"):
+            self._build_controller()
+        with tabs.add_tab("Hand & env"):
+            self._build_hand_env()
+        with tabs.add_tab("Scenario"):
+            self._build_scenario()
+        with tabs.add_tab("Presets"):
+            self._build_presets()
+        self.tabs = tabs
+        with gui.add_folder("Readouts"):
+            self.readout = gui.add_markdown("")
+            self.lane_reset_buttons = []
+            for i in range(3):
+                b = gui.add_button(f"reset lane {i + 1}", color="red", visible=False)
+                self._on(b, functools.partial(self._on_reset_lane, i))
+                self.lane_reset_buttons.append(b)
+        with gui.add_folder("Plots (last 5 s)"):
+            self.plot_joint = gui.add_dropdown("plot joint", ("1",), initial_value="1")
+            self.plots = {}
+            for sig, title in (("tau", "τ (servo output)"), ("f", "f (measured force)"),
+                               ("p", "p (position)")):
+                self.plots[sig] = self._add_plot(title)
+        self.rerun_link = gui.add_markdown(self._rerun_text())
+        self.sync_panel()
+
+    def _build_controller(self) -> None:
+        gui = self.server.gui
+        labels = tuple(LABELS[v] for v in VARIANTS)
+        self.variant_dropdown = gui.add_dropdown("scheme", labels, initial_value=LABELS[self.sim.variant],
+                                                 hint="internal position servo (Sec. V-A)")
+        self.compare_checkbox = gui.add_checkbox("compare 3 lanes", False,
+                                                 hint="three arms side by side, same gains, one hand")
+        self.compare_dropdowns = []
+        for i, v in enumerate(self.sim.compare_variants):
+            d = gui.add_dropdown(f"lane {i + 1}", labels, initial_value=LABELS[v], visible=False)
+            self._on(d, self._on_compare_variant)
+            self.compare_dropdowns.append(d)
+        self.mode_dropdown = gui.add_dropdown("mode", tuple(MODE_LABELS),
+                                              hint="6-DOF joint-space admittance (Exp. IV) or base "
+                                                   "joint only, others locked (Exp. I–III)")
+        self.joint_dropdown = gui.add_dropdown("joint", ("all joints",), initial_value="all joints",
+                                               hint="which joint the sliders edit")
+        self.sliders = {}
+        for name, (lo, hi, step) in GAIN_SLIDERS.items():
+            rng, meaning = GAIN_FIELDS[name]
+            unit = meaning.split(",")[0]
+            hint = f"{meaning}; per joint: {JOINT_UNITS[name]}; allowed {rng}"
+            s = gui.add_slider(name, min=lo, max=hi, step=step, initial_value=lo, hint=hint)
+            s._unit = unit  # type: ignore[attr-defined]
+            self._on(s, functools.partial(self._on_gain, name))
+            self.sliders[name] = s
+        self.scale_number = gui.add_number("all joints ×", 1.0, step=0.05,
+                                           hint="multiply K, B, L, M of every joint")
+        self.scale_button = gui.add_button("apply scale")
+        with gui.add_folder("Virtual object (6)"):
+            self.vo_numbers = {
+                "m": gui.add_number("m", 1.0, step=0.01, hint="virtual mass [kg or kg·m²], > 0"),
+                "b": gui.add_number("b", 1.0, step=0.01, hint="virtual damping [N·s/m or N·m·s/rad], ≥ 0"),
+            }
+        self._on(self.variant_dropdown, self._on_variant)
+        self._on(self.compare_checkbox, self._on_compare)
+        self._on(self.mode_dropdown, self._on_mode)
+        self._on(self.joint_dropdown, lambda e: self.sync_panel())
+        self._on(self.scale_button, self._on_scale)
+        for key, h in self.vo_numbers.items():
+            self._on(h, functools.partial(self._on_virtual_object, key))
+
+    def _build_hand_env(self) -> None:
+        gui = self.server.gui
+        hand = self._hand_params()
+        self.hand_numbers = {
+            "stiffness": gui.add_number("hand stiffness", hand["stiffness"], step=10.0,
+                                        hint="K_h [N/m], ≥ 0"),
+            "damping": gui.add_number("hand damping", hand["damping"], step=1.0,
+                                      hint="D_h [N·s/m], ≥ 0"),
+            "max_force": gui.add_number("hand force cap", hand["max_force"], step=1.0,
+                                        hint="safety cap on |h| [N], > 0"),
+        }
+        for key, h in self.hand_numbers.items():
+            self._on(h, functools.partial(self._on_hand, key))
+        self.hold_checkbox = gui.add_checkbox("hold after release", False,
+                                              hint="keep the hand on the handle when you let go")
+        self.release_button = gui.add_button("release hand")
+        self._on(self.release_button, lambda e: self.release_hand())
+        self.env_dropdown = gui.add_dropdown("environment", ("none", "wall", "pole"),
+                                             initial_value=self.sim.environment.get("kind", "none"))
+        self.env_stiffness = gui.add_number("env stiffness", 1e4, step=100.0,
+                                            hint="contact stiffness [N/m], ≥ 0")
+        self.env_position = gui.add_vector3("env position", (0.75, 0.0, 0.0), step=0.01,
+                                            hint="wall: a point of the plane; pole: axis (x, y) [m]")
+        self._on(self.env_dropdown, self._on_env)
+        self._on(self.env_stiffness, self._on_env)
+        self._on(self.env_position, self._on_env)
+
+    def _build_scenario(self) -> None:
+        gui = self.server.gui
+        self.scenario_dropdown = gui.add_dropdown("scenario", tuple(SCENARIOS),
+                                                  initial_value=tuple(SCENARIOS)[0])
+        sc = self.sim.scenario
+        self.fd_number = gui.add_number("f_d", sc.f_d, step=0.1,
+                                        hint="constant desired force [N or N·m] (Exp. II)")
+        self.fd_switch_text = gui.add_text("f_d switch", ", ".join(f"{x:g}" for x in sc.f_d_switch),
+                                           hint="values cycled every period, e.g. -8, -3 (Exp. I)")
+        self.fd_period = gui.add_number("f_d period", sc.f_d_period, step=0.05, hint="[s], > 0")
+        self.amp_number = gui.add_number("hand amplitude", sc.hand_amplitude, step=0.01,
+                                         hint="back-and-forth amplitude / circle radius [m]")
+        self.freq_number = gui.add_number("hand frequency", sc.hand_frequency, step=0.05, hint="[Hz]")
+        self.scenario_button = gui.add_button("start scenario", hint="restart from rest and play")
+        self.stop_script_button = gui.add_button("stop script (free hand)")
+        self._on(self.scenario_dropdown, self._on_scenario_choice)
+        self._on(self.scenario_button, self._on_start_scenario)
+        self._on(self.stop_script_button, self._on_stop_scenario)
+
+    def _build_presets(self) -> None:
+        from app.presets import list_presets
+
+        gui = self.server.gui
+        names = tuple(list_presets()) or ("(none shipped)",)
+        self.preset_dropdown = gui.add_dropdown("preset", names, initial_value=names[0])
+        self.load_button = gui.add_button("load preset")
+        self.export_button = gui.add_button("export (TOML)")
+        self.import_button = gui.add_upload_button("import (TOML)", mime_type=".toml,text/plain,*/*")
+        self._on(self.load_button, self._on_load_preset)
+        self._on(self.export_button, self._on_export)
+        self._on(self.import_button, self._on_import)
+
+    def _add_plot(self, title: str):
+        import viser.uplot as up
+
+        x = np.zeros(2)
+        series = [up.Series(label="t [s]")]
+        data = [x]
+        for i in range(3):
+            series.append(up.Series(label=f"lane {i + 1}", stroke=LANE_COLORS[i], width=1.5,
+                                    show=True))
+            data.append(np.zeros(2))
+        return self.server.gui.add_uplot(
+            tuple(data), tuple(series), title=title, aspect=2.0,
+            scales={"x": up.Scale(time=False, auto=True), "y": up.Scale(auto=True)},
+            legend=up.Legend(show=True))
+
+    # ------------------------------------------------------------------ sync (sim -> widgets)
+    def _hand_params(self) -> dict[str, float]:
+        from plants.hand import HandParams
+
+        hp = HandParams(**self.sim.hand)
+        return {"stiffness": hp.stiffness, "damping": hp.damping, "max_force": hp.max_force}
+
+    def selected_joint(self) -> int | None:
+        """Index of the joint the sliders edit, or None for all joints."""
+        v = self.joint_dropdown.value
+        if v == "all joints":
+            return None
+        return int(v.split(" ")[0]) - 1
+
+    def sync_panel(self) -> None:
+        """Show the simulation's current values in every widget (no callbacks fire)."""
+        self._syncing = True
+        try:
+            sim = self.sim
+            names = sim.joint_names
+            joint_opts = ("all joints",) + tuple(f"{i + 1} {n}" for i, n in enumerate(names)) \
+                if sim.dof > 1 else (f"1 {names[0]}",)
+            if tuple(self.joint_dropdown.options) != joint_opts:
+                self.joint_dropdown.options = joint_opts
+                self.joint_dropdown.value = joint_opts[0]
+                plot_opts = tuple(str(i + 1) for i in range(sim.dof))
+                self.plot_joint.options = plot_opts
+                self.plot_joint.value = plot_opts[0]
+            j = self.selected_joint() or 0
+            values = sim.joint_gains(j)
+            for name, s in self.sliders.items():
+                lo, hi = s.min, s.max
+                s.value = float(min(max(values[name], lo), hi))
+            vo = sim.virtual_object
+            self.vo_numbers["m"].value = float(np.ravel(vo.m)[min(j, np.size(vo.m) - 1)])
+            self.vo_numbers["b"].value = float(np.ravel(vo.b)[min(j, np.size(vo.b) - 1)])
+            self.variant_dropdown.value = LABELS[sim.variant]
+            self.compare_checkbox.value = sim.compare
+            for d, v in zip(self.compare_dropdowns, sim.compare_variants):
+                d.value = LABELS[v]
+                d.visible = sim.compare
+            self.variant_dropdown.disabled = sim.compare
+            mode_label = {v: k for k, v in MODE_LABELS.items()}[sim.mode]
+            self.mode_dropdown.value = mode_label
+            for key, value in self._hand_params().items():
+                self.hand_numbers[key].value = float(value)
+            env = sim.environment
+            self.env_dropdown.value = env.get("kind", "none")
+            if "stiffness" in env:
+                self.env_stiffness.value = float(env["stiffness"])
+            pos = self._env_position(env)
+            if pos is not None:
+                self.env_position.value = tuple(float(x) for x in pos)
+            sc = sim.scenario
+            self.fd_number.value = float(sc.f_d)
+            self.fd_switch_text.value = ", ".join(f"{x:g}" for x in sc.f_d_switch)
+            self.fd_period.value = float(sc.f_d_period)
+            self.amp_number.value = float(sc.hand_amplitude)
+            self.freq_number.value = float(sc.hand_frequency)
+            self.speed_dropdown.value = next((k for k, v in SPEEDS.items()
+                                              if math.isclose(v, sim.speed)), self.speed_dropdown.value)
+        finally:
+            self._syncing = False
+
+    @staticmethod
+    def _env_position(env: dict) -> np.ndarray | None:
+        for key in ("point", "center", "position"):
+            if key in env:
+                v = np.asarray(env[key], float).reshape(-1)
+                return np.concatenate([v, np.zeros(3 - v.size)]) if v.size < 3 else v[:3]
+        return None
+
+    # ------------------------------------------------------------------ callbacks (widgets -> sim)
+    def _on_speed(self, event) -> None:
+        self.sim.speed = SPEEDS[self.speed_dropdown.value]
+
+    def _on_gain(self, name: str, event) -> None:
+        value = float(event.target.value)
+        self.sim.set_gains(joint=self.selected_joint(), **{name: value})
+
+    def _on_scale(self, event) -> None:
+        self.sim.scale_gains(self.scale_number.value)
+        self.sync_panel()
+
+    def _on_virtual_object(self, key: str, event) -> None:
+        value = float(event.target.value)
+        j = self.selected_joint()
+        vo = self.sim.virtual_object
+        current = np.asarray(getattr(vo, key), float)
+        if current.ndim == 0 or j is None:
+            new = value if current.ndim == 0 else np.full(current.shape, value)
+        else:
+            new = current.copy()
+            new[j] = value
+        self.sim.set_virtual_object(**{key: new})
+
+    def _on_variant(self, event) -> None:
+        self.sim.set_variant(label_to_variant(self.variant_dropdown.value))
+
+    def _on_compare(self, event) -> None:
+        self.notify("Rebuilding", "loading the lanes…", auto_close=2.0)
+        self.sim.set_compare(self.compare_checkbox.value)
+        self.sync_panel()
+
+    def _on_compare_variant(self, event) -> None:
+        variants = tuple(label_to_variant(d.value) for d in self.compare_dropdowns)
+        self.sim.set_compare(self.sim.compare, variants)
+        self.sync_panel()
+
+    def _on_mode(self, event) -> None:
+        self.notify("Rebuilding", "switching mode…", auto_close=2.0)
+        self.sim.set_mode(MODE_LABELS[self.mode_dropdown.value])
+        self.sync_panel()
+
+    def _on_hand(self, key: str, event) -> None:
+        self.sim.set_hand(**{key: float(event.target.value)})
+
+    def _on_env(self, event) -> None:
+        kind = self.env_dropdown.value
+        values: dict[str, Any] = {"kind": kind}
+        if kind != "none":
+            current = self.sim.environment
+            if current.get("kind") == kind or event.target is not self.env_dropdown:
+                values["stiffness"] = float(self.env_stiffness.value)
+                key = "point" if kind == "wall" else "center"
+                pos = list(self.env_position.value)
+                values[key] = pos if kind == "wall" else pos[:2]
+        self.sim.set_environment(**values)
+        self.sync_panel()
+
+    def _on_scenario_choice(self, event) -> None:
+        sc = SCENARIOS[self.scenario_dropdown.value]
+        self._syncing = True
+        try:
+            self.fd_number.value = float(sc.get("f_d", 0.0))
+            self.fd_switch_text.value = ", ".join(f"{x:g}" for x in sc.get("f_d_switch", ()))
+            self.fd_period.value = float(sc.get("f_d_period", self.fd_period.value))
+            self.amp_number.value = float(sc.get("hand_amplitude", self.amp_number.value))
+            self.freq_number.value = float(sc.get("hand_frequency", self.freq_number.value))
+        finally:
+            self._syncing = False
+
+    def _on_start_scenario(self, event) -> None:
+        base = dict(SCENARIOS[self.scenario_dropdown.value])
+        text = self.fd_switch_text.value.strip()
+        try:
+            switch = tuple(float(x) for x in text.replace(";", ",").split(",") if x.strip())
+        except ValueError:
+            raise ValueError(f"f_d switch must be numbers separated by commas, got {text!r}") from None
+        base.update(f_d=float(self.fd_number.value), f_d_switch=switch,
+                    f_d_period=float(self.fd_period.value),
+                    hand_amplitude=float(self.amp_number.value),
+                    hand_frequency=float(self.freq_number.value))
+        self.sim.set_scenario(**base)
+        self.sim.play()
+        self.sync_panel()
+
+    def _on_stop_scenario(self, event) -> None:
+        self.sim.set_scenario(kind="free", hand_motion="none", f_d=0.0, f_d_switch=())
+        self.scenario_dropdown.value = tuple(SCENARIOS)[0]
+        self.sync_panel()
+
+    def _on_reset_lane(self, i: int, event) -> None:
+        lanes = self.sim.lanes
+        if i < len(lanes):
+            self.sim.reset(lane=lanes[i].name)
+
+    def _on_load_preset(self, event) -> None:
+        from app.presets import load_preset
+
+        self.notify("Loading", f"preset {self.preset_dropdown.value}…", auto_close=2.0)
+        self.sim.apply_preset(load_preset(self.preset_dropdown.value))
+        self.sync_panel()
+
+    def _on_export(self, event) -> None:
+        from app.presets import preset_to_toml
+
+        preset = self.sim.to_preset()
+        text = preset_to_toml(preset)
+        name = f"{preset.name or 'preset'}.toml".replace(" ", "_")
+        self.last_export = text
+        client = getattr(event, "client", None)
+        target = client if client is not None else self.server
+        target.send_file_download(name, text.encode("utf-8"), save_immediately=True)
+
+    def _on_import(self, event) -> None:
+        from app.presets import parse_preset
+
+        upload = self.import_button.value
+        preset = parse_preset(upload.content, source=upload.name or "<upload>")  # raises first
+        self.sim.apply_preset(preset)
+        self.sync_panel()
+        self.notify("Imported", f"preset {preset.name!r} from {upload.name}",
+                    client=getattr(event, "client", None), auto_close=4.0)
+
+    # ------------------------------------------------------------------ readouts
+    def _rerun_text(self) -> str:
+        live = getattr(self.sim, "live", None)
+        url = getattr(live, "viewer_url", None) if live is not None else None
+        if url:
+            return f"**rerun**: [open the viewer (1 kHz signals)]({url})"
+        path = getattr(live, "path", None) if live is not None else None
+        if path:
+            return f"**rerun**: recording to `{path}`"
+        return "**rerun**: off"
+
+    def update_readouts(self, snap: dict) -> None:
+        """Status line, per-lane τ / f table, saturating joints, diverged lanes."""
+        rtf = snap["realtime_factor"]
+        state = "playing" if snap["playing"] else "paused"
+        self.status.content = (
+            f"**t** = {snap['t']:.2f} s · {state} · real-time factor ×{rtf:.2f} "
+            f"(headroom ×{snap['capacity']:.1f}) · missed samples {snap['missed_steps']}")
+        lines = ["| lane | τ [N·m] | f [N·m] | saturated |", "|---|---|---|---|"]
+        for i, lane in enumerate(snap["lanes"]):
+            tau = " ".join(f"{x:+.1f}" for x in lane["tau"])
+            f = " ".join(f"{x:+.1f}" for x in lane["f"])
+            sat = ", ".join(str(k + 1) for k, s in enumerate(lane["saturated"]) if s) or "–"
+            name = lane["name"] + (" **(diverged)**" if lane["diverged"] else "")
+            lines.append(f"| {name} | {tau} | {f} | {sat} |")
+            if i < len(self.lane_reset_buttons):
+                b = self.lane_reset_buttons[i]
+                if b.visible != lane["diverged"]:
+                    b.visible = lane["diverged"]
+                    b.label = f"reset {lane['name']}"
+        for b in self.lane_reset_buttons[len(snap["lanes"]):]:
+            if b.visible:
+                b.visible = False
+        self.readout.content = "\n".join(lines)
+
+    def update_plots(self, history: dict) -> None:
+        """τ, f, p of the plotted joint for every lane, downsampled to ≤ 500 points."""
+        try:
+            j = int(self.plot_joint.value) - 1
+        except ValueError:
+            j = 0
+        names = list(history)
+        lanes = list(history.values())
+        if not lanes or lanes[0]["t"].size < 2:
+            return
+        n = min(h["t"].size for h in lanes)
+        stride = max(1, n // 500)
+        t = lanes[0]["t"][-n:][::stride]
+        for sig, plot in self.plots.items():
+            ys = []
+            for i in range(3):
+                if i < len(lanes):
+                    a = lanes[i][sig][-n:, min(j, lanes[i][sig].shape[1] - 1)][::stride]
+                    ys.append(np.where(np.isfinite(a), a, np.nan))
+                else:
+                    ys.append(np.full(t.shape, np.nan))
+            plot.data = (t, *ys)
+            series = list(plot.series)
+            changed = False
+            for i in range(3):
+                label = names[i] if i < len(lanes) else f"lane {i + 1}"
+                show = i < len(lanes)
+                s = dict(series[i + 1])
+                if s.get("label") != label or s.get("show") != show:
+                    s["label"], s["show"] = label, show
+                    series[i + 1] = s
+                    changed = True
+            if changed:
+                plot.series = tuple(series)

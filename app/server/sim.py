@@ -1,0 +1,823 @@
+"""The web app's simulation: lanes, live parameters and a real-time thread, no viser inside.
+
+The viser side (``app/server/app.py``) only edits parameters here and draws
+:meth:`Simulation.snapshot`; every control computation runs in :mod:`app.loop`'s
+:class:`~app.loop.Lane` (DESIGN.md: a thin UI). Everything is testable headless with
+:meth:`Simulation.advance`.
+
+Threading: one lock guards the lanes. The background thread (:meth:`Simulation.start`)
+steps a few samples per lock acquisition, so a GUI callback waits at most a few
+milliseconds; parameter changes apply from the next control step.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import queue
+import threading
+import time
+import warnings
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from app.loop import Lane
+from app.presets import Preset, PresetError, Scenario, VirtualObject
+from controllers import GAIN_FIELDS, LABELS, VARIANTS, GainError, Gains, GainWarning, make_controller
+
+#: Lanes of the compare switch (Sec. V: the paper's three internal servos).
+DEFAULT_COMPARE = ("psmc2+aff", "psmc+aff", "spid+aff")
+#: A lane whose joint positions exceed this bound [rad or m] has run away.
+RUNAWAY_POSITION = 1e3
+MODES = ("joint_space", "base_joint")
+ENV_KINDS = ("none", "wall", "pole")
+
+LaneFactory = Callable[[Preset, Sequence[str]], list]
+
+
+@dataclasses.dataclass(frozen=True)
+class SimConfig:
+    """How the web app's simulation runs (not part of a preset).
+
+    Attributes:
+        speed: sim seconds per wall second (1 = real time, 0.1 = slow motion).
+        history_seconds: history kept per lane for the in-page plots [s].
+        lane_spacing: distance between the compare lanes' bases along y [m].
+        block_steps: samples stepped per lock acquisition by the real-time thread.
+        rerun_block_seconds: sim time between rerun log blocks [s].
+    """
+
+    speed: float = 1.0
+    history_seconds: float = 10.0
+    lane_spacing: float = 1.4
+    block_steps: int = 10
+    rerun_block_seconds: float = 0.1
+
+    def __post_init__(self) -> None:
+        for name in ("speed", "history_seconds", "lane_spacing", "block_steps",
+                     "rerun_block_seconds"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} = {v!r} is out of range; allowed range (0, inf)")
+
+
+class SimInputError(ValueError):
+    """A value typed into the panel is out of range; the message names field and range."""
+
+
+@dataclasses.dataclass
+class SimEvent:
+    """A user-facing message from the simulation (shown as a notification)."""
+
+    kind: str  # "diverged" | "info" | "error"
+    message: str
+    lane: str | None = None
+
+
+class History:
+    """Ring buffer of the last ``capacity`` samples of one lane (each signal ``(n, dof)``)."""
+
+    SIGNALS = ("p", "p_d", "tau", "f", "f_d", "sigma", "saturated")
+
+    def __init__(self, capacity: int, dof: int) -> None:
+        self.capacity, self.dof = int(capacity), int(dof)
+        self.t = np.zeros(self.capacity)
+        self.data = {s: np.zeros((self.capacity, dof), bool if s == "saturated" else float)
+                     for s in self.SIGNALS}
+        self.count = 0  # samples ever written
+
+    def append(self, t: float, sample) -> None:
+        """Store one :class:`app.loop.StepSample` taken at time ``t`` [s]."""
+        i = self.count % self.capacity
+        self.t[i] = t
+        d = self.data
+        d["p"][i] = sample.p
+        d["p_d"][i] = sample.p_d
+        d["tau"][i] = sample.tau
+        d["f"][i] = sample.f
+        d["f_d"][i] = sample.f_d
+        d["sigma"][i] = sample.sigma
+        d["saturated"][i] = sample.saturated
+        self.count += 1
+
+    def since(self, start: int) -> tuple[np.ndarray, dict[str, np.ndarray], int]:
+        """Samples with absolute index ``>= start`` (clipped to what is kept), and the end index."""
+        end = self.count
+        start = max(start, end - self.capacity)
+        idx = np.arange(start, end) % self.capacity
+        return self.t[idx], {s: a[idx] for s, a in self.data.items()}, end
+
+    def last(self, seconds: float, dt: float) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """The last ``seconds`` of samples, oldest first."""
+        n = min(self.count, self.capacity, int(round(seconds / dt)))
+        t, d, _ = self.since(self.count - n)
+        return t, d
+
+
+@dataclasses.dataclass
+class SimLane:
+    """One lane of the web app: an :class:`app.loop.Lane` plus what the scene needs.
+
+    Attributes:
+        name: label shown in the scene and the plots (the paper's scheme name).
+        variant: one of :data:`controllers.VARIANTS`.
+        lane: the closed loop (servo, admittance, plant).
+        offset: position of this arm's base in the scene [m], shape (3,).
+        home_tool: tool point at reset in the arm's own frame [m]; the hand displacement
+            is applied relative to it.
+        diverged: the lane is paused because its state stopped being finite or ran away.
+    """
+
+    name: str
+    variant: str
+    lane: Lane
+    offset: np.ndarray
+    home_tool: np.ndarray
+    history: History
+    diverged: bool = False
+    reason: str = ""
+    logged: int = 0
+
+    @property
+    def plant(self):
+        """The lane's plant (an ``plants.arm.Arm``)."""
+        return self.lane.plant
+
+
+def default_preset() -> Preset:
+    """The app's default: UR5, joint-space admittance, PSMC2+AFF (shipped ``default`` if present)."""
+    from app.presets import list_presets, load_preset
+
+    if "default" in list_presets():
+        return load_preset("default")
+    return Preset(name="default", description="UR5, joint-space admittance, PSMC2+AFF",
+                  plant={"kind": "arm", "robot": "ur5", "mode": "joint_space"},
+                  environment={"kind": "none"})
+
+
+def _build_lanes(preset: Preset, variants: Sequence[str]) -> list:
+    from app.presets import build_lanes
+
+    return build_lanes(preset, variants)
+
+
+def _per_joint(value, dof: int) -> np.ndarray:
+    return np.broadcast_to(np.asarray(value, dtype=float), (dof,)).copy()
+
+
+class Simulation:
+    """Lanes of the web app stepped together, with live parameters (see INTERFACES.md).
+
+    Args:
+        preset: the starting state (plant, gains, virtual object, hand, environment,
+            scenario); default :func:`default_preset`.
+        live: an ``app.rerun_io.LiveStream`` that receives 1 kHz blocks, or None.
+        config: how the simulation runs (:class:`SimConfig`).
+        lane_factory: ``f(preset, variants) -> list[Lane]`` (default
+            :func:`app.presets.build_lanes`).
+    """
+
+    def __init__(self, preset: Preset | None = None, live=None,
+                 config: SimConfig | None = None,
+                 lane_factory: LaneFactory | None = None) -> None:
+        self.config = config or SimConfig()
+        self._lock = threading.RLock()
+        self._lane_factory = lane_factory or _build_lanes
+        self.live = live
+        self.events: queue.Queue[SimEvent] = queue.Queue()
+        self.lanes: list[SimLane] = []
+        self.generation = 0  # bumped whenever the lanes are rebuilt (the scene redraws)
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self.playing = False
+        self._speed = float(self.config.speed)
+        self._hand_displacement: np.ndarray | None = None
+        self.t = 0.0
+        self.k = 0
+        self.realtime_factor = 0.0  # sim seconds per wall second while playing
+        self.capacity = 0.0  # sim seconds per second of compute (how far above real time)
+        self.missed_steps = 0  # samples dropped because the thread fell behind real time
+        self._rtf_window: list[tuple[float, float, float]] = []
+        self._busy = 0.0
+        self.apply_preset(preset if preset is not None else default_preset())
+
+    # ------------------------------------------------------------------ state & presets
+    def apply_preset(self, preset: Preset) -> None:
+        """Load a preset (validated); on failure raise :class:`PresetError`, change nothing."""
+        if not isinstance(preset, Preset):
+            raise PresetError(f"expected a Preset, got {type(preset).__name__}")
+        variants = self._variants_for(preset, preset.variant, False, preset.compare)
+        lanes = self._make_lanes(preset, variants)
+        with self._lock:
+            self.preset = preset
+            self.variant = preset.variant
+            self.compare = False
+            self.compare_variants = tuple(preset.compare) if len(preset.compare) == 3 \
+                else DEFAULT_COMPARE
+            self.gains = preset.gains
+            self.virtual_object = preset.virtual_object
+            self.scenario = preset.scenario
+            self._install(lanes)
+
+    def to_preset(self) -> Preset:
+        """The current state as a validated preset (what Export writes)."""
+        with self._lock:
+            p = self.preset
+            plant = dict(p.plant)
+            preset = dataclasses.replace(
+                p, variant=self.variant, compare=tuple(self.compare_variants), gains=self.gains,
+                virtual_object=self.virtual_object, plant=plant,
+                environment=dict(p.environment), hand=dict(p.hand), scenario=self.scenario)
+        from app.presets import parse_preset, preset_to_toml
+
+        return parse_preset(preset_to_toml(preset), source="<current state>")
+
+    @staticmethod
+    def _variants_for(preset, variant, compare, compare_variants) -> tuple[str, ...]:
+        return tuple(compare_variants) if compare else (variant,)
+
+    def _make_lanes(self, preset: Preset, variants: Sequence[str]) -> list[SimLane]:
+        """Build lanes for ``variants`` (outside the lock: loading a robot takes a while)."""
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", GainWarning)
+            try:
+                loops = self._lane_factory(preset, list(variants))
+            except PresetError:
+                raise
+            except (ValueError, TypeError, KeyError) as exc:
+                raise PresetError(f"{preset.name}: {exc}") from None
+        out = []
+        n = len(loops)
+        for i, (variant, loop) in enumerate(zip(variants, loops)):
+            loop.name = LABELS[variant]
+            offset = np.array([0.0, (i - (n - 1) / 2.0) * self.config.lane_spacing, 0.0]) if n > 1 \
+                else np.zeros(3)
+            dof = loop.plant.dof
+            cap = int(round(self.config.history_seconds / preset.dt))
+            out.append(SimLane(name=loop.name, variant=variant, lane=loop, offset=offset,
+                               home_tool=np.zeros(3), history=History(cap, dof)))
+        return out
+
+    def _install(self, lanes: list[SimLane]) -> None:
+        """Replace the lanes and reset them (call with the lock held)."""
+        self.lanes = lanes
+        self.generation += 1
+        self._reset_locked()
+        if self.live is not None:
+            try:
+                self.live.reset_blueprint([sl.name for sl in lanes], self.joint_names)
+            except Exception as exc:  # noqa: BLE001 - rerun trouble must not stop the sim
+                self.events.put(SimEvent("error", f"rerun disabled: {exc}"))
+                self.live = None
+
+    def _rebuild(self, preset: Preset | None = None, variants: Sequence[str] | None = None) -> None:
+        preset = preset or self.preset
+        variants = variants or self._variants_for(preset, self.variant, self.compare,
+                                                  self.compare_variants)
+        with self._lock:
+            preset = dataclasses.replace(preset, gains=self.gains,
+                                         virtual_object=self.virtual_object,
+                                         scenario=self.scenario)
+        lanes = self._make_lanes(preset, variants)
+        with self._lock:
+            self.preset = preset
+            self._install(lanes)
+
+    @property
+    def dt(self) -> float:
+        """Sample time T [s]."""
+        return self.preset.dt
+
+    @property
+    def dof(self) -> int:
+        """Servo coordinates per lane (6 in joint-space mode, 1 in base-joint mode)."""
+        return self.lanes[0].plant.dof
+
+    @property
+    def mode(self) -> str:
+        """"joint_space" (Exp. IV) or "base_joint" (Exp. I-III on the arm)."""
+        return self.preset.plant.get("mode", "joint_space")
+
+    @property
+    def joint_names(self) -> list[str]:
+        """Names of the servo coordinates."""
+        plant = self.lanes[0].plant
+        names = list(getattr(plant, "joint_names", []))
+        if len(names) != plant.dof:
+            names = names[: plant.dof] if len(names) > plant.dof else \
+                [f"joint{i + 1}" for i in range(plant.dof)]
+        return names
+
+    # ------------------------------------------------------------------ controller
+    def set_gains(self, joint: int | None = None, **values: float) -> Gains:
+        """Change gains from the next control step, for all lanes.
+
+        Args:
+            joint: index of the servo coordinate to change, or None for all joints.
+            **values: fields of :class:`controllers.Gains` (K, B, L, M, H, J, F).
+
+        Raises:
+            GainError: unknown field or value out of range (nothing is changed).
+        """
+        for name in values:
+            if name not in GAIN_FIELDS:
+                raise GainError(f"unknown gain {name!r}; gains are {', '.join(GAIN_FIELDS)}")
+        with self._lock:
+            dof = self.dof
+            if joint is not None and not (isinstance(joint, (int, np.integer)) and 0 <= joint < dof):
+                raise GainError(f"joint = {joint!r} is out of range; allowed range [0, {dof - 1}]")
+            changes = {}
+            for name, value in values.items():
+                try:
+                    value = float(value)
+                except (TypeError, ValueError):
+                    raise GainError(f"{name} must be a number, got {value!r}") from None
+                current = getattr(self.gains, name)
+                if joint is None:
+                    changes[name] = value if np.ndim(current) == 0 else np.full(dof, value)
+                else:
+                    arr = _per_joint(current, dof)
+                    arr[joint] = value
+                    changes[name] = arr
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", GainWarning)
+                gains = self.gains.replace(**changes)
+                for sl in self.lanes:
+                    sl.lane.servo.gains = gains
+            self.gains = gains
+            return gains
+
+    def scale_gains(self, factor: float, fields: Sequence[str] = ("K", "B", "L", "M")) -> Gains:
+        """Multiply ``fields`` of every joint by ``factor`` (> 0) (the "all joints" scale)."""
+        try:
+            factor = float(factor)
+        except (TypeError, ValueError):
+            raise GainError(f"scale must be a number, got {factor!r}") from None
+        if not (math.isfinite(factor) and factor > 0):
+            raise GainError(f"scale = {factor!r} is out of range; allowed range (0, inf)")
+        with self._lock:
+            changes = {f: np.asarray(getattr(self.gains, f)) * factor for f in fields}
+            changes = {f: (float(v) if v.ndim == 0 else v) for f, v in changes.items()}
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", GainWarning)
+                gains = self.gains.replace(**changes)
+                for sl in self.lanes:
+                    sl.lane.servo.gains = gains
+            self.gains = gains
+            return gains
+
+    def joint_gains(self, joint: int = 0) -> dict[str, float]:
+        """The gains of one servo coordinate as floats (what the sliders show)."""
+        with self._lock:
+            return {n: float(_per_joint(getattr(self.gains, n), self.dof)[joint])
+                    for n in GAIN_FIELDS}
+
+    def set_variant(self, variant: str) -> None:
+        """Swap the servo scheme of the single lane live (the plant keeps its state)."""
+        if variant not in VARIANTS:
+            raise SimInputError(f"variant {variant!r} is not one of {', '.join(VARIANTS)}")
+        with self._lock:
+            self.variant = variant
+            if self.compare:
+                return
+            sl = self.lanes[0]
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", GainWarning)
+                servo = make_controller(variant, self.gains, self.dt, sl.plant.dof)
+            servo.reset(sl.lane.admittance.p_d.copy(), sl.plant.position())
+            sl.lane.servo = servo
+            sl.variant, sl.name = variant, LABELS[variant]
+            sl.lane.name = sl.name
+
+    def set_compare(self, on: bool, variants: Sequence[str] | None = None) -> None:
+        """Run three lanes side by side (``variants``, default PSMC2+AFF, PSMC+AFF, SPID+AFF)."""
+        variants = tuple(variants) if variants is not None else self.compare_variants
+        for v in variants:
+            if v not in VARIANTS:
+                raise SimInputError(f"variant {v!r} is not one of {', '.join(VARIANTS)}")
+        if not 1 <= len(variants) <= 3:
+            raise SimInputError("compare takes 1 to 3 variants")
+        self.compare = bool(on)
+        self.compare_variants = variants
+        self._rebuild()
+
+    def set_virtual_object(self, m=None, b=None) -> None:
+        """Virtual object mass m [kg] (> 0) and damping b [N·s/m] (≥ 0) of (6), live."""
+        with self._lock:
+            vo = self.virtual_object
+            try:
+                new = VirtualObject(m=vo.m if m is None else m, b=vo.b if b is None else b)
+                for sl in self.lanes:
+                    sl.lane.admittance.set_params(new.m, new.b)
+            except GainError:
+                for sl in self.lanes:
+                    sl.lane.admittance.set_params(vo.m, vo.b)
+                raise
+            self.virtual_object = new
+
+    # ------------------------------------------------------------------ plant, hand, env
+    def set_mode(self, mode: str) -> None:
+        """"joint_space" (6-DOF, Exp. IV) or "base_joint" (other joints locked, Exp. I-III)."""
+        if mode not in MODES:
+            raise SimInputError(f"mode {mode!r} is not one of {', '.join(MODES)}")
+        if mode == self.mode:
+            return
+        preset = dataclasses.replace(self.preset, plant={**self.preset.plant, "mode": mode})
+        with self._lock:
+            old_gains, old_vo = self.gains, self.virtual_object
+            # per-joint arrays do not fit the other mode: keep the first joint's values
+            self.gains = Gains(**{n: float(np.ravel(getattr(old_gains, n))[0]) for n in GAIN_FIELDS}) \
+                if mode == "base_joint" else self._expand_gains(old_gains, 6)
+            self.virtual_object = VirtualObject(m=float(np.ravel(old_vo.m)[0]),
+                                                b=float(np.ravel(old_vo.b)[0]))
+        try:
+            self._rebuild(preset)
+        except Exception:
+            with self._lock:
+                self.gains, self.virtual_object = old_gains, old_vo
+            raise
+
+    @staticmethod
+    def _expand_gains(g: Gains, dof: int) -> Gains:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", GainWarning)
+            return Gains(**{n: float(np.ravel(getattr(g, n))[0]) for n in GAIN_FIELDS})
+
+    def _validated(self, section: str, values: dict) -> Preset:
+        """The preset with ``section`` replaced, validated through the preset loader."""
+        from app.presets import preset_from_dict
+
+        with self._lock:
+            data = dataclasses.replace(self.preset, gains=self.gains,
+                                       virtual_object=self.virtual_object,
+                                       scenario=self.scenario).to_dict()
+        data[section] = values
+        try:
+            return preset_from_dict(data, source=section)
+        except PresetError as exc:
+            raise SimInputError(str(exc).removeprefix(f"{section}: ")) from None
+
+    def set_hand(self, **values) -> None:
+        """Hand spring-damper: ``stiffness`` [N/m], ``damping`` [N·s/m], ``max_force`` [N]."""
+        preset = self._validated("hand", {**self.preset.hand, **values})
+        with self._lock:
+            if self._swap_hand(preset):
+                self.preset = dataclasses.replace(self.preset, hand=preset.hand)
+                return
+        self._rebuild(preset)
+
+    def _swap_hand(self, preset: Preset) -> bool:
+        """Change each plant's hand law in place (keeps the motion going)."""
+        if not all(callable(getattr(sl.plant, "set_hand", None)) for sl in self.lanes):
+            return False
+        from plants.hand import HandParams
+
+        hp = HandParams(**preset.hand)
+        for sl in self.lanes:
+            sl.plant.set_hand(hp.stiffness, hp.damping, hp.max_force)
+        return True
+
+    def set_environment(self, **values) -> None:
+        """Environment: ``kind`` ("none" | "wall" | "pole") and that kind's parameters."""
+        env = dict(self.preset.environment)
+        if "kind" in values and values["kind"] != env.get("kind"):
+            env = {"kind": values["kind"]}
+        env.update(values)
+        preset = self._validated("environment", env)
+        with self._lock:
+            if self._swap_environment(preset):
+                self.preset = dataclasses.replace(self.preset, environment=preset.environment)
+                return
+        self._rebuild(preset)
+
+    def _swap_environment(self, preset: Preset) -> bool:
+        from app.presets import build_environment
+
+        if not all(hasattr(sl.plant, "environment") for sl in self.lanes):
+            return False
+        for sl in self.lanes:
+            sl.plant.environment = build_environment(preset)
+        return True
+
+    @property
+    def environment(self) -> dict:
+        """The environment section (kind and parameters)."""
+        return dict(self.preset.environment)
+
+    @property
+    def hand(self) -> dict:
+        """The hand section (stiffness, damping, max_force)."""
+        return dict(self.preset.hand)
+
+    def set_scenario(self, kind: str | None = None, **values) -> None:
+        """Scenario: ``kind`` and fields of :class:`app.presets.Scenario` (f_d schedule,
+        scripted hand motion); restarts the lanes from rest so the script starts at t = 0."""
+        changes = dict(values)
+        if kind is not None:
+            changes["kind"] = kind
+        try:
+            scenario = dataclasses.replace(self.scenario, **changes)
+        except (TypeError, ValueError) as exc:
+            raise SimInputError(f"scenario: {exc}") from None
+        with self._lock:
+            self.scenario = scenario
+            schedule = scenario.f_d_schedule()
+            for sl in self.lanes:
+                sl.lane.f_d = schedule
+            self._reset_locked()
+
+    # ------------------------------------------------------------------ the hand handle
+    @property
+    def hand_displacement(self) -> np.ndarray | None:
+        """Hand target relative to the home tool point [m] (3,), or None (hand released)."""
+        return None if self._hand_displacement is None else self._hand_displacement.copy()
+
+    @hand_displacement.setter
+    def hand_displacement(self, value) -> None:
+        if value is None:
+            self._hand_displacement = None
+        else:
+            d = np.asarray(value, dtype=float).reshape(3)
+            if not np.all(np.isfinite(d)):
+                raise SimInputError("hand displacement must be finite")
+            self._hand_displacement = d
+        if self.scenario.hand_motion == "none":
+            with self._lock:
+                self._apply_hand(self._hand_displacement)
+
+    def _apply_hand(self, d: np.ndarray | None) -> None:
+        for sl in self.lanes:
+            sl.plant.hand_target = None if d is None else sl.home_tool + d
+
+    def _script_displacement(self, t: float) -> np.ndarray | None:
+        """Scripted hand motion of the scenario at time ``t`` (Exp. III / IV)."""
+        sc = self.scenario
+        if sc.hand_motion == "none":
+            return self._hand_displacement
+        ramp = min(1.0, t / sc.hand_fade_in) if sc.hand_fade_in > 0 else 1.0
+        a, w = sc.hand_amplitude * ramp, 2.0 * math.pi * sc.hand_frequency
+        if sc.hand_motion == "back_and_forth":  # tangential to the base joint's arc
+            return np.array([0.0, a * math.sin(w * t), 0.0])
+        # circle in the vertical plane through the tool, starting at the home point
+        return np.array([0.0, a * math.sin(w * t), a * (1.0 - math.cos(w * t))])
+
+    # ------------------------------------------------------------------ running
+    @property
+    def speed(self) -> float:
+        """Sim seconds per wall second (1 = real time, 0.1 = slow motion)."""
+        return self._speed
+
+    @speed.setter
+    def speed(self, value: float) -> None:
+        try:
+            value = float(value)
+        except (TypeError, ValueError):
+            raise SimInputError(f"speed must be a number, got {value!r}") from None
+        if not (math.isfinite(value) and 0.01 <= value <= 10.0):
+            raise SimInputError(f"speed = {value!r} is out of range; allowed range [0.01, 10]")
+        with self._lock:
+            self._speed = value
+            self._anchor = None
+
+    def play(self) -> None:
+        """Run in real time × :attr:`speed` (with :meth:`start`)."""
+        with self._lock:
+            self.playing = True
+            self._anchor = None
+
+    def pause(self) -> None:
+        """Stop advancing time (state kept)."""
+        with self._lock:
+            self.playing = False
+
+    def single_step(self, n: int = 1) -> None:
+        """Advance exactly ``n`` samples (paused stepping)."""
+        with self._lock:
+            self._step_n(int(n))
+
+    def advance(self, seconds: float) -> None:
+        """Step ``seconds`` of simulated time now (headless: tests, bench)."""
+        n = int(round(seconds / self.dt))
+        while n > 0:
+            m = min(n, 100)
+            with self._lock:
+                self._step_n(m)
+            n -= m
+            self._log_rerun()
+
+    def reset(self, lane: str | None = None) -> None:
+        """Restart every lane (or one lane by name) from rest at its home configuration."""
+        with self._lock:
+            if lane is None:
+                self._reset_locked()
+                return
+            for sl in self.lanes:
+                if sl.name == lane:
+                    self._reset_lane(sl)
+
+    def _reset_locked(self) -> None:
+        self.t, self.k = 0.0, 0
+        for sl in self.lanes:
+            self._reset_lane(sl)
+        self._anchor = None
+
+    def _reset_lane(self, sl: SimLane) -> None:
+        plant = sl.plant
+        plant.reset()
+        plant.hand_target = None
+        sl.home_tool = np.array(plant.tool_position(), dtype=float).copy()
+        sl.lane.f_d = self.scenario.f_d_schedule()
+        sl.lane.reset()
+        sl.diverged, sl.reason = False, ""
+        sl.history = History(sl.history.capacity, plant.dof)
+        sl.logged = 0
+        d = self._script_displacement(self.t) if self.scenario.hand_motion != "none" \
+            else self._hand_displacement
+        plant.hand_target = None if d is None else sl.home_tool + d
+
+    def _step_n(self, n: int) -> None:
+        """Step every live lane ``n`` samples (lock held)."""
+        dt = self.dt
+        scripted = self.scenario.hand_motion != "none"
+        for _ in range(n):
+            t = self.t
+            if scripted:
+                d = self._script_displacement(t)
+                for sl in self.lanes:
+                    sl.plant.hand_target = sl.home_tool + d
+            for sl in self.lanes:
+                if sl.diverged:
+                    continue
+                try:
+                    sample = sl.lane.step(t)
+                except (ArithmeticError, ValueError, np.linalg.LinAlgError, RuntimeError) as exc:
+                    self._diverge(sl, f"{type(exc).__name__}: {exc}")
+                    continue
+                sl.history.append(t, sample)
+                if sl.lane.diverged or not np.all(np.abs(sample.p) < RUNAWAY_POSITION):
+                    self._diverge(sl, "state is not finite or ran away")
+            self.k += 1
+            self.t = self.k * dt
+
+    def _diverge(self, sl: SimLane, reason: str) -> None:
+        sl.diverged, sl.reason = True, reason
+        self.events.put(SimEvent("diverged", f"lane {sl.name} diverged at t = {self.t:.3f} s "
+                                             f"({reason}); it is paused, press reset", sl.name))
+
+    def _log_rerun(self, force: bool = False) -> None:
+        """Send the samples logged since the last block to rerun (``rr.send_columns``)."""
+        if self.live is None:
+            return
+        for sl in self.lanes:
+            h = sl.history
+            if not force and (h.count - sl.logged) * self.dt < self.config.rerun_block_seconds:
+                continue
+            if h.count == sl.logged:
+                continue
+            t, signals, end = h.since(sl.logged)
+            sl.logged = end
+            try:
+                self.live.log_block(sl.name, t, signals)
+            except Exception as exc:  # noqa: BLE001 - rerun trouble must not stop the sim
+                self.events.put(SimEvent("error", f"rerun logging stopped: {exc}"))
+                self.live = None
+                return
+
+    def start(self) -> None:
+        """Start the background thread that paces the lanes to real time × speed."""
+        if self._thread is not None and self._thread.is_alive():
+            return
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="psmc-sim", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        """Stop the background thread (state kept)."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        self._thread = None
+
+    def _run(self) -> None:
+        self._anchor = None
+        while not self._stop.is_set():
+            try:
+                self._tick()
+            except Exception as exc:  # noqa: BLE001 - the thread must survive anything
+                self.events.put(SimEvent("error", f"simulation error: {type(exc).__name__}: {exc}"))
+                self.playing = False
+                time.sleep(0.05)
+
+    def _tick(self) -> None:
+        if not self.playing:
+            self._anchor = None
+            self.realtime_factor = 0.0
+            time.sleep(0.01)
+            return
+        now = time.perf_counter()
+        if self._anchor is None:
+            self._anchor = (now, self.k)
+        wall0, k0 = self._anchor
+        due = int((now - wall0) * self._speed / self.dt) - (self.k - k0)
+        max_lag = int(0.25 / self.dt)
+        if due > max_lag:  # fell behind: drop the backlog instead of sprinting after it
+            self.missed_steps += due - self.config.block_steps
+            self._anchor = (now, self.k)
+            due = self.config.block_steps
+        if due <= 0:
+            time.sleep(min(0.002, -due * self.dt / self._speed + 1e-4))
+            return
+        c0 = time.perf_counter()
+        with self._lock:
+            n = min(due, self.config.block_steps)
+            self._step_n(n)
+        self._log_rerun()
+        c1 = time.perf_counter()
+        self._measure(c1, n * self.dt, c1 - c0)
+
+    def _measure(self, wall: float, sim_dt: float, busy: float) -> None:
+        w = self._rtf_window
+        w.append((wall, sim_dt, busy))
+        while w and wall - w[0][0] > 1.0:
+            w.pop(0)
+        span = wall - w[0][0] if len(w) > 1 else 0.0
+        if span > 0.2:
+            sim = sum(x[1] for x in w[1:])
+            self.realtime_factor = sim / span
+            cpu = sum(x[2] for x in w[1:])
+            self.capacity = sim / cpu if cpu > 0 else 0.0
+
+    # ------------------------------------------------------------------ reading
+    def snapshot(self) -> dict[str, Any]:
+        """What the scene and the readouts show, copied under the lock.
+
+        Returns:
+            ``{"t", "playing", "realtime_factor", "capacity", "missed_steps", "lanes": [...]}``;
+            each lane: name, variant, offset, q (full configuration), q_d (the virtual
+            object's configuration, the ghost), tool, hand_target (None when released),
+            f_sensor, f_hand, tau, f, p, p_d, saturated (per servo coordinate), diverged.
+        """
+        with self._lock:
+            lanes = []
+            for sl in self.lanes:
+                plant = sl.plant
+                last = sl.lane.last
+                q = np.array(plant.q, dtype=float)
+                lanes.append({
+                    "name": sl.name, "variant": sl.variant, "offset": sl.offset.copy(),
+                    "q": q, "q_d": self._ghost(plant, q, sl.lane.admittance.p_d),
+                    "tool": np.array(plant.tool_position(), dtype=float),
+                    "home_tool": sl.home_tool.copy(),
+                    "hand_target": None if plant.hand_target is None
+                    else np.array(plant.hand_target, dtype=float),
+                    "f_sensor": np.array(getattr(plant, "f_sensor", np.zeros(3)), dtype=float),
+                    "f_hand": np.array(getattr(plant, "f_hand", np.zeros(3)), dtype=float),
+                    "tau": np.array(last.tau, dtype=float), "f": np.array(last.f, dtype=float),
+                    "p": np.array(last.p, dtype=float), "p_d": np.array(last.p_d, dtype=float),
+                    "saturated": np.array(last.saturated, dtype=bool),
+                    "active_joints": self._active_joints(plant),
+                    "diverged": sl.diverged, "reason": sl.reason,
+                })
+            return {"t": self.t, "playing": self.playing, "speed": self._speed,
+                    "realtime_factor": self.realtime_factor, "capacity": self.capacity,
+                    "missed_steps": self.missed_steps, "lanes": lanes}
+
+    @staticmethod
+    def _active_joints(plant) -> np.ndarray:
+        """Indices into q of the servo coordinates."""
+        for name in ("active_joints", "active_idx", "active"):
+            idx = getattr(plant, name, None)
+            if idx is not None and not callable(idx):
+                return np.asarray(idx, dtype=int).reshape(-1)
+        return np.arange(plant.dof)
+
+    def _ghost(self, plant, q: np.ndarray, p_d) -> np.ndarray:
+        q_d = q.copy()
+        p_d = np.asarray(p_d, dtype=float).reshape(-1)
+        if np.all(np.isfinite(p_d)):
+            q_d[self._active_joints(plant)] = p_d[: plant.dof]
+        return q_d
+
+    def history(self, seconds: float = 5.0) -> dict[str, dict[str, np.ndarray]]:
+        """Last ``seconds`` per lane: ``{lane: {"t", "p", "p_d", "tau", "f", ...}}``."""
+        with self._lock:
+            out = {}
+            for sl in self.lanes:
+                t, d = sl.history.last(seconds, self.dt)
+                out[sl.name] = {"t": t, **{k: v.copy() for k, v in d.items()}}
+            return out
+
+    def drain_events(self) -> list[SimEvent]:
+        """All pending events (oldest first)."""
+        out = []
+        while True:
+            try:
+                out.append(self.events.get_nowait())
+            except queue.Empty:
+                return out
+
+
+__all__ = ["DEFAULT_COMPARE", "History", "SimConfig", "SimEvent", "SimInputError", "SimLane",
+           "Simulation",
+           "Scenario", "default_preset"]
