@@ -6,15 +6,18 @@ Every signal of every lane is logged at full rate as its own scalar entity::
 
 ``lane`` is the lane's name made path-safe (``"PSMC2+AFF"`` -> ``psmc2_aff``) and ``joint`` is
 the joint's name or ``j1, j2, ...``. Time is the duration timeline ``time`` in [s] (saved files
-also carry the sequence timeline ``step``, the sample index k). ``saturated`` is 1.0 while
-``|τ| = F`` and 0.0 otherwise. Units follow the plant: [N], [m] for the 1-DOF arc, [N·m], [rad]
-per arm joint.
+also carry the sequence timeline ``step``, the sample index k; in a live stream ``time`` is the
+simulation time plus an offset that grows at each reset, so runs do not draw over each other).
+``saturated`` is 1.0 while ``|τ| = F`` and 0.0 otherwise. Units follow the plant: [N], [m] for
+the 1-DOF arc, [N·m], [rad] per arm joint.
 
 Samples are sent column-wise, never one ``rr.log`` per sample: ``save_traces_rrd`` calls
 ``rr.RecordingStream.send_columns`` once per entity; the live stream sends one Arrow record batch
-per lane and block (``send_record_batch``), which rerun splits into one chunk per entity. That
-carries the same columns as ``send_columns`` (same component descriptors) at about half the cost,
-and it runs on a worker thread so the simulation loop only pays for a copy of the block.
+per lane and send (``send_record_batch``), which rerun splits into one chunk per entity. That
+carries the same columns as ``send_columns`` (same component descriptors) at about half the cost.
+It runs on a worker thread that merges the queued blocks of each lane and sends at most every
+``send_interval_s``: rerun's cost is per chunk, nearly independent of the number of samples, so
+the simulation loop only pays for a copy of each block.
 
 The blueprint overlays the lanes: one ``TimeSeriesView`` per signal (f with f_d as the grey
 reference, τ, p with p_d, σ, saturated), grouped in one tab per joint, so PSMC2 vs PSMC vs SPID
@@ -69,6 +72,9 @@ LANE_COLORS = (
 REFERENCE_COLOR = (150, 150, 150)
 
 MODES = ("serve", "spawn", "save", "off")
+
+#: Gap [s] left on the live ``time`` timeline between a run and the next one after a reset.
+RESET_GAP_S = 1.0
 
 
 class RerunModeError(ValueError):
@@ -492,6 +498,9 @@ class LiveStream:
         self._last_error: str | None = None
         self._busy_s = 0.0
         self._schemas: dict[tuple[str, tuple[str, ...]], object] = {}
+        self._time_offset = 0.0  # [s] added to incoming t; grows at each simulation reset
+        self._last_t: dict[str, float] = {}  # newest stream time logged per lane key
+        self._new_run = False
         self._set_lanes(lanes, joint_names, dof)
         if self.mode == "off":
             return
@@ -644,6 +653,7 @@ class LiveStream:
         self.flush()
         with self._lock:
             self._set_lanes(lanes, joint_names, dof)
+            self._new_run = True
         if not self.enabled:
             return
         self._guard(
@@ -653,12 +663,17 @@ class LiveStream:
             )
         )
 
+    def mark_reset(self) -> None:
+        """The simulation restarts: the next block begins a new run on the ``time`` timeline."""
+        self._new_run = True
+
     def log_block(self, lane_name: str, t, signals: Mapping[str, np.ndarray]) -> None:
         """Queue the newest samples of one lane.
 
         Args:
             lane_name: one of ``lanes``.
-            t: sample times [s], shape ``(n,)``.
+            t: sample times [s], shape ``(n,)``, increasing; a block starting before the lane's
+                previous one means the simulation was reset (see :meth:`_stream_time`).
             signals: arrays ``(n, dof)`` (or ``(n,)`` when dof = 1) for each name in :data:`SIGNALS`
                 (``StepSample``/``Trace`` field names; ``saturated`` may be boolean). Missing ones
                 are logged as NaN (a gap in the plot).
@@ -687,7 +702,9 @@ class LiveStream:
             if a.shape not in ((n, dof),) + (((n,),) if dof == 1 else ()):
                 raise ValueError(f"log_block: {name} has shape {a.shape}, expected ({n}, {dof})")
             data[:, i, :] = a.reshape(n, dof)
-        block = _Block(keys[lane_name], joints, t, data)
+        key = keys[lane_name]
+        t = self._stream_time(key, t)
+        block = _Block(key, joints, t, data)
         with self._lock:
             self._counts["blocks_in"] += 1
             self._queue.append(block)
@@ -695,6 +712,24 @@ class LiveStream:
             self._wake.notify()
         if not self._threaded:
             self._drain()
+
+    def _stream_time(self, key: str, t: np.ndarray) -> np.ndarray:
+        """Shift ``t`` so the ``time`` timeline never runs backwards.
+
+        When a lane's block starts at or before what was already logged for it (the simulation was
+        reset to t = 0), or after :meth:`mark_reset` / :meth:`reset_blueprint`, this and every
+        later block of every lane is shifted to start ``RESET_GAP_S`` after the newest sample
+        logged so far, so consecutive runs sit side by side instead of drawing over each other.
+        """
+        tt = t + self._time_offset
+        last = self._last_t.get(key)
+        if self._last_t and (self._new_run or (last is not None and tt[0] <= last)):
+            newest = max(self._last_t.values())
+            self._time_offset += newest + RESET_GAP_S - tt[0]
+            tt = t + self._time_offset
+        self._new_run = False
+        self._last_t[key] = float(tt[-1])
+        return tt
 
     def flush(self, timeout: float = 10.0) -> bool:
         """Wait until every queued block has been handed to rerun; True if it finished in time."""

@@ -336,3 +336,24 @@ def test_serve_on_localhost_gives_a_viewer_url_and_closes():
             socket.create_connection(("127.0.0.1", port), timeout=1).close()
     stream.log_block("PSMC+AFF", [0.0], {})
     assert stream.stats.samples_sent == 100
+
+
+def test_a_simulation_reset_starts_a_new_run_on_the_timeline(tmp_path):
+    path = tmp_path / "reset.rrd"
+    t = np.arange(100) * 1e-3
+    with R.LiveStream(f"save:{path}", lanes=["a", "b"], threaded=False) as stream:
+        for lane in ("a", "b"):
+            stream.log_block(lane, t, {"tau": np.full((100, 1), 1.0)})
+            stream.log_block(lane, t + 0.1, {"tau": np.full((100, 1), 2.0)})
+        for lane in ("a", "b"):  # the simulation restarts at t = 0
+            stream.log_block(lane, t, {"tau": np.full((100, 1), 3.0)})
+        stream.mark_reset()
+        stream.log_block("a", t + 0.1, {"tau": np.full((100, 1), 4.0)})  # explicit reset
+    data = R.read_rrd_scalars(path)
+    for lane in ("a", "b"):
+        times, values = data[f"/{lane}/j1/tau"]
+        assert np.all(np.diff(times) > 0)
+        run2 = times[values == 3.0]
+        np.testing.assert_allclose(run2, 0.199 + R.RESET_GAP_S + t, atol=1e-9)
+    times, values = data["/a/j1/tau"]
+    np.testing.assert_allclose(times[values == 4.0], 0.199 + 1.099 + R.RESET_GAP_S + t, atol=1e-9)
