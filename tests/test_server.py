@@ -434,3 +434,140 @@ def test_app_export_then_import_restores_the_state(tuner):
     assert float(np.max(sim.gains.K)) == 45600.0 and float(sim.gains.F) == 12.5
     assert sim.variant == "psmc+aff" and sim.lanes[0].variant == "psmc+aff"
     assert app.sliders["K"].value == 45600.0  # the panel shows the imported state
+
+
+def test_app_compare_three_arms_one_hand_and_a_diverging_lane_pauses_alone(tuner):
+    """Compare switch: three labelled lanes in a row, same gains, one hand applied to each
+    relative to its own base. A lane whose state goes non-finite is paused with a
+    notification and a reset button; the others keep running and the server keeps
+    answering (a new tab connects, edits still apply)."""
+    sim, app = tuner.sim, tuner.app
+    app.compare_checkbox.value = True
+    assert [sl.name for sl in sim.lanes] == ["PSMC2+AFF", "PSMC+AFF", "SPID+AFF"]
+    offsets = np.array([sl.offset for sl in sim.lanes])
+    assert len({tuple(o) for o in offsets}) == 3
+    assert np.ptp(offsets[:, 2]) == 0.0  # in a row on the floor
+    app.sliders["F"].value = 15.0
+    for sl in sim.lanes:
+        assert float(np.max(sl.lane.servo.gains.F)) == 15.0
+    tab = tuner.client()
+    d = np.array([0.0, 0.04, 0.0])
+    tab.drag("/hand", [app._home_world() + d], end=False)
+    wait_until(lambda: sim.hand_displacement is not None, 10, "the hand target")
+    for sl in sim.lanes:
+        np.testing.assert_allclose(sl.plant.hand_target - sl.home_tool, d, atol=1e-9)
+    sim.advance(0.1)
+    q_before = [sl.plant.q.copy() for sl in sim.lanes]
+    count_before = [sl.history.count for sl in sim.lanes]
+
+    victim = sim.lanes[1]
+    victim.plant.q = np.full_like(victim.plant.q, np.nan)  # fault injection
+    sim.advance(0.1)
+    snap = sim.snapshot()
+    assert [lane["diverged"] for lane in snap["lanes"]] == [False, True, False]
+    for i in (0, 2):
+        assert sim.lanes[i].history.count == count_before[i] + 100
+        assert np.all(np.isfinite(sim.lanes[i].plant.q))
+        assert not np.array_equal(sim.lanes[i].plant.q, q_before[i])  # still moving
+    assert victim.history.count <= count_before[1] + 1  # paused
+    wait_until(lambda: any(t == "Lane diverged" and "PSMC+AFF" in b
+                           for t, b in tab.notifications()), 10, "the divergence notification")
+    wait_until(lambda: app.lane_reset_buttons[1].visible, 10, "the lane's reset button")
+    assert not app.lane_reset_buttons[0].visible
+    # the server still answers
+    late = tuner.client()
+    wait_until(lambda: late.received_frames > 0, 10, "a new tab to get the scene")
+    late.set_gui(_uuid(app.sliders["K"]), 33300.0)
+    wait_until(lambda: float(np.max(sim.gains.K)) == 33300.0, 10, "an edit after divergence")
+    late.click(_uuid(app.lane_reset_buttons[1]))
+    wait_until(lambda: not sim.lanes[1].diverged, 10, "the lane reset")
+    assert np.all(np.isfinite(sim.lanes[1].plant.q))
+    n = sim.lanes[1].history.count
+    sim.advance(0.05)
+    assert sim.lanes[1].history.count == n + 50
+    assert not any(lane["diverged"] for lane in sim.snapshot()["lanes"])
+
+
+def test_app_scripted_scenario_from_the_panel_moves_the_arm(tuner):
+    """Pick "Exp IV" and press start: the scripted hand draws its circle and the arm
+    follows, while before it the arm sat still."""
+    sim, app = tuner.sim, tuner.app
+    q0 = sim.lanes[0].plant.q.copy()
+    sim.advance(0.5)
+    np.testing.assert_allclose(sim.lanes[0].plant.q, q0, atol=1e-9)
+    label = next(k for k in app.scenario_dropdown.options if "IV" in k)
+    app.scenario_dropdown.value = label
+    app.scenario_button.value = True  # "start scenario"
+    assert sim.scenario.hand_motion == "circle" and sim.playing
+    assert sim.t == 0.0  # restarted from rest
+    targets = []
+    for _ in range(15):
+        sim.advance(0.1)
+        targets.append(_lane_snap(sim)["hand_target"].copy())
+    assert np.ptp(np.array(targets), axis=0).max() > 0.02  # the hand target travels
+    dq = np.abs(sim.lanes[0].plant.q - q0).max()
+    assert dq > 1e-2, f"the arm moved only {dq:.2e} rad"
+    app.stop_script_button.value = True
+    assert sim.scenario.hand_motion == "none"
+
+
+def test_app_base_joint_mode_moves_only_the_base(tuner):
+    """Base-joint mode (Exp. I-III on the arm): one servo coordinate; the hand turns the
+    base joint and every other joint stays locked."""
+    sim, app = tuner.sim, tuner.app
+    label = next(k for k in app.mode_dropdown.options if "base" in k)
+    app.mode_dropdown.value = label
+    assert sim.mode == "base_joint" and sim.dof == 1
+    assert len(app.joint_dropdown.options) == 1
+    q0 = sim.lanes[0].plant.q.copy()
+    sim.hand_displacement = [0.0, 0.05, 0.0]
+    sim.advance(0.3)
+    q = sim.lanes[0].plant.q
+    active = _lane_snap(sim)["active_joints"]
+    assert list(active) == [0]
+    assert abs(q[0] - q0[0]) > 1e-3
+    np.testing.assert_allclose(q[1:], q0[1:], atol=1e-12)
+    app.sliders["K"].value = 5000.0
+    assert float(np.max(sim.gains.K)) == 5000.0
+
+
+def test_sim_real_time_thread_plays_and_pauses(sim):
+    """start() + play() advances time in the background; pause() freezes it."""
+    sim.start()
+    sim.play()
+    wait_until(lambda: sim.t > 0.1, 20, "the sim thread to advance time")
+    sim.pause()
+    time_at_pause = sim.t
+    wait_until(lambda: sim.realtime_factor == 0.0, 5, "the thread to notice the pause")
+    assert sim.t == time_at_pause
+    sim.stop()
+
+
+def test_cli_serve_answers_and_a_bad_preset_is_one_line():
+    """`python -m app serve --port P --rerun off` serves the page and streams the scene;
+    `--preset` naming nothing exits 2 with a one-line message, no traceback."""
+    import subprocess
+    import sys
+    import urllib.request
+
+    try:
+        from browser_util import REPO, ServerProcess
+    except ImportError:
+        from tests.browser_util import REPO, ServerProcess
+
+    with ServerProcess() as srv:
+        html = urllib.request.urlopen(srv.url, timeout=10).read().decode()
+        assert "<html" in html.lower()
+        tab = FakeViserClient(srv.port)
+        wait_until(lambda: tab.received_bytes > 100_000, 30,
+                   "the arm meshes to stream", on_fail=srv.log_text)
+        tab.close()
+        wait_until(lambda: f"http://127.0.0.1:{srv.port}/" in srv.log_text(), 10,
+                   "the URL to be printed", on_fail=srv.log_text)
+    out = subprocess.run([sys.executable, "-m", "app", "serve", "--port", str(free_port()),
+                          "--rerun", "off", "--preset", "no-such-preset"], cwd=REPO,
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2, out
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and "no-such-preset" in lines[0], out.stderr
+    assert "Traceback" not in out.stderr
