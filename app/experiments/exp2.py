@@ -89,8 +89,15 @@ def run(
         for sweep, items in sw.items():
             lanes = [
                 make_lane(
-                    "psmc2+aff", g, env, VIRTUAL_OBJECT[env_name], p0, ConstantSchedule(F_D),
-                    name=label, plant_params=plant, dt=dt,
+                    "psmc2+aff",
+                    g,
+                    env,
+                    VIRTUAL_OBJECT[env_name],
+                    p0,
+                    ConstantSchedule(F_D),
+                    name=label,
+                    plant_params=plant,
+                    dt=dt,
                 )
                 for label, g in items
             ]
@@ -130,9 +137,15 @@ def _metrics(tr) -> dict[str, float]:
     f = tr.f[:, 0]
     k0 = metrics.first_contact_index(f)
     if k0 is None:
-        return {"t_contact": float("nan"), "bounces": 0.0, "lost": float("nan"),
-                "osc": float("nan"), "peak_f": metrics.peak_abs(f), "settled_std": float("nan"),
-                "sat": metrics.saturation_fraction(tr.saturated)}
+        return {
+            "t_contact": float("nan"),
+            "bounces": 0.0,
+            "lost": float("nan"),
+            "osc": float("nan"),
+            "peak_f": metrics.peak_abs(f),
+            "settled_std": float("nan"),
+            "sat": metrics.saturation_fraction(tr.saturated),
+        }
     after = slice(k0, None)
     dt = float(tr.t[1] - tr.t[0])
     last = max(k0, len(f) - int(round(1.0 / dt)))
@@ -157,8 +170,11 @@ def plot(result: ExperimentResult, path: Path) -> None:
 
     envs = sorted({g.split("/")[0] for g in result.traces}, key=["pole", "rubber"].index)
     fig, axes = plt.subplots(2, len(envs), figsize=(6.0 * len(envs), 6.4), squeeze=False)
-    styles = [dict(color="k", lw=1.0, ls=":"), dict(color="0.45", lw=1.0, ls="--"),
-              dict(color="k", lw=1.2, ls="-")]
+    styles = [
+        dict(color="k", lw=1.0, ls=":"),
+        dict(color="0.45", lw=1.0, ls="--"),
+        dict(color="k", lw=1.2, ls="-"),
+    ]
     for j, env in enumerate(envs):
         for i, sweep in enumerate(("M", "J")):
             ax = axes[i][j]
@@ -166,21 +182,34 @@ def plot(result: ExperimentResult, path: Path) -> None:
             lo = 0.0
             for tr, st in zip(result.traces.get(group, []), styles):
                 m = result.metrics[group][tr.name]
-                ax.plot(tr.t, tr.f[:, 0], label=f"{tr.name}: {m['bounces']:.0f} bounces, "
-                        f"osc {m['osc']:.1f} N", **st)
+                ax.plot(
+                    tr.t,
+                    tr.f[:, 0],
+                    label=f"{tr.name}: {m['bounces']:.0f} bounces, osc {m['osc']:.1f} N",
+                    **st,
+                )
                 lo = min(lo, float(np.nanmin(tr.f[:, 0])))
             ax.axhline(F_D, color="0.7", lw=3.0, zorder=0, label="$f_d$")
             ax.axhline(0.0, color="0.85", lw=0.5, zorder=0)
             ax.set_ylim(max(lo * 1.05, -60.0) - 1.0, 5.0)
             if lo < -60.0:
-                ax.text(0.99, 0.03, f"min f = {lo:.0f} N (clipped)", transform=ax.transAxes,
-                        ha="right", fontsize=7, color="firebrick")
+                ax.text(
+                    0.99,
+                    0.03,
+                    f"min f = {lo:.0f} N (clipped)",
+                    transform=ax.transAxes,
+                    ha="right",
+                    fontsize=7,
+                    color="firebrick",
+                )
             ax.set_title(f"{ENV_LABELS[env]}: {sweep} sweep (PSMC2+AFF)", fontsize=9, loc="left")
             ax.set_xlabel("t [s]")
             ax.set_ylabel("f [N]")
             ax.legend(fontsize=7, loc="lower right" if lo > -60 else "center right")
-    fig.suptitle("Experiment II (Fig. 7): measured force after a collision from 0.01 m, "
-                 f"$f_d$ = {F_D:g} N", fontsize=10)
+    fig.suptitle(
+        f"Experiment II (Fig. 7): measured force after a collision from 0.01 m, $f_d$ = {F_D:g} N",
+        fontsize=10,
+    )
     fig.tight_layout(rect=(0, 0, 1, 0.96))
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -188,8 +217,14 @@ def plot(result: ExperimentResult, path: Path) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``psmc-tuner experiment exp2 [--json FILE] [--png FILE] [--rrd FILE] [--out DIR] ...``."""
-    return cli(NAME, "Experiment II: pushing after a collision; M and J sweeps (Fig. 7).",
-               DURATION, run, plot, argv)
+    return cli(
+        NAME,
+        "Experiment II: pushing after a collision; M and J sweeps (Fig. 7).",
+        DURATION,
+        run,
+        plot,
+        argv,
+    )
 
 
 if __name__ == "__main__":

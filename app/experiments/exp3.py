@@ -68,12 +68,28 @@ def run(
         duration = QUICK_DURATION
     hand = hand if hand is not None else HandParams()
     lanes = [
-        make_lane(v, gains, NoContact(), VIRTUAL_OBJECT3, motion.center, ConstantSchedule(0.0),
-                  plant_params=plant, hand=SpringHand1D(hand), dt=dt)
+        make_lane(
+            v,
+            gains,
+            NoContact(),
+            VIRTUAL_OBJECT3,
+            motion.center,
+            ConstantSchedule(0.0),
+            plant_params=plant,
+            hand=SpringHand1D(hand),
+            dt=dt,
+        )
         for v in variants
     ]
-    trs = run_1dof(lanes, duration, dt, hand_motion=motion, record_extra=True,
-                   on_diverge="stop", progress=NAME if progress else False)
+    trs = run_1dof(
+        lanes,
+        duration,
+        dt,
+        hand_motion=motion,
+        record_extra=True,
+        on_diverge="stop",
+        progress=NAME if progress else False,
+    )
     t_from = min(motion.fade_in, 0.5 * duration)
     rows = {tr.name: _metrics(tr, t_from) for tr in trs}
     for tr in trs:
@@ -130,8 +146,11 @@ def plot(result: ExperimentResult, path: Path) -> None:
         ax.set_xlim(-0.2, 0.2)
         ax.set_ylim(-flim, flim)
         ax.axhline(0.0, color="0.85", lw=0.5)
-        ax.set_title(f"{tr.name}\npeak |f| {m['peak_f']:.0f} N, rms {m['rms_f']:.1f} N, "
-                     f"stroke {m['stroke']:.2f} m", fontsize=9)
+        ax.set_title(
+            f"{tr.name}\npeak |f| {m['peak_f']:.0f} N, rms {m['rms_f']:.1f} N, "
+            f"stroke {m['stroke']:.2f} m",
+            fontsize=9,
+        )
         ax = axes[1][j]
         ax.plot(tr.t, tr.tau[:, 0], color="0.6", lw=0.8, label="τ")
         ax.plot(tr.t, tr.f[:, 0], color="k", lw=0.8, label="f")
@@ -140,10 +159,16 @@ def plot(result: ExperimentResult, path: Path) -> None:
         ax.set_xlabel("t [s]")
         ax.set_ylabel("N")
         ax.legend(fontsize=7, loc="upper left", ncol=2)
-        ax.set_title(f"roughness {m['roughness']:.0f} N/s, saturated {100 * m['sat']:.0f}%",
-                     fontsize=8, loc="left")
-    fig.suptitle("Experiment III (Fig. 8): end-effector moved by a spring-damper hand at 1 Hz; "
-                 "p-f loops after the fade-in (top), f (black) and τ (gray) (bottom)", fontsize=10)
+        ax.set_title(
+            f"roughness {m['roughness']:.0f} N/s, saturated {100 * m['sat']:.0f}%",
+            fontsize=8,
+            loc="left",
+        )
+    fig.suptitle(
+        "Experiment III (Fig. 8): end-effector moved by a spring-damper hand at 1 Hz; "
+        "p-f loops after the fade-in (top), f (black) and τ (gray) (bottom)",
+        fontsize=10,
+    )
     fig.tight_layout(rect=(0, 0, 1, 0.95))
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -151,8 +176,9 @@ def plot(result: ExperimentResult, path: Path) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``psmc-tuner experiment exp3 [--json FILE] [--png FILE] [--rrd FILE] [--out DIR] ...``."""
-    return cli(NAME, "Experiment III: moving the end-effector by hand (Fig. 8).",
-               DURATION, run, plot, argv)
+    return cli(
+        NAME, "Experiment III: moving the end-effector by hand (Fig. 8).", DURATION, run, plot, argv
+    )
 
 
 if __name__ == "__main__":
