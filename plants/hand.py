@@ -89,7 +89,7 @@ class SpringHand:
             raise HandError(f"params must be a HandParams, got {type(self.params).__name__}")
 
     def force_on_robot(self, x_h, x, v) -> np.ndarray:
-        """``h`` (3,) [N] on the robot from target ``x_h``, tool position ``x`` and velocity ``v``."""
+        """``h`` (3,) [N] on the robot from target ``x_h``, tool position ``x``, velocity ``v``."""
         pr = self.params
         h = pr.stiffness * (
             np.asarray(x_h, float) - np.asarray(x, float)

@@ -302,7 +302,8 @@ def test_exp3_peak_force_order_spid_psmc_psmc2(e3):
 @pytest.mark.xfail(
     strict=True,
     reason=(
-        "Exp. III: peak |f| SPID+AFF 92 N vs PSMC2+AFF 56 N = 1.65x, not 'several times' (>= 2.5x): "
+        "Exp. III: peak |f| SPID+AFF 92 N vs PSMC2+AFF 56 N = 1.65x, not 'several times' "
+        "(>= 2.5x): "
         "the 10 kg arm's inertia at 1 Hz (M_r w^2 A ~ 60 N) dominates every scheme's force, and "
         "the hand's 100 N cap bounds SPID's"
     ),

@@ -1,8 +1,9 @@
 """Experiment I (Sec. V-B, Fig. 5 and 6): pushing with a desired force that switches.
 
-The robot starts in light contact (1 N, as presets/exp1-*.toml) with the environment; ``f_d`` switches between
--8 N and -3 N every 0.5 s (starting at -8 N). Both environments (the aluminium pole with
-m = b = 5, the rubber sheet with m = b = 1), all six schemes, the gains of Sec. V-A.
+The robot starts in light contact (1 N, as presets/exp1-*.toml) with the environment;
+``f_d`` switches between -8 N and -3 N every 0.5 s (starting at -8 N). Both environments
+(the aluminium pole with m = b = 5, the rubber sheet with m = b = 1), all six schemes,
+the gains of Sec. V-A.
 
 Metrics (``app.metrics``): RMS force error after the first switch, fraction of time out
 of contact while ``f_d < 0``, saturation fraction, ±F reversals, the largest τ jump at a
