@@ -975,3 +975,58 @@ def measure_log_block(
     return LogCost(
         lanes, dof, samples, caller * 1e3, send * 1e3, per_round / (samples * 1e-3) * 1e3
     )
+
+
+class LiveCpu(NamedTuple):
+    """Process CPU spent on live logging, per simulated second (see :func:`measure_live_cpu`)."""
+
+    mode: str
+    real_time_factor: float
+    cpu_ms_per_sim_s: float  # whole process (all threads, rerun's included), baseline removed
+    caller_ms_per_round: float  # inside log_block for all lanes, on the simulation thread
+
+
+def measure_live_cpu(
+    mode: str = "serve",
+    lanes: int = 3,
+    dof: int = 6,
+    block: int = 100,
+    real_time_factor: float = 5.0,
+    sim_s: float = 5.0,
+) -> LiveCpu:
+    """Feed a threaded stream like the server does (a block per lane every ``block`` samples,
+    paced at ``real_time_factor``) and measure the process CPU time it costs.
+
+    Takes ``sim_s / real_time_factor`` seconds of wall time. For ``psmc-tuner bench``.
+    """
+    import tempfile
+
+    names = [f"lane{i}" for i in range(lanes)]
+    rng = np.random.default_rng(0)
+    data = {s: rng.standard_normal((block, dof)) for s in SIGNALS}
+
+    def feed(stream: LiveStream) -> tuple[float, float]:
+        period = block * 1e-3 / real_time_factor
+        rounds = int(round(sim_s * 1000 / block))
+        cpu0, wall0, caller = time.process_time(), time.perf_counter(), 0.0
+        for r in range(rounds):
+            t = (r * block + np.arange(block)) * 1e-3
+            c0 = time.perf_counter()
+            for name in names:
+                stream.log_block(name, t, data)
+            caller += time.perf_counter() - c0
+            pause = wall0 + (r + 1) * period - time.perf_counter()
+            if pause > 0:
+                time.sleep(pause)
+        stream.flush(timeout=30)
+        return (time.process_time() - cpu0) / sim_s * 1e3, caller / rounds * 1e3
+
+    base, _ = feed(LiveStream("off", lanes=names, dof=dof))
+    with tempfile.TemporaryDirectory() as tmp:
+        m = f"save:{tmp}/cpu.rrd" if mode == "save" else mode
+        stream = LiveStream(m, lanes=names, dof=dof)
+        try:
+            cpu, caller = feed(stream)
+        finally:
+            stream.close()
+    return LiveCpu(mode, real_time_factor, cpu - base, caller)

@@ -357,3 +357,11 @@ def test_a_simulation_reset_starts_a_new_run_on_the_timeline(tmp_path):
         np.testing.assert_allclose(run2, 0.199 + R.RESET_GAP_S + t, atol=1e-9)
     times, values = data["/a/j1/tau"]
     np.testing.assert_allclose(times[values == 4.0], 0.199 + 1.099 + R.RESET_GAP_S + t, atol=1e-9)
+
+
+def test_cost_measurements_run_and_send_everything():
+    cost = R.measure_log_block(lanes=2, dof=3, samples=10, rounds=2)
+    assert (cost.lanes, cost.dof, cost.samples) == (2, 3, 10)
+    assert cost.send_ms > 0 and cost.caller_ms >= 0
+    cpu = R.measure_live_cpu("save", lanes=1, dof=1, block=50, real_time_factor=50.0, sim_s=0.5)
+    assert cpu.mode == "save" and cpu.caller_ms_per_round > 0
