@@ -36,11 +36,13 @@ import re
 import shutil
 import socket
 import subprocess
+import tempfile
 import threading
 import time
 import urllib.parse
 import urllib.request
 import uuid
+import weakref
 from pathlib import Path
 from typing import Mapping, NamedTuple, Sequence
 
@@ -489,6 +491,7 @@ class LiveStream:
         self._threaded = threaded
         self._rec = None
         self._web_proc: subprocess.Popen | None = None
+        self._web_log = None
         self._closed = False
         self._lock = threading.Lock()
         self._wake = threading.Condition(self._lock)
@@ -581,6 +584,7 @@ class LiveStream:
             )
         elif web_server == "cli":
             exe = _rerun_cli()
+            self._web_log = tempfile.TemporaryFile()
             if exe is None:
                 raise RerunUnavailableError(
                     "--rerun serve: the 'rerun' binary of rerun-sdk was not found; "
@@ -598,8 +602,10 @@ class LiveStream:
                 ],
                 stdin=subprocess.DEVNULL,
                 stdout=subprocess.DEVNULL,
-                stderr=subprocess.PIPE,
+                stderr=self._web_log,  # a file, not a pipe: a full pipe would block the viewer
             )
+            # Stop the viewer server when this process exits without close() (Ctrl-C, errors).
+            self._web_finalizer = weakref.finalize(self, _stop_process, self._web_proc)
         else:
             raise ValueError(f"web_server: {web_server!r} (allowed: 'cli', 'inprocess')")
         self._wait_http(f"http://{_url_host(self._host)}:{self.web_port}/", timeout)
@@ -608,10 +614,11 @@ class LiveStream:
         deadline = time.monotonic() + timeout
         while True:
             if self._web_proc is not None and self._web_proc.poll() is not None:
-                err = (self._web_proc.stderr.read() if self._web_proc.stderr else b"").decode(
-                    errors="replace"
-                )
-                tail = " | ".join(err.strip().splitlines()[-3:])
+                self._web_log.seek(0)
+                err = self._web_log.read().decode(errors="replace")
+                lines = [re.sub(r"\x1b\[[0-9;]*m", "", ln).strip() for ln in err.splitlines()]
+                lines = [ln for ln in lines if ln and " INFO " not in ln]
+                tail = " | ".join(lines[-3:]) or "no message"
                 raise RerunUnavailableError(
                     f"--rerun serve: the web viewer exited "
                     f"(code {self._web_proc.returncode}): {tail}"
@@ -771,15 +778,11 @@ class LiveStream:
         if self._rec is not None:
             self._guard(self._rec.disconnect)
         if self._web_proc is not None:
-            self._web_proc.terminate()
-            try:
-                self._web_proc.wait(timeout=5.0)
-            except subprocess.TimeoutExpired:
-                self._web_proc.kill()
-                self._web_proc.wait(timeout=5.0)
-            if self._web_proc.stderr:
-                self._web_proc.stderr.close()
+            _stop_process(self._web_proc)
             self._web_proc = None
+        if self._web_log is not None:
+            self._web_log.close()
+            self._web_log = None
 
     def __enter__(self) -> "LiveStream":
         return self
@@ -905,6 +908,18 @@ def _scalar_field(path: str):
     )
 
 
+def _stop_process(proc: subprocess.Popen) -> None:
+    """Terminate a child process (kill it if it does not stop within 5 s)."""
+    if proc.poll() is not None:
+        return
+    proc.terminate()
+    try:
+        proc.wait(timeout=5.0)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(timeout=5.0)
+
+
 def _url_host(host: str) -> str:
     """Host part for a URL (0.0.0.0 / :: -> 127.0.0.1; IPv6 in brackets)."""
     if host in ("0.0.0.0", "::", ""):
@@ -947,7 +962,6 @@ def measure_log_block(
     Uses a non-threaded stream saving to a temporary file (``mode`` overrides, e.g. ``"serve"``),
     so the send cost is measured on this thread. For ``psmc-tuner bench``.
     """
-    import tempfile
 
     names = [f"lane{i}" for i in range(lanes)]
     rng = np.random.default_rng(0)
@@ -999,7 +1013,6 @@ def measure_live_cpu(
 
     Takes ``sim_s / real_time_factor`` seconds of wall time. For ``psmc-tuner bench``.
     """
-    import tempfile
 
     names = [f"lane{i}" for i in range(lanes)]
     rng = np.random.default_rng(0)

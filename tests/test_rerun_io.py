@@ -365,3 +365,12 @@ def test_cost_measurements_run_and_send_everything():
     assert cost.send_ms > 0 and cost.caller_ms >= 0
     cpu = R.measure_live_cpu("save", lanes=1, dof=1, block=50, real_time_factor=50.0, sim_s=0.5)
     assert cpu.mode == "save" and cpu.caller_ms_per_round > 0
+
+
+def test_serve_on_a_taken_port_fails_with_a_clear_message():
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        with pytest.raises(R.RerunUnavailableError, match="web viewer exited .*Address already in use"):
+            R.LiveStream("serve", lanes=["a"], web_port=port, startup_timeout_s=10)
