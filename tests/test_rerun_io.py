@@ -372,5 +372,6 @@ def test_serve_on_a_taken_port_fails_with_a_clear_message():
         taken.bind(("127.0.0.1", 0))
         taken.listen()
         port = taken.getsockname()[1]
-        with pytest.raises(R.RerunUnavailableError, match="web viewer exited .*Address already in use"):
+        message = "web viewer exited .*Address already in use"
+        with pytest.raises(R.RerunUnavailableError, match=message):
             R.LiveStream("serve", lanes=["a"], web_port=port, startup_timeout_s=10)
