@@ -70,7 +70,11 @@ class Joint1DOFParams:
       motor's rotor (a ~400 W AC servo, ~1e-4 kg·m²) through the gear ratio 100 reflects
       1e-4·100² = 1 kg·m², i.e. 1/0.44² ≈ 5 kg at the arc; the arm itself (links, motors
       of joints 2-6, the sensor) adds another ~1 kg·m², ~5 kg. AFF's M = 10 kg of Sec. V-A
-      is then close to M_r, as the theory of Sec. III-B asks.
+      is then close to M_r, as the theory of Sec. III-B asks. This is the least certain
+      default (the paper says M_r was hard to estimate; a smaller rotor, ~0.3e-4 kg·m²,
+      would give M_r ≈ 6 kg) and the one the closed-loop results depend on most: with
+      ``mass = 6`` more of Sec. V's claims reproduce (see tests/test_experiments.py).
+      It was fixed at 10 kg before any claim was checked and is not tuned to them.
     - ``coulomb = 10 N``: measured in Fig. 4(a) (4.4 N·m at the joint).
     - ``viscous = 5 N·s/m``: Fig. 4(a) is nearly flat in velocity; 5 N·s/m adds 0.5 N at
       0.1 m/s (≈ 1 N·m·s/rad at the joint).
