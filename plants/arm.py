@@ -48,6 +48,7 @@ Defaults (documented choices, all overridable in :class:`ArmParams`):
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import Optional, Sequence, Union
 
@@ -76,8 +77,9 @@ class ArmParamError(ValueError):
     """An arm parameter is out of its allowed range (the message names the field)."""
 
 
-def _per_joint(name: str, value, n: int, default_major: float, default_minor: float,
-               low: float = 0.0) -> np.ndarray:
+def _per_joint(
+    name: str, value, n: int, default_major: float, default_minor: float, low: float = 0.0
+) -> np.ndarray:
     """Expand a scalar / sequence / None (defaults: joints 1-3 major, others minor) to (n,)."""
     if value is None:
         arr = np.array([default_major if i < 3 else default_minor for i in range(n)], float)
@@ -85,7 +87,9 @@ def _per_joint(name: str, value, n: int, default_major: float, default_minor: fl
         try:
             arr = np.array(value, dtype=float)
         except (TypeError, ValueError):
-            raise ArmParamError(f"{name} must be a number or a list of numbers, got {value!r}") from None
+            raise ArmParamError(
+                f"{name} must be a number or a list of numbers, got {value!r}"
+            ) from None
         if arr.ndim == 0:
             arr = np.full(n, float(arr))
         if arr.shape != (n,):
@@ -154,8 +158,10 @@ class ArmParams:
         _check_scalar("gear_ratio", self.gear_ratio, 0.0, strict=True)
         _check_scalar("limit_stiffness", self.limit_stiffness, 0.0)
         _check_scalar("limit_damping", self.limit_damping, 0.0)
-        if isinstance(self.substeps, bool) or int(self.substeps) != self.substeps or not (
-            1 <= self.substeps <= 100
+        if (
+            isinstance(self.substeps, bool)
+            or int(self.substeps) != self.substeps
+            or not (1 <= self.substeps <= 100)
         ):
             raise ArmParamError(f"substeps = {self.substeps!r}; allowed: integers in [1, 100]")
         for name in ("coulomb", "viscous", "rotor_inertia", "armature"):
@@ -166,7 +172,9 @@ class ArmParams:
                 except (TypeError, ValueError):
                     raise ArmParamError(f"{name} must be a number or a list of numbers") from None
                 if not np.all(np.isfinite(arr)) or np.any(arr < 0):
-                    raise ArmParamError(f"{name} = {value!r} is out of range; allowed range [0, inf)")
+                    raise ArmParamError(
+                        f"{name} = {value!r} is out of range; allowed range [0, inf)"
+                    )
                 if arr.ndim == 1:
                     object.__setattr__(self, name, tuple(float(x) for x in arr))
         if self.q0 is not None:
@@ -181,33 +189,50 @@ def load_robot(name: str):
 
     Joints of :data:`LOCKED_JOINTS` are removed with ``pinocchio.buildReducedModel`` at
     the robot's reference configuration (the panda's fingers are locked this way).
+    Parsing is cached; every call returns fresh copies, so arms never share a model.
 
     Raises:
         ArmParamError: the robot is unknown, or not a fixed-base arm with 1-DOF joints.
     """
+    model, visual, q_ref = _load_robot_cached(name)
+    return pin.Model(model), visual.copy(), q_ref.copy()
+
+
+@functools.lru_cache(maxsize=8)
+def _load_robot_cached(name: str):
     import example_robot_data as erd
 
     try:
         robot = erd.load(name)
     except Exception as exc:  # noqa: BLE001 - the loader raises several types
-        raise ArmParamError(f"robot = {name!r} cannot be loaded from example-robot-data ({exc})") from None
+        raise ArmParamError(
+            f"robot = {name!r} cannot be loaded from example-robot-data ({exc})"
+        ) from None
     model, visual = robot.model, robot.visual_model
     q_ref = np.array(robot.q0, dtype=float) if robot.q0 is not None else pin.neutral(model)
     lock = [model.getJointId(j) for j in LOCKED_JOINTS.get(name, ()) if model.existJointName(j)]
     if lock:
         model, (visual,) = pin.buildReducedModel(model, [visual], lock, q_ref)
-        keep = [i for i in range(robot.model.nq)
-                if not any(robot.model.idx_qs[j] == i for j in lock)]
+        keep = [
+            i for i in range(robot.model.nq) if not any(robot.model.idx_qs[j] == i for j in lock)
+        ]
         q_ref = q_ref[keep]
     if model.nq != model.nv or model.joints[1].shortname() in ("JointModelFreeFlyer",):
         raise ArmParamError(f"robot = {name!r} is not a fixed-base arm with 1-DOF joints")
     return model, visual, q_ref
 
 
-def solve_friction(W: np.ndarray, u: np.ndarray, c: np.ndarray,
-                   stuck_hint: np.ndarray | None = None, sign_hint: np.ndarray | None = None,
-                   Wu_inv: np.ndarray | None = None, A=None, max_pivots: int = 8,
-                   max_sweeps: int = 500) -> tuple[np.ndarray, np.ndarray]:
+def solve_friction(
+    W: np.ndarray,
+    u: np.ndarray,
+    c: np.ndarray,
+    stuck_hint: np.ndarray | None = None,
+    sign_hint: np.ndarray | None = None,
+    Wu_inv: np.ndarray | None = None,
+    A=None,
+    max_pivots: int = 8,
+    max_sweeps: int = 500,
+) -> tuple[np.ndarray, np.ndarray]:
     """Exact implicit Coulomb friction coupled through the inverse inertia ``W``.
 
     Find the friction impulse ``λ`` and velocity ``v = u − W λ`` with ``|λ_i| ≤ c_i`` and
@@ -327,43 +352,17 @@ _ZERO_N = np.zeros(64)
 _ZERO_N.setflags(write=False)
 
 
-class _FallbackSensor:
-    """Seeded noise + first-order low-pass (used when ``plants.sensor`` is unavailable)."""
-
-    def __init__(self, noise_std: float = 0.0, cutoff_hz: float | None = None, seed: int = 0,
-                 dt: float = 1e-3) -> None:
-        self.noise_std = float(noise_std)
-        self.cutoff_hz = cutoff_hz
-        self.dt = dt
-        self._rng = np.random.default_rng(seed)
-        self._seed = seed
-        self._y = None
-
-    def reset(self) -> None:
-        self._rng = np.random.default_rng(self._seed)
-        self._y = None
-
-    def read(self, f: np.ndarray) -> np.ndarray:
-        y = f + self._rng.normal(0.0, self.noise_std, f.shape) if self.noise_std > 0 else f.copy()
-        if self.cutoff_hz:
-            tau = 1.0 / (2 * math.pi * self.cutoff_hz)
-            if self._y is None:
-                self._y = y
-            else:
-                self._y = self._y + self.dt / (tau + self.dt) * (y - self._y)
-            return self._y.copy()
-        return y
-
-
 def _sensor_reader(sensor):
-    """Return ``read(f) -> f_measured`` for a sensor object (H2's ForceSensor or fallback)."""
+    """Return ``read(f) -> f_measured`` for a sensor (``plants.sensor.ForceSensor``)."""
     if sensor is None:
         return None
-    for name in ("read", "measure", "__call__"):
+    if getattr(sensor, "is_ideal", False):
+        return None  # the reading equals the true force: skip the copy
+    for name in ("measure", "read"):
         fn = getattr(sensor, name, None)
         if callable(fn):
             return fn
-    raise ArmParamError(f"sensor {type(sensor).__name__} has no read/measure method")
+    raise ArmParamError(f"sensor {type(sensor).__name__} has no measure(f) method")
 
 
 class Arm:
@@ -374,14 +373,21 @@ class Arm:
         dt: sample time [s] (one :meth:`step`).
         environment: task-space contact with ``force(x, v) -> f_env`` (3,), the force from
             the robot to the environment (e.g. :mod:`plants.task_env`), or None.
-        hand: spring-damper hand with ``stiffness``, ``damping``, ``max_force`` (a
-            ``plants.hand`` hand or its params), or None. Active while
-            :attr:`hand_target` is not None.
-        sensor: force sensor with ``read(f)`` (noise / low-pass), or None (ideal).
+        hand: ``plants.hand.SpringHand`` (its ``params``: stiffness, damping, max_force,
+            read at every sample so they can be changed live), or None for the default
+            ``HandParams()``. The hand acts while :attr:`hand_target` is not None.
+        sensor: ``plants.sensor.ForceSensor`` (noise / low-pass on the 3-D force), or None
+            (ideal).
     """
 
-    def __init__(self, params: ArmParams | None = None, dt: float = 1e-3, environment=None,
-                 hand=None, sensor=None) -> None:
+    def __init__(
+        self,
+        params: ArmParams | None = None,
+        dt: float = 1e-3,
+        environment=None,
+        hand=None,
+        sensor=None,
+    ) -> None:
         self.params = params = params if params is not None else ArmParams()
         self.dt = _check_scalar("dt", dt, 0.0, strict=True)
         self.model, self.visual_model, q_ref = load_robot(params.robot)
@@ -412,7 +418,7 @@ class Arm:
             self.armature = _per_joint("armature", params.armature, nv, 0, 0)
         else:
             rotor = _per_joint("rotor_inertia", params.rotor_inertia, nv, 6e-4, 8e-5)
-            self.armature = params.gear_ratio ** 2 * rotor
+            self.armature = params.gear_ratio**2 * rotor
         self.model.armature[:] = self.armature
         self.lower = np.array(self.model.lowerPositionLimit, float)
         self.upper = np.array(self.model.upperPositionLimit, float)
@@ -438,46 +444,40 @@ class Arm:
         self._c = self._h * self.coulomb[self.active]
 
         self.environment = environment
+        if hand is None:
+            from plants.hand import SpringHand
+
+            hand = SpringHand()
         self.hand = hand
-        self._hand_k, self._hand_d, self._hand_cap = self._hand_law(hand)
         self._sensor = sensor
         self._read = _sensor_reader(sensor)
         self.hand_target: np.ndarray | None = None
         self.reset()
 
     # -- set-up ----------------------------------------------------------------------------
-    @staticmethod
-    def _hand_law(hand):
-        if hand is None:
-            return 0.0, 0.0, math.inf
-        p = getattr(hand, "params", hand)
-        try:
-            k, d = float(p.stiffness), float(p.damping)
-            cap = getattr(p, "max_force", None)
-        except AttributeError:
-            raise ArmParamError("hand must have stiffness, damping and max_force") from None
-        return k, d, (math.inf if cap is None else float(cap))
+    def reset(self, q0=None, v0=None) -> None:
+        """Put the arm at ``q0`` (default: :attr:`q0`) with velocity ``v0`` (default at rest).
 
-    def set_hand(self, stiffness: float, damping: float, max_force: float | None) -> None:
-        """Change the hand's spring [N/m], damper [N·s/m] and force cap [N] live."""
-        self._hand_k = _check_scalar("hand stiffness", stiffness, 0.0)
-        self._hand_d = _check_scalar("hand damping", damping, 0.0)
-        self._hand_cap = math.inf if max_force is None else _check_scalar("hand max_force", max_force, 0.0)
-
-    def reset(self, q0=None) -> None:
-        """Put the arm at rest at ``q0`` (default: :attr:`q0`); the sensor restarts."""
+        In base-joint mode only joint 1's velocity is kept. The sensor restarts.
+        """
         q = np.array(self.q0 if q0 is None else q0, dtype=float)
         if q.shape != (self.nv,) or not np.all(np.isfinite(q)):
             raise ArmParamError(f"q0 must be {self.nv} finite joint angles")
+        v = np.zeros(self.nv) if v0 is None else np.array(v0, dtype=float)
+        if v.shape != (self.nv,) or not np.all(np.isfinite(v)):
+            raise ArmParamError(f"v0 must be {self.nv} finite joint velocities")
+        if not self._all_active:
+            held = np.ones(self.nv, bool)
+            held[self.active] = False
+            v[held] = 0.0
         self.q = q
-        self.v = np.zeros(self.nv)
+        self.v = v
         self._tau_full = np.zeros(self.nv)
-        self._stuck = np.ones(self.dof, bool)
-        self._sign = np.zeros(self.dof)
+        self._sign = np.sign(v[self.active])
+        self._stuck = self._sign == 0
         self.lam = np.zeros(self.dof)
-        reset = getattr(self._sensor, "reset", None)
-        if callable(reset):
-            reset()
+        if self._sensor is not None:
+            self._sensor.reset(np.zeros(3))  # 3-D mode, steady state at 0 (no contact at rest)
         self._observe(sample=True)
 
     # -- observation -------------------------------------------------------------------------
@@ -489,10 +489,11 @@ class Arm:
         self.xdot = xdot = J @ self.v
         f = None
         if self.hand_target is not None:
-            on_robot = self._hand_k * (self.hand_target - x) - self._hand_d * xdot
+            hp = self.hand.params  # same law as SpringHand.force_on_robot, fewer numpy calls
+            on_robot = hp.stiffness * (self.hand_target - x) - hp.damping * xdot
             norm = math.sqrt(on_robot @ on_robot)
-            if norm > self._hand_cap:
-                on_robot *= self._hand_cap / norm
+            if norm > hp.max_force:
+                on_robot *= hp.max_force / norm
             self.f_hand = f = -on_robot
         else:
             self.f_hand = _ZERO3
@@ -549,9 +550,15 @@ class Arm:
             W = pin.computeMinverse(dyn, dd, q)
             rest = not v.any()
             u = v + W @ (h * (tau_net - self.viscous * v))
-            v_new, self.lam = solve_friction(W, u, self._c, self._stuck, self._sign,
-                                             h * tau_net if rest else None,
-                                             lambda: pin.crba(dyn, dd, q))
+            v_new, self.lam = solve_friction(
+                W,
+                u,
+                self._c,
+                self._stuck,
+                self._sign,
+                h * tau_net if rest else None,
+                lambda: pin.crba(dyn, dd, q),
+            )
             self.v = v_new
         else:
             a = self.active
@@ -561,8 +568,9 @@ class Arm:
             ta = tau_net[a]
             rest = not va.any()
             u = va + W @ (h * (ta - self.viscous[a] * va))
-            v_new, self.lam = solve_friction(W, u, self._c, self._stuck, self._sign,
-                                             h * ta if rest else None, A)
+            v_new, self.lam = solve_friction(
+                W, u, self._c, self._stuck, self._sign, h * ta if rest else None, A
+            )
             self.v = np.zeros(self.nv)
             self.v[a] = v_new
         self._stuck = v_new == 0.0
@@ -596,7 +604,9 @@ class Arm:
 
     def gravity_torque(self, q=None) -> np.ndarray:
         """``g(q)`` of the real arm [N·m], (nv,) (what "compensated" adds to the servo)."""
-        return pin.computeGeneralizedGravity(self.model, self.data, self.q if q is None else q).copy()
+        return pin.computeGeneralizedGravity(
+            self.model, self.data, self.q if q is None else q
+        ).copy()
 
     def motor_torque(self, tau) -> np.ndarray:
         """Torque the motors deliver for servo torque ``τ`` (``τ + g(q)`` if compensated)."""
