@@ -391,17 +391,44 @@ def cli(
     run: Callable[..., ExperimentResult],
     plot: Callable[[ExperimentResult, Path], None],
     argv: Sequence[str] | None,
+    plant_options: bool = False,
 ) -> int:
-    """Parse the shared options, run, print and write. Bad input: one line, exit code 2."""
+    """Parse the shared options, run, print and write. Bad input: one line, exit code 2.
+
+    With ``plant_options`` (the 1-DOF experiments) ``--mass KG`` and ``--elastic`` change
+    the :class:`~plants.joint1dof.Joint1DOFParams` passed to ``run(plant=...)``.
+    """
     ap = parser(name, description, default_duration)
+    if plant_options:
+        ap.add_argument(
+            "--mass",
+            type=float,
+            default=None,
+            metavar="KG",
+            help="robot mass M_r along the arc (default 10 kg)",
+        )
+        ap.add_argument(
+            "--elastic",
+            action="store_true",
+            help="model the harmonic drive as two masses and a spring",
+        )
     args = ap.parse_args(list(argv) if argv is not None else None)
     try:
         duration = check_duration(args.duration, default_duration)
         paths = output_paths(args, name)
+        kwargs = {}
+        if plant_options and (args.mass is not None or args.elastic):
+            pp = Joint1DOFParams(elastic=args.elastic)
+            if args.mass is not None:
+                pp = dataclasses.replace(
+                    pp, mass=args.mass, motor_mass=min(pp.motor_mass, 0.6 * args.mass)
+                )
+            kwargs["plant"] = pp
         result = run(
             duration=duration,
             quick=args.quick and args.duration is None,
             progress=not args.no_progress,
+            **kwargs,
         )
     except (ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -224,6 +224,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         run,
         plot,
         argv,
+        plant_options=True,
     )
 
 

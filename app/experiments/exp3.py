@@ -177,7 +177,13 @@ def plot(result: ExperimentResult, path: Path) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     """``psmc-tuner experiment exp3 [--json FILE] [--png FILE] [--rrd FILE] [--out DIR] ...``."""
     return cli(
-        NAME, "Experiment III: moving the end-effector by hand (Fig. 8).", DURATION, run, plot, argv
+        NAME,
+        "Experiment III: moving the end-effector by hand (Fig. 8).",
+        DURATION,
+        run,
+        plot,
+        argv,
+        plant_options=True,
     )
 
 
