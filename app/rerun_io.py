@@ -440,8 +440,12 @@ class LiveStream:
     ``log_block`` is called from the simulation loop with the newest samples of one lane; it copies
     them and returns (microseconds). A worker thread merges what is queued per lane and sends one
     Arrow record batch per lane. Nothing raised by rerun (a closed viewer, a gone file) reaches the
-    caller: such errors are counted in :attr:`stats`. Malformed input (wrong shapes, unknown lane)
-    is the caller's bug and raises ``ValueError``.
+    caller: such errors are counted in :attr:`stats`. Wrongly shaped arrays are the caller's bug
+    and raise ``ValueError``; ``lanes`` must be non-empty and path-safe-distinct (``ValueError``).
+
+    ``host`` is the bind address of both servers (127.0.0.1 by default, DESIGN.md). When the user
+    binds another interface (``--host``), pass ``public_host`` (the name browsers use to reach this
+    machine): it goes into :attr:`viewer_url` and the gRPC server's CORS allow-list.
 
     In ``serve`` mode the gRPC server is a ``rr.GrpcServerSink`` bound to ``host`` (the same server
     ``rr.serve_grpc`` starts, which cannot choose its bind address), and the web viewer is served by
@@ -467,6 +471,7 @@ class LiveStream:
         *,
         dof: int | None = None,
         host: str = "127.0.0.1",
+        public_host: str | None = None,
         window_s: float = 10.0,
         web_server: str = "cli",
         threaded: bool = True,
@@ -483,6 +488,7 @@ class LiveStream:
         self.web_port: int | None = None
         self.grpc_port: int | None = None
         self._host = host
+        self._public_host = public_host
         self._window_s = window_s
         self._max_backlog_s = max_backlog_s
         self._send_interval_s = send_interval_s
@@ -545,14 +551,19 @@ class LiveStream:
             rec.save(self.path, default_blueprint=self._blueprint())
         elif self.mode == "serve":
             self.grpc_port = grpc_port or free_port(self._host)
+            self.web_port = web_port or free_port(self._host)
+            url_host = self._public_host or _url_host(self._host)
+            cors = [f"http://{url_host}:{self.web_port}"] if self._public_host else None
             sink = rr.GrpcServerSink(
-                bind_ip=self._host, port=self.grpc_port, server_memory_limit=memory_limit
+                bind_ip=self._host,
+                port=self.grpc_port,
+                server_memory_limit=memory_limit,
+                cors_allow_origin=cors,
             )
             rec.set_sinks(sink, default_blueprint=self._blueprint())
-            self.grpc_url = sink.uri
-            self.web_port = web_port or free_port(self._host)
+            self.grpc_url = f"rerun+http://{url_host}:{self.grpc_port}/proxy"
             self._start_web_viewer(web_server, timeout)
-            self.viewer_url = viewer_url(_url_host(self._host), self.web_port, self.grpc_url)
+            self.viewer_url = viewer_url(url_host, self.web_port, self.grpc_url)
         elif self.mode == "spawn":
             if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
                 raise RerunUnavailableError(
