@@ -193,6 +193,14 @@ def test_experiment_cli_rejects_a_bad_duration_in_one_line(bad, capsys):
     assert err.count("\n") == 0 and "duration" in err and "allowed" in err
 
 
+def test_experiment_cli_plant_options(capsys):
+    assert exp3.main(["--quick", "--mass", "-1", "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "mass" in err and "allowed" in err
+    res = exp3.run(duration=2.5, progress=False, plant=Joint1DOFParams(mass=6.0))
+    assert res.params["plant"]["mass"] == 6.0
+
+
 # -- the paper's claims ---------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def e1():
