@@ -178,8 +178,8 @@ class TunerApp(PanelMixin):
             except Exception:  # noqa: BLE001
                 pass
         self._env_nodes = []
-        env = self.sim.environment
-        for view in self._views:
+        for view, sl in zip(self._views, self.sim.lanes):
+            env = getattr(sl.plant, "environment", None)
             self._env_nodes += add_environment(self.server.scene, view.root, env)
 
     def _place_handle(self, snap) -> None:

@@ -53,6 +53,15 @@ SCENARIOS = {
 LANE_COLORS = ("#1f77b4", "#d62728", "#2ca02c")
 
 
+def env_defaults(kind: str, tool) -> dict:
+    """Where a new wall or pole goes: 4 cm in front of the tool (wall facing the robot) or
+    beside it on the −y side, the way the base joint swings (Exp. I–III)."""
+    x, y, _ = (float(c) for c in tool)
+    if kind == "wall":
+        return {"point": [x + 0.04, 0.0, 0.0], "normal": [-1.0, 0.0, 0.0], "stiffness": 2e4}
+    return {"center": [x, y - 0.05], "stiffness": 2e4}
+
+
 def label_to_variant(label: str) -> str:
     """"PSMC2+AFF" -> "psmc2+aff"."""
     for v, lab in LABELS.items():
@@ -376,15 +385,15 @@ class PanelMixin:
 
     def _on_env(self, event) -> None:
         kind = self.env_dropdown.value
-        values: dict[str, Any] = {"kind": kind}
-        if kind != "none":
-            current = self.sim.environment
-            if current.get("kind") == kind or event.target is not self.env_dropdown:
-                values["stiffness"] = float(self.env_stiffness.value)
-                key = "point" if kind == "wall" else "center"
-                pos = list(self.env_position.value)
-                values[key] = pos if kind == "wall" else pos[:2]
-        self.sim.set_environment(**values)
+        if kind == "none":
+            self.sim.set_environment(kind="none")
+        elif self.sim.environment.get("kind") != kind:
+            self.sim.set_environment(kind=kind, **env_defaults(kind, self.sim.lanes[0].home_tool))
+        else:
+            pos = [float(x) for x in self.env_position.value]
+            values = {"kind": kind, "stiffness": float(self.env_stiffness.value)}
+            values.update({"point": pos} if kind == "wall" else {"center": pos[:2]})
+            self.sim.set_environment(**values)
         self.sync_panel()
 
     def _on_scenario_choice(self, event) -> None:

@@ -24,6 +24,8 @@ log = logging.getLogger(__name__)
 
 #: Arrow length per newton of hand force [m/N].
 FORCE_SCALE = 0.004
+#: Joint motion [rad] below which a redraw of the arm is skipped (≈ 0.1 mm at the tool).
+POSE_TOLERANCE = 2e-4
 RED = (230, 40, 40)
 GHOST = (90, 170, 255)
 SPRING = (250, 200, 40)
@@ -112,13 +114,13 @@ class LaneView:
         q = lane["q"]
         if not np.all(np.isfinite(q)):
             return
-        if self._last_q is None or not np.array_equal(q, self._last_q):
+        if self._last_q is None or np.max(np.abs(q - self._last_q)) > POSE_TOLERANCE:
             for (gi, frame, _, _), (p, wxyz) in zip(self.geoms, self._poses(q)):
                 frame.position, frame.wxyz = p, wxyz
             self._last_q = q.copy()
         q_d = lane["q_d"]
         if self.ghosts and np.all(np.isfinite(q_d)) and (
-                self._last_qd is None or not np.array_equal(q_d, self._last_qd)):
+                self._last_qd is None or np.max(np.abs(q_d - self._last_qd)) > POSE_TOLERANCE):
             for (gi, gframe), (p, wxyz) in zip(self.ghosts, self._poses(q_d)):
                 gframe.position, gframe.wxyz = p, wxyz
             self._last_qd = q_d.copy()
@@ -152,29 +154,30 @@ class LaneView:
             self.arrow.visible = show_arrow
 
 
-def add_environment(scene, root: str, env: dict[str, Any]) -> list:
-    """Draw the environment of one lane under ``root`` (wall: a thin panel; pole: a cylinder)."""
-    kind = env.get("kind", "none")
+def add_environment(scene, root: str, env) -> list:
+    """Draw one lane's environment object under ``root``: a :class:`plants.task_env.PlaneWall`
+    as a translucent 1.2 m panel, a :class:`plants.task_env.Pole` as a cylinder."""
     nodes = []
-    if kind == "wall":
-        point = np.asarray(env.get("point", env.get("position", (0.75, 0.0, 0.0))), float).reshape(-1)
-        normal = np.asarray(env.get("normal", (-1.0, 0.0, 0.0)), float).reshape(-1)
-        if point.size == 1:
-            point = np.array([float(point[0]), 0.0, 0.0])
+    if env is None:
+        return nodes
+    color = (200, 120, 90) if getattr(env, "law", "linear") == "rubber" else ENV_COLOR
+    if hasattr(env, "normal") and hasattr(env, "point"):
+        normal = np.asarray(env.normal, float)
         normal = normal / (np.linalg.norm(normal) or 1.0)
-        # box of 1.2 m × 1.2 m × 2 cm, its contact face at the plane
+        point = np.asarray(env.point, float)
         R = _frame_from_z(normal)
-        center = point - normal * 0.01
-        center = np.array([center[0], center[1], max(center[2], 0.6)]) if abs(normal[2]) < 0.5 \
-            else center
-        nodes.append(scene.add_box(f"{root}/env", dimensions=(1.2, 1.2, 0.02), color=ENV_COLOR,
-                                   opacity=0.55, wxyz=_wxyz(R), position=tuple(center)))
-    elif kind == "pole":
-        c = np.asarray(env.get("center", env.get("position", (0.5, 0.35))), float).reshape(-1)
-        r = float(env.get("radius", 0.02))
-        h = float(env.get("height", 1.2))
-        nodes.append(scene.add_cylinder(f"{root}/env", radius=r, height=h, color=ENV_COLOR,
-                                        position=(float(c[0]), float(c[1]), h / 2.0)))
+        center = point - normal * 0.005
+        if abs(normal[2]) < 0.5:  # a vertical wall: stand the panel on the floor
+            center[2] = 0.6
+        nodes.append(scene.add_box(f"{root}/env", dimensions=(1.2, 1.2, 0.01), color=color,
+                                   opacity=0.45, wxyz=_wxyz(R), position=tuple(center)))
+    elif hasattr(env, "center") and hasattr(env, "radius"):
+        z0, z1 = max(float(env.z_min), 0.0), min(float(env.z_max), 1.4)
+        if z1 > z0:
+            c = env.center
+            nodes.append(scene.add_cylinder(f"{root}/env", radius=float(env.radius),
+                                            height=z1 - z0, color=color,
+                                            position=(float(c[0]), float(c[1]), (z0 + z1) / 2)))
     return nodes
 
 

@@ -1,0 +1,152 @@
+"""Bench of the web app's serve loop (``psmc-tuner bench``): headless, no browser.
+
+Three arm lanes (PSMC2+AFF, PSMC+AFF, SPID+AFF) with a hand being dragged round a circle,
+the viser scene redrawn at 30 Hz of simulated time, readouts and uPlot plots at 4 Hz,
+and the 1 kHz signals logged to rerun in blocks (``save`` mode, to a temporary file, so
+no viewer is needed). Reported: the real-time factor of that loop stepped as fast as it
+goes (target ≥ 5×, so 1 kHz is never missed while someone drags), its parts, and a
+paced real-time run with the display thread on, counting missed samples.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import math
+import os
+import tempfile
+import time
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+TARGET_REALTIME = 5.0
+
+
+class BenchRow(NamedTuple):
+    """One figure: name, value, unit, and the target it is held against (None: informative)."""
+
+    name: str
+    value: float
+    unit: str
+    target: str | None = None
+    ok: bool | None = None
+
+
+def _circle(t: float, radius: float = 0.08, period: float = 2.0) -> np.ndarray:
+    w = 2 * math.pi / period
+    return np.array([0.0, radius * math.sin(w * t), radius * (1 - math.cos(w * t))])
+
+
+def bench_rows(seconds: float = 3.0, realtime_seconds: float = 2.0) -> list[BenchRow]:
+    """Measure the serve loop; ``seconds`` of simulated time stepped flat out, then
+    ``realtime_seconds`` paced to real time with the display thread running."""
+    import viser
+
+    from app.rerun_io import LiveStream
+    from app.server.app import READOUT_HZ, SCENE_HZ, TunerApp
+    from app.server.sim import Simulation
+    from controllers import LABELS
+
+    tmp = Path(tempfile.mkdtemp(prefix="psmc-bench-"))
+    live = LiveStream(f"save:{tmp / 'bench.rrd'}", lanes=[LABELS["psmc2+aff"]], dof=1)
+    sim = Simulation(live=live)
+    sim.set_compare(True)
+    with contextlib.redirect_stdout(io.StringIO()):
+        server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    app = TunerApp(server, sim, start_thread=False)
+    rows: list[BenchRow] = []
+    try:
+        dt = sim.dt
+        block = int(round(1.0 / SCENE_HZ / dt))
+        readout_every = max(1, int(round(SCENE_HZ / READOUT_HZ)))
+        sim.hand_displacement = _circle(0.0)
+        sim.advance(0.2)  # warm-up (first FK, first messages)
+        n_blocks = int(round(seconds / (block * dt)))
+        t_step = t_scene = t_read = 0.0
+        w0, c0 = time.perf_counter(), time.process_time()
+        for i in range(n_blocks):
+            a = time.perf_counter()
+            sim.hand_displacement = _circle(sim.t)
+            sim.advance(block * dt)  # includes the rerun log blocks
+            b = time.perf_counter()
+            snap = app.refresh()
+            c = time.perf_counter()
+            if i % readout_every == 0:
+                app.update_readouts(snap)
+                app.update_plots(sim.history(5.0))
+            d = time.perf_counter()
+            t_step += b - a
+            t_scene += c - b
+            t_read += d - c
+        wall = time.perf_counter() - w0
+        cpu = time.process_time() - c0
+        sim_time = n_blocks * block * dt
+        rtf = sim_time / wall
+        steps = n_blocks * block
+        rows.append(BenchRow("serve loop, 3 arm lanes + scene 30 Hz + plots + rerun: real-time factor",
+                             rtf, "x", f">= {TARGET_REALTIME:g}x", rtf >= TARGET_REALTIME))
+        rows.append(BenchRow("  same, per CPU second of this process (robust to a busy machine)",
+                             sim_time / cpu, "x"))
+        rows.append(BenchRow("  machine load average (1 min) during the bench", os.getloadavg()[0], ""))
+        rows.append(BenchRow("  3 lanes stepped together (incl. history + rerun blocks), per sample",
+                             t_step / steps * 1e6, "us"))
+        rows.append(BenchRow("  scene update (3 arms + ghosts, FK, 30 Hz), per frame",
+                             t_scene / n_blocks * 1e3, "ms"))
+        rows.append(BenchRow("  readouts + 3 uPlot plots (4 Hz), per update",
+                             t_read / max(1, math.ceil(n_blocks / readout_every)) * 1e3, "ms"))
+        diverged = [sl.name for sl in sim.lanes if sl.diverged]
+        rows.append(BenchRow("  lanes diverged during the bench", float(len(diverged)), "",
+                             "0", not diverged))
+
+        # paced: the real-time thread + display thread, someone dragging at 30 Hz
+        app2 = TunerApp(server, sim, start_thread=True)
+        sim.reset()
+        missed0 = sim.missed_steps
+        sim.start()
+        sim.play()
+        t0 = time.perf_counter()
+        k0 = sim.k
+        while time.perf_counter() - t0 < realtime_seconds:
+            app2.move_hand(app2._home_world() + _circle(time.perf_counter() - t0))
+            time.sleep(1.0 / 30.0)
+        elapsed = time.perf_counter() - t0
+        sim.pause()
+        advanced = (sim.k - k0) * dt
+        missed = sim.missed_steps - missed0
+        rows.append(BenchRow("paced run (sim thread + 30 Hz display + drag): sim time / wall time",
+                             advanced / elapsed, "x", "~1.0x", abs(advanced / elapsed - 1.0) < 0.05))
+        rows.append(BenchRow("  samples missed (dropped to catch up with real time)", float(missed),
+                             "", "0", missed == 0))
+        rows.append(BenchRow("  headroom while paced (sim time per compute second)", sim.capacity,
+                             "x"))
+        sim.stop()
+        app2.close()
+    finally:
+        app.close()
+        sim.stop()
+        server.stop()
+        live.close()
+    return rows
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def main() -> int:
+    """Print the rows (``python -m app.server.bench``)."""
+    for r in bench_rows():
+        mark = "" if r.ok is None else ("  OK" if r.ok else "  MISSED")
+        target = f"  (target {r.target})" if r.target else ""
+        print(f"{r.name:78s} {r.value:10.2f} {r.unit}{target}{mark}")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
