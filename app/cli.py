@@ -106,6 +106,10 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0].startswith("-") and argv[0] not in ("-h", "--help"):
         argv = ["serve", *argv]
+    if argv[0] == "bench":  # argparse's REMAINDER refuses a leading option such as --quick
+        from app.bench import main as bench_main
+
+        return bench_main(argv[1:]) or 0
     args = _parser().parse_args(argv)
     try:
         if args.command == "serve":

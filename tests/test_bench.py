@@ -1,0 +1,91 @@
+"""app/bench.py runs, measures what it says and reports targets; no timing thresholds here."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from app import bench
+from app.bench import BenchContext, Row
+
+
+@pytest.fixture
+def tiny():
+    return BenchContext(quick=True, repeats=1, scale=0.01)
+
+
+def test_floor_is_the_same_law_as_the_product(tiny):
+    rows = bench.controller_section(tiny)
+    floor = rows[0]
+    assert floor.name.startswith("floor") and floor.value > 0 and floor.ratio == 1.0
+    assert "same τ as psmc2+aff to 0.0e+00 N" in floor.note
+    names = [r.name for r in rows[1:]]
+    for v in ("psmc2+aff", "psmc2", "psmc+aff", "psmc", "spid+aff", "spid"):
+        assert f"{v}: step_scalar()" in names and f"{v}: step() on (1,) arrays" in names
+    assert all(r.value > 0 and r.ratio > 0 for r in rows)
+    assert tiny.figures["floor_s"] == pytest.approx(floor.value * 1e-6)
+
+
+def test_floor_loop_matches_controller_step_scalar():
+    from controllers import Gains, make_controller
+
+    seq = bench._inputs(3000)
+    ctrl = make_controller("psmc2+aff", Gains(**bench.PAPER_GAINS), bench.DT, 1)
+    ctrl.reset([seq[0][0]], [seq[0][1]])
+    taus = [ctrl.step_scalar(pd, p) for pd, p in seq]
+    assert bench._floor_loop(seq, T=bench.DT, **bench.PAPER_GAINS) == taus[-1]
+    saturated = sum(abs(t) >= 20.0 for t in taus) / len(taus)
+    assert 0.05 < saturated < 0.95  # both branches of (36d) are timed
+
+
+def test_closed_loop_and_batch_rows_carry_targets(tiny):
+    rows = bench.closed_loop_section(tiny) + bench.batch_section(tiny)
+    with_target = [r for r in rows if r.target]
+    assert len(with_target) == 7  # 1 closed loop + 6 batched variants
+    for r in with_target:
+        assert r.status in ("PASS", "MISS") and r.value > 0
+    loop = with_target[0]
+    assert loop.ratio == pytest.approx(tiny.figures["closed_loop_floor_ratio"])
+    assert (loop.status == "PASS") == (loop.ratio <= bench.CLOSED_LOOP_MAX_FLOOR_RATIO)
+    for r in with_target[1:]:
+        assert r.unit == "lane-steps/s"
+        assert (r.status == "PASS") == (r.value >= bench.BATCH_MIN_LANE_STEPS)
+    assert not any(r.status == "n/a" for r in rows), [r for r in rows if r.status == "n/a"]
+
+
+def test_register_extension_and_failing_section(monkeypatch, tiny):
+    monkeypatch.setattr(bench, "SECTIONS", [])
+
+    @bench.register
+    def mine(ctx):
+        return [Row("arm", "aba", ctx.per_step(lambda n: sum(range(n)), 100) * 1e6, "µs/step")]
+
+    @bench.register
+    def broken(ctx):
+        raise RuntimeError("no robot")
+
+    bench.register(mine)  # registering twice keeps one
+    assert bench.SECTIONS == [mine, broken]
+    rows = bench.run_sections(tiny)
+    assert rows[0].name == "aba" and rows[0].value > 0
+    assert rows[1].status == "n/a" and "RuntimeError: no robot" in rows[1].note
+    table = bench.format_table(rows)
+    assert "== arm ==" in table and "n/a" in table
+
+
+def test_main_prints_table_writes_json_and_exits_0(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(bench, "EXTENSION_MODULES", ["app.no_such_bench_module"])
+    out = tmp_path / "bench.json"
+    assert bench.main(["--quick", "--repeats", "1", "--only", "batch", "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "batched servo, 10000 lanes" in text and "targets:" in text
+    data = json.loads(out.read_text())
+    assert len(data["rows"]) == 6 and data["quick"] is True
+    assert all(r["status"] in ("PASS", "MISS") for r in data["rows"])
+
+
+def test_main_rejects_bad_repeats(capsys):
+    with pytest.raises(SystemExit) as exc:
+        bench.main(["--repeats", "0"])
+    assert exc.value.code == 2
