@@ -48,7 +48,8 @@ SCENARIOS = {
                                                hand_amplitude=0.1, hand_frequency=1.0,
                                                f_d=0.0, f_d_switch=()),
     "Exp IV: hand draws a circle": dict(kind="exp4", hand_motion="circle", hand_amplitude=0.1,
-                                        hand_frequency=0.5, f_d=0.0, f_d_switch=()),
+                                        hand_frequency=1.0 / 3.0, hand_normal=(0.0, 0.0, 1.0),
+                                        f_d=0.0, f_d_switch=()),
 }
 LANE_COLORS = ("#1f77b4", "#d62728", "#2ca02c")
 
@@ -415,6 +416,9 @@ class PanelMixin:
             switch = tuple(float(x) for x in text.replace(";", ",").split(",") if x.strip())
         except ValueError:
             raise ValueError(f"f_d switch must be numbers separated by commas, got {text!r}") from None
+        if base.get("hand_motion") == "back_and_forth":  # along the base joint's arc
+            x, y, _ = self.sim.lanes[0].home_tool
+            base["hand_axis"] = (-float(y), float(x), 0.0)
         base.update(f_d=float(self.fd_number.value), f_d_switch=switch,
                     f_d_period=float(self.fd_period.value),
                     hand_amplitude=float(self.amp_number.value),

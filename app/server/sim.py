@@ -181,6 +181,21 @@ def _build_lanes(preset: Preset, variants: Sequence[str]) -> list:
     return build_lanes(preset, variants)
 
 
+def _make_motion(sc: Scenario):
+    """The scripted hand motion of a scenario as ``(kind, motion, unit axis)``."""
+    from plants.hand import BackAndForth, Circle
+
+    if sc.hand_motion == "back_and_forth":
+        axis = np.asarray(sc.hand_axis, float)
+        axis = axis / (np.linalg.norm(axis) or 1.0)
+        return ("back_and_forth", BackAndForth(amplitude=sc.hand_amplitude,
+                                               frequency=max(sc.hand_frequency, 1e-6),
+                                               fade_in=sc.hand_fade_in), axis)
+    return ("circle", Circle(center=(0.0, 0.0, 0.0), radius=sc.hand_amplitude,
+                             period=1.0 / max(sc.hand_frequency, 1e-6),
+                             normal=tuple(sc.hand_normal), fade_in=sc.hand_fade_in), None)
+
+
 def _per_joint(value, dof: int) -> np.ndarray:
     return np.broadcast_to(np.asarray(value, dtype=float), (dof,)).copy()
 
@@ -212,6 +227,7 @@ class Simulation:
         self.playing = False
         self._speed = float(self.config.speed)
         self._hand_displacement: np.ndarray | None = None
+        self._motion = None
         self.t = 0.0
         self.k = 0
         self.realtime_factor = 0.0  # sim seconds per wall second while playing
@@ -226,6 +242,12 @@ class Simulation:
         """Load a preset (validated); on failure raise :class:`PresetError`, change nothing."""
         if not isinstance(preset, Preset):
             raise PresetError(f"expected a Preset, got {type(preset).__name__}")
+        if preset.plant.get("kind") != "arm":  # Exp. I-III: the arm's base joint
+            from app.server.convert import to_arm_preset
+
+            current = getattr(self, "preset", None)
+            robot = current.plant.get("robot", "ur5") if current is not None else "ur5"
+            preset = to_arm_preset(preset, robot)
         variants = self._variants_for(preset, preset.variant, False, preset.compare)
         lanes = self._make_lanes(preset, variants)
         with self._lock:
@@ -570,16 +592,19 @@ class Simulation:
             sl.plant.hand_target = None if d is None else sl.home_tool + d
 
     def _script_displacement(self, t: float) -> np.ndarray | None:
-        """Scripted hand motion of the scenario at time ``t`` (Exp. III / IV)."""
+        """Scripted hand displacement of the scenario at time ``t`` [s] (Exp. III / IV):
+        :class:`plants.hand.BackAndForth` along ``hand_axis`` or :class:`plants.hand.Circle`
+        about the home tool point in the plane normal to ``hand_normal``."""
         sc = self.scenario
         if sc.hand_motion == "none":
             return self._hand_displacement
-        ramp = min(1.0, t / sc.hand_fade_in) if sc.hand_fade_in > 0 else 1.0
-        a, w = sc.hand_amplitude * ramp, 2.0 * math.pi * sc.hand_frequency
-        if sc.hand_motion == "back_and_forth":  # tangential to the base joint's arc
-            return np.array([0.0, a * math.sin(w * t), 0.0])
-        # circle in the vertical plane through the tool, starting at the home point
-        return np.array([0.0, a * math.sin(w * t), a * (1.0 - math.cos(w * t))])
+        motion = self._motion
+        if motion is None or motion[0] is not sc:
+            motion = self._motion = (sc, _make_motion(sc))
+        kind, obj, axis = motion[1]
+        if kind == "back_and_forth":
+            return obj.target(t) * axis
+        return obj.target(t)
 
     # ------------------------------------------------------------------ running
     @property
