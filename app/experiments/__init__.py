@@ -1,0 +1,10 @@
+"""Headless reproductions of the paper's Experiments I-IV (Sec. V).
+
+Each module ``expN`` has ``run(...) -> ExperimentResult`` (traces, metrics, a text table)
+and ``main(argv) -> int`` for ``psmc-tuner experiment expN [--json FILE] [--png FILE]
+[--rrd FILE] [--out DIR] [--duration S] [--quick]``. ``common`` holds what they share:
+lane building, the fast 1-DOF loop :func:`~app.experiments.common.run_1dof`, schedules
+and output. Experiment IV (the 6-DOF arm) is ``exp4``.
+"""
+
+EXPERIMENTS = ("exp1", "exp2", "exp3", "exp4")
