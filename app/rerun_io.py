@@ -206,7 +206,12 @@ def make_blueprint(
             )
         tabs.append(rrb.Vertical(*views, name=joint))
     root = tabs[0] if len(tabs) == 1 else rrb.Tabs(*tabs)
-    return rrb.Blueprint(root, rrb.TimePanel(expanded=True), collapse_panels=True)
+    panel = rrb.TimePanel(
+        expanded=True,
+        timeline="time",
+        play_state=rrb.components.PlayState.Following if window_s is not None else None,
+    )
+    return rrb.Blueprint(root, panel, collapse_panels=True)
 
 
 def _log_styles(rec, lane_names: Sequence[str], joint_names: Sequence[str]) -> None:

@@ -36,6 +36,16 @@ def view_contents(path) -> list[list[str]]:
     return out
 
 
+def time_panel_timeline(path) -> list:
+    """The timeline the stored blueprint's time panel selects."""
+    reader = rr.chunk.RrdReader(str(path))
+    for chunk in reader.stream(store=reader.blueprints()[0]).to_chunks():
+        batch = chunk.to_record_batch()
+        if "TimePanelBlueprint:timeline" in batch.schema.names:
+            return batch.column("TimePanelBlueprint:timeline").to_pylist()
+    return []
+
+
 def listening_addresses(port: int) -> set[str]:
     """Local addresses (hex, as in /proc/net/tcp) listening on ``port``."""
     found = set()
@@ -94,6 +104,7 @@ def test_saved_file_has_step_timeline_and_overlaying_blueprint(tmp_path):
     forces = ["/psmc2_aff/j1/f", "/psmc_aff/j1/f", "/psmc2_aff/j1/f_d", "/psmc_aff/j1/f_d"]
     assert forces in contents
     assert len(contents) == len(R.VIEWS)  # one joint: one view per signal group
+    assert time_panel_timeline(path) == [["time"]]  # not rerun's log_time
 
 
 def test_blueprint_has_one_group_of_views_per_joint(tmp_path):
