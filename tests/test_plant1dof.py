@@ -316,3 +316,20 @@ def test_array_and_scalar_steps_agree_and_substeps_converge():
     assert a.state() == b.state()
     assert a.substeps == 1
     assert abs(a.position_scalar() - fine.position_scalar()) < 2e-4
+
+
+def test_elastic_joint_mode_has_the_analytic_frequency():
+    pr = Joint1DOFParams(elastic=True, coulomb=0.0, viscous=0.0, joint_damping=0.0, substeps=10)
+    plant = Joint1DOF(pr)
+    plant.reset(0.0)
+    plant.step_scalar(50.0)  # a kick on the motor, then free
+    rel = []
+    for _ in range(2000):
+        plant.step_scalar(0.0)
+        rel.append(plant.position_scalar() - plant.link_position)
+    rel = np.asarray(rel)
+    rel -= rel.mean()
+    crossings = np.count_nonzero(np.signbit(rel[1:]) != np.signbit(rel[:-1]))
+    f_measured = crossings / 2 / (len(rel) * DT)
+    w = math.sqrt(pr.joint_stiffness * (1 / pr.motor_mass + 1 / pr.link_mass))
+    assert f_measured == pytest.approx(w / (2 * math.pi), rel=0.02)
