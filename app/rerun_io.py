@@ -411,6 +411,15 @@ def free_port(host: str = "127.0.0.1") -> int:
         return s.getsockname()[1]
 
 
+def _port_is_free(host: str, port: int) -> bool:
+    with contextlib.closing(socket.socket(socket.AF_INET, socket.SOCK_STREAM)) as s:
+        try:
+            s.bind((host, port))
+        except OSError:
+            return False
+    return True
+
+
 def viewer_url(web_host: str, web_port: int, grpc_url: str) -> str:
     """Link that opens rerun's web viewer connected to ``grpc_url``.
 
@@ -555,6 +564,11 @@ class LiveStream:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             rec.save(self.path, default_blueprint=self._blueprint())
         elif self.mode == "serve":
+            for port, what in ((grpc_port, "grpc_port"), (web_port, "web_port")):
+                if port is not None and not _port_is_free(self._host, port):
+                    raise RerunUnavailableError(
+                        f"--rerun serve: {what} {port} is already in use on {self._host}"
+                    )
             self.grpc_port = grpc_port or free_port(self._host)
             self.web_port = web_port or free_port(self._host)
             url_host = self._public_host or _url_host(self._host)
@@ -566,6 +580,13 @@ class LiveStream:
                 cors_allow_origin=cors,
             )
             rec.set_sinks(sink, default_blueprint=self._blueprint())
+            try:  # a server that failed to listen only logs; its sink then fails to flush
+                rec.flush(timeout_sec=5.0)
+            except Exception as exc:
+                raise RerunUnavailableError(
+                    f"--rerun serve: the gRPC server could not start on "
+                    f"{self._host}:{self.grpc_port}: {exc}"
+                ) from exc
             self.grpc_url = f"rerun+http://{url_host}:{self.grpc_port}/proxy"
             self._start_web_viewer(web_server, timeout)
             self.viewer_url = viewer_url(url_host, self.web_port, self.grpc_url)

@@ -383,6 +383,20 @@ def test_serve_on_a_taken_port_fails_with_a_clear_message():
         taken.bind(("127.0.0.1", 0))
         taken.listen()
         port = taken.getsockname()[1]
+        with pytest.raises(R.RerunUnavailableError, match=f"web_port {port} is already in use"):
+            R.LiveStream("serve", lanes=["a"], web_port=port)
+        with pytest.raises(R.RerunUnavailableError, match=f"grpc_port {port} is already in use"):
+            R.LiveStream("serve", lanes=["a"], grpc_port=port)
+
+
+def test_servers_that_fail_to_listen_are_reported(monkeypatch):
+    monkeypatch.setattr(R, "_port_is_free", lambda host, port: True)  # skip the pre-check
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
         message = "web viewer exited .*Address already in use"
         with pytest.raises(R.RerunUnavailableError, match=message):
             R.LiveStream("serve", lanes=["a"], web_port=port, startup_timeout_s=10)
+        with pytest.raises(R.RerunUnavailableError, match="gRPC server could not start"):
+            R.LiveStream("serve", lanes=["a"], grpc_port=port)
