@@ -35,8 +35,8 @@ from plants.hand import Circle, HandParams
 
 NAME = "exp4"
 VARIANTS = ("psmc2+aff", "psmc+aff", "spid+aff")
-DEFAULT_DURATION = 10.0
-QUICK_DURATION = 5.0
+DEFAULT_DURATION = 12.0
+QUICK_DURATION = 6.0
 
 #: Table I (joints 1-6), H and J of Sec. V-E.
 TABLE_I = dict(
@@ -44,20 +44,26 @@ TABLE_I = dict(
     B=(200.0, 600.0, 140.0, 40.0, 40.0, 20.0),
     L=(10000.0, 30000.0, 7000.0, 2000.0, 2000.0, 1000.0),
     M=(8.0, 8.0, 8.0, 1.0, 1.0, 1.0),
-    F=(15.0, 25.0, 7.0, 20.0, 20.0, 20.0),
+    F=(15.0, 25.0, 7.0, 20.0, 20.0, 20.0),  # the UR5 run uses F_UR5 below
     m=(0.3, 0.3, 0.3, 0.5, 0.5, 0.5),
     b=(0.3, 0.3, 0.3, 0.5, 0.5, 0.5),
     H=0.2,
     J=0.04,
 )
 
+#: Table I's F with joint 3 raised from 7 to 14 N·m (see :data:`ADAPTATION`).
+F_UR5 = (15.0, 25.0, 14.0, 20.0, 20.0, 20.0)
+
 ADAPTATION = (
-    "Table I's K, B, L, M, F, m, b and H = 0.2 s, J = 0.04 s² are used unchanged on a UR5 "
+    "Table I's K, B, L, M, m, b and H = 0.2 s, J = 0.04 s² are used unchanged on a UR5 "
     "whose armature (gear ratio 100, rotor inertia 6e-4 kg·m² for joints 1-3 and 8e-5 for "
     "4-6) makes the effective joint inertias at the start pose (7.6, 8.6, 6.9, 1.0, 1.0, "
-    "0.8 kg·m²) match Table I's M. Gravity is compensated outside the bound F. The UR5's "
-    "rated torques are not used as F, so the torques saturate as in the paper. Note that "
-    "J = 0.04 > H²/4 = 0.01 (the paper's own choice): the return to sliding is underdamped."
+    "0.8 kg·m²) match Table I's M. Gravity is compensated outside the bound F. F is Table "
+    "I's except joint 3: 7 N·m gives the UR5 elbow (6.9 kg·m², 2 N·m friction) only "
+    "0.7 rad/s², so it stays saturated ~99 % of the time and every scheme slowly loses "
+    "the circle; 14 N·m gives it joint 1's torque-to-inertia ratio (2 rad/s²). The UR5's "
+    "rated torques (150/28 N·m) are not used, so the torques saturate as in the paper. "
+    "J = 0.04 > H²/4 = 0.01 is the paper's own choice (an underdamped return to sliding)."
 )
 
 
@@ -69,8 +75,8 @@ class Exp4Setup:
     virtual_object: tuple
     arm_params: ArmParams
     hand: HandParams
-    radius: float = 0.12
-    period: float = 1.6
+    radius: float = 0.1
+    period: float = 2.4
     fade_in: float = 2.0
     circle_normal: tuple = (0.0, 0.0, 1.0)
 
@@ -91,7 +97,7 @@ def exp4_setup(**overrides) -> Exp4Setup:
     """The default setup (Table I on the UR5), with optional field overrides."""
     t = TABLE_I
     gains = Gains(K=np.array(t["K"]), B=np.array(t["B"]), L=np.array(t["L"]),
-                  M=np.array(t["M"]), H=t["H"], J=t["J"], F=np.array(t["F"]))
+                  M=np.array(t["M"]), H=t["H"], J=t["J"], F=np.array(F_UR5))
     setup = Exp4Setup(gains=gains, virtual_object=(np.array(t["m"]), np.array(t["b"])),
                       arm_params=ArmParams(robot="ur5"),
                       hand=HandParams(stiffness=1000.0, damping=30.0, max_force=100.0))
@@ -235,6 +241,6 @@ def main(argv: Sequence[str] | None = None) -> int:
 if __name__ == "__main__":  # pragma: no cover
     raise SystemExit(main())
 
-__all__ = ["ADAPTATION", "Exp4Setup", "TABLE_I", "VARIANTS", "circle_distance", "exp4_setup",
+__all__ = ["ADAPTATION", "F_UR5", "Exp4Setup", "TABLE_I", "VARIANTS", "circle_distance", "exp4_setup",
            "lane_metrics", "main", "plot", "run"]
 
