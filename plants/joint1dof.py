@@ -40,7 +40,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .contact import NoContact
+from .contact import NoContact, RubberSheet, Wall
 from .hand import SpringHand1D
 from .sensor import ForceSensor
 
@@ -199,6 +199,7 @@ class Joint1DOF:
         if abs(self.sensor.dt - self.dt) > 1e-15:
             raise PlantError(f"sensor dt = {self.sensor.dt:g} differs from plant dt = {self.dt:g}")
         self.hand = hand
+        self._elastic = self.params.elastic
         self.hand_target: float | None = None
         pr = self.params
         self.substeps = pr.substeps or self._auto_substeps()
@@ -212,6 +213,8 @@ class Joint1DOF:
         else:
             m_servo = self._Ml = pr.mass
             step = self._step_rigid1 if self.substeps == 1 else self._step_rigid
+            if self.substeps == 1 and hand is None:
+                step = self._specialised_step(step)
         self.step_scalar = step  # type: ignore[method-assign]
         # Constants of the inner loop, unpacked in one go on the fast path.
         self._c = (
@@ -223,6 +226,43 @@ class Joint1DOF:
             self._ideal,
         )
         self.reset()
+
+    def _specialised_step(self, generic):
+        """The bench's path: rigid, one substep, no hand; the contact law inlined."""
+        pr, env = self.params, self.environment
+        base = (pr.mass, self._h, self._hFc, pr.mass + self._h * pr.viscous)
+        if type(env) is Wall:
+            self._cw = base + (env.stiffness, env.damping, env.surface, 0.0, 1.0, self._ideal)
+        elif type(env) is RubberSheet:
+            self._cw = base + (env.c1, env.damping, env.surface, env.c3, env.exponent, self._ideal)
+        elif type(env) is NoContact:
+            self._cw = base + (0.0, 0.0, -math.inf, 0.0, 1.0, self._ideal)
+        else:
+            return generic
+        return self._step_inline
+
+    def _step_inline(self, tau: float) -> None:
+        """:meth:`_step_rigid1` with ``f_env = -max(0, k x + c3 x^n - d v)`` for ``x > 0``
+        inlined (Wall: c3 = 0; RubberSheet: k = c1; NoContact: surface = -inf)."""
+        M, h, hb, den, k, d, surface, c3, n, ideal = self._cw
+        q = M * self._v + h * (tau - self.f_env)
+        if q > hb:
+            v = (q - hb) / den
+        elif q < -hb:
+            v = (q + hb) / den
+        else:
+            v = 0.0
+        p = self._p + h * v
+        self._p = p
+        self._v = v
+        x = surface - p
+        if x > 0.0:
+            push = (c3 * x**n + k * x if c3 else k * x) - d * v
+            fe = -push if push > 0.0 else 0.0
+        else:
+            fe = 0.0
+        self.f_env = fe
+        self.f_measured = fe if ideal else self.sensor.measure_scalar(fe)
 
     def _auto_substeps(self) -> float:
         pr = self.params
@@ -259,13 +299,12 @@ class Joint1DOF:
         self.f_measured = float(self.sensor.reset(self.f_true))
 
     def _update_forces(self) -> None:
-        pl, vl = self._pl, self._vl
+        pl, vl = self.link_position, self.link_velocity
         self.f_env = self._env(pl, vl) if self._env is not None else 0.0
         if self.hand is not None and self.hand_target is not None:
             self.f_hand = -self.hand.force_on_robot(self.hand_target, pl, vl)
         else:
             self.f_hand = 0.0
-        self.f_true = self.f_env + self.f_hand
 
     def position(self) -> np.ndarray:
         """``p(k)`` (1,) [m]: what the servo's encoder reads (motor side when elastic)."""
@@ -290,12 +329,17 @@ class Joint1DOF:
     @property
     def link_position(self) -> float:
         """End-effector position [m] (equals the servo position when rigid)."""
-        return self._pl
+        return self._pl if self._elastic else self._p
 
     @property
     def link_velocity(self) -> float:
         """End-effector velocity [m/s]."""
-        return self._vl
+        return self._vl if self._elastic else self._v
+
+    @property
+    def f_true(self) -> float:
+        """``f_env + f_hand`` [N]: the force the sensor would read if it were ideal."""
+        return self.f_env + self.f_hand
 
     @property
     def stuck(self) -> bool:
@@ -307,8 +351,8 @@ class Joint1DOF:
         return Joint1DOFState(
             self._p,
             self._v,
-            self._pl,
-            self._vl,
+            self.link_position,
+            self.link_velocity,
             self.f_env,
             self.f_hand,
             self.f_true,
@@ -322,9 +366,9 @@ class Joint1DOF:
         return (
             math.isfinite(self._p)
             and math.isfinite(self._v)
-            and math.isfinite(self._pl)
-            and abs(self._pl) < pr.position_limit
-            and abs(self._vl) < pr.speed_limit
+            and math.isfinite(self.link_position)
+            and abs(self.link_position) < pr.position_limit
+            and abs(self.link_velocity) < pr.speed_limit
             and abs(self._p) < pr.position_limit
             and abs(self._v) < pr.speed_limit
         )
@@ -360,8 +404,8 @@ class Joint1DOF:
         else:
             v = 0.0
         p = self._p + h * v
-        self._p = self._pl = p
-        self._v = self._vl = v
+        self._p = p
+        self._v = v
         fe = env(p, v) if env is not None else 0.0
         if hand:
             fh = -self._hand_force(p, v)
@@ -371,7 +415,6 @@ class Joint1DOF:
             self.f_hand = 0.0
             f = fe
         self.f_env = fe
-        self.f_true = f
         self.f_measured = f if ideal else self.sensor.measure_scalar(f)
 
     def _step_rigid(self, tau: float) -> None:
@@ -394,8 +437,8 @@ class Joint1DOF:
             else:
                 v = 0.0
             p += h * v
-        self._p = self._pl = p
-        self._v = self._vl = v
+        self._p = p
+        self._v = v
         self._measure(p, v, env, hand, ideal)
 
     def _step_elastic(self, tau: float) -> None:
@@ -430,7 +473,7 @@ class Joint1DOF:
         fe = env(pl, vl) if env is not None else 0.0
         fh = -self._hand_force(pl, vl) if hand else 0.0
         f = fe + fh
-        self.f_env, self.f_hand, self.f_true = fe, fh, f
+        self.f_env, self.f_hand = fe, fh
         self.f_measured = f if ideal else self.sensor.measure_scalar(f)
 
 

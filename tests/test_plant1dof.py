@@ -333,3 +333,21 @@ def test_elastic_joint_mode_has_the_analytic_frequency():
     f_measured = crossings / 2 / (len(rel) * DT)
     w = math.sqrt(pr.joint_stiffness * (1 / pr.motor_mass + 1 / pr.link_mass))
     assert f_measured == pytest.approx(w / (2 * math.pi), rel=0.02)
+
+
+@pytest.mark.parametrize("env, p0", [(Wall(), -1e-5), (RubberSheet(), -0.14), (NoContact(), 0.0)])
+def test_inlined_fast_step_equals_the_generic_step(env, p0):
+    fast = Joint1DOF(environment=env)
+    generic = Joint1DOF(environment=env)
+    generic.step_scalar = generic._step_rigid1  # the path with the environment's own force()
+    assert fast.step_scalar.__name__ == "_step_inline"
+    for plant in (fast, generic):
+        plant.reset(p0)
+    touched = False
+    for k in range(3000):
+        tau = -15.0 * math.sin(0.01 * k)
+        fast.step_scalar(tau)
+        generic.step_scalar(tau)
+        assert fast.state() == generic.state()
+        touched |= fast.f_env < 0.0
+    assert touched or isinstance(env, NoContact)
