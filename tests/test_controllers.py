@@ -7,9 +7,9 @@ writes the backward-Euler discretisation of the differential-algebraic law (26),
     (26b)  τ(k) ∈ F sgn(σ(k) − (∇a/T + H∇²a/T² + J∇³a/T³)),
            σ(k) = e + H∇e/T + J∇²e/T²,  e = p_d − p,
 
-and finds the unknown a(k) with a scalar root finder (brentq). The set-valued inclusion
-0 ∈ τ_pid(a) − F sgn(h(a)), with τ_pid increasing and h decreasing in a, has the same
-root as the continuous, strictly increasing function
+and finds the unknown a(k), as its increment ∇a(k), with a scalar root finder (brentq).
+The set-valued inclusion 0 ∈ τ_pid(a) − F sgn(h(a)), with τ_pid increasing and h
+decreasing in a, has the same root as the continuous, strictly increasing function
 median(τ_pid(a) − F, τ_pid(a) + F, −c·h(a)) for any c > 0 (each branch of the median
 is one case of the sgn), so brentq solves (26b) exactly, saturated or not.
 """
@@ -57,37 +57,40 @@ class ReferencePSMC2:
         acc_d = (p_d - 2 * pd1 + pd2) / T**2
         sigma = e + H * (e - e1) / T + J * (e - 2 * e1 + e2) / T**2
 
-        def tau_pid(a):  # (26a), backward Euler
-            d1 = (a - a1) / T
-            d2 = (a - 2 * a1 + a2) / T**2
-            return M * acc_d + B * d2 + K * d1 + L * a
+        # Unknown: the increment d = ∇a(k) = a(k) − a(k−1). Solving for the small d rather
+        # than for a keeps brentq's relative tolerance from limiting τ's accuracy.
+        da1 = a1 - a2  # ∇a(k−1)
+        dda1 = a1 - 2 * a2 + a3  # ∇²a(k−1)
 
-        def h(a):  # argument of sgn in (26b), backward Euler
-            d1 = (a - a1) / T
-            d2 = (a - 2 * a1 + a2) / T**2
-            d3 = (a - 3 * a1 + 3 * a2 - a3) / T**3
-            return sigma - (d1 + H * d2 + J * d3)
+        def tau_pid(d):  # (26a), backward Euler
+            return M * acc_d + B * (d - da1) / T**2 + K * d / T + L * (a1 + d)
+
+        def h(d):  # argument of sgn in (26b), backward Euler
+            d2 = (d - da1) / T**2
+            d3 = (d - da1 - dda1) / T**3  # ∇³a(k) = ∇²a(k) − ∇²a(k−1)
+            return sigma - (d / T + H * d2 + J * d3)
 
         # Scale c only conditions the root search; any c > 0 gives the same root.
         c = ((B + K * T + L * T * T) / T**2) / ((T * T + H * T + J) / T**3)
 
-        def r(a):
-            tp = tau_pid(a)
-            return sorted((tp - F, tp + F, -c * h(a)))[1]
+        def r(d):
+            tp = tau_pid(d)
+            return sorted((tp - F, tp + F, -c * h(d)))[1]
 
-        step = max(abs(a1), abs(a1 - a2), 1e-12)
-        lo, hi = a1 - step, a1 + step
+        step = max(abs(da1), 1e-15)
+        lo, hi = da1 - step, da1 + step
         while r(lo) > 0:
             lo -= (hi - lo) * 2
         while r(hi) < 0:
             hi += (hi - lo) * 2
-        a = brentq(r, lo, hi, xtol=1e-300, rtol=4 * np.finfo(float).eps, maxiter=500)
-        tau = tau_pid(a)
+        d = brentq(r, lo, hi, xtol=1e-300, rtol=4 * np.finfo(float).eps, maxiter=500)
+        tau = tau_pid(d)
+        a = a1 + d
         self.a = [a, a1, a2]
         self.pd = [p_d, pd1]
         self.e = [e, e1]
         self.sigma = sigma
-        self.h = h(a)
+        self.h = h(d)
         return tau, a
 
 
