@@ -217,8 +217,8 @@ def controller_section(ctx: BenchContext) -> list[Row]:
     from controllers import VARIANTS, Gains, make_controller
 
     sec = "servo, 1 lane (dof = 1)"
-    n = ctx.steps(100_000)
-    n_arr = ctx.steps(10_000)
+    n = ctx.steps(60_000)
+    n_arr = ctx.steps(4_000)
     seq = _inputs(n)
     arr_seq = [(np.array([pd]), np.array([p])) for pd, p in seq[:n_arr]]
 
@@ -329,7 +329,7 @@ def closed_loop_section(ctx: BenchContext) -> list[Row]:
         return [_na(sec, "closed loop", f"plants.joint1dof fast path unavailable: {exc}")]
 
     rows: list[Row] = []
-    n = ctx.steps(100_000)
+    n = ctx.steps(50_000)
     cases = [
         ("psmc2+aff", "pole", "ideal"),
         ("psmc2+aff", "rubber", "ideal"),
@@ -374,7 +374,7 @@ def _breakdown(ctx: BenchContext, sec: str, floor: float | None) -> list[Row]:
     plant, f_d, m, b = _make_1dof("pole", "ideal")
     servo = make_controller("psmc2+aff", Gains(**PAPER_GAINS), DT, 1)
     adm = Admittance(m, b, DT, 1)
-    n = ctx.steps(100_000)
+    n = ctx.steps(50_000)
     p0 = plant.position_scalar()
     parts = {
         "servo.step_scalar": lambda k, f=servo.step_scalar, x=p0: [
