@@ -56,6 +56,9 @@ class TunerApp(PanelMixin):
         self._generation = -1
         self._env_key: Any = None
         server.scene.set_up_direction("+z")
+        # Plain lights instead of the HDRI map: much cheaper in software WebGL (the test
+        # browser, laptops without a GPU) and the arm's own colours read better.
+        server.scene.configure_environment_map(hdri=None)
         server.scene.add_grid("/grid", width=6.0, height=6.0, cell_size=0.25,
                               position=(0.0, 0.0, 0.0))
         self.handle = server.scene.add_transform_controls(
@@ -98,9 +101,9 @@ class TunerApp(PanelMixin):
     def _place_camera(self, clients=None) -> None:
         n = len(self.sim.lanes)
         if n > 1:
-            pos, look = (3.6, -0.2, 2.2), (0.2, 0.0, 0.3)
+            pos, look = (2.9, -1.9, 1.9), (0.35, 0.25, 0.15)
         else:
-            pos, look = (1.55, -1.25, 0.95), (0.25, 0.05, 0.3)
+            pos, look = (1.35, -1.05, 0.85), (0.45, 0.05, 0.15)
         self.server.initial_camera.position = pos
         self.server.initial_camera.look_at = look
         for c in clients if clients is not None else self.server.get_clients().values():

@@ -135,19 +135,23 @@ class PanelMixin:
         with tabs.add_tab("Presets"):
             self._build_presets()
         self.tabs = tabs
-        with gui.add_folder("Readouts"):
+        # Live signals in their own window (bottom left, movable), so plots stay in view
+        # while the controls are edited.
+        self.live_panel = gui.add_panel()
+        with self.live_panel.add_tab("Plots (last 5 s)"):
+            self.plot_joint = gui.add_dropdown("plot joint", ("1",), initial_value="1")
+            self.plots = {}
+            for sig, title in (("tau", "τ: servo output"), ("f", "f: measured force"),
+                               ("p", "p: joint position")):
+                self.plots[sig] = self._add_plot(title)
+        with self.live_panel.add_tab("Readouts"):
             self.readout = gui.add_markdown("")
             self.lane_reset_buttons = []
             for i in range(3):
                 b = gui.add_button(f"reset lane {i + 1}", color="red", visible=False)
                 self._on(b, functools.partial(self._on_reset_lane, i))
                 self.lane_reset_buttons.append(b)
-        with gui.add_folder("Plots (last 5 s)"):
-            self.plot_joint = gui.add_dropdown("plot joint", ("1",), initial_value="1")
-            self.plots = {}
-            for sig, title in (("tau", "τ (servo output)"), ("f", "f (measured force)"),
-                               ("p", "p (position)")):
-                self.plots[sig] = self._add_plot(title)
+        self.live_panel.float(x=12, y=-12, width=440, height=560)
         self.rerun_link = gui.add_markdown(self._rerun_text())
         self.sync_panel()
 
@@ -263,7 +267,7 @@ class PanelMixin:
                                     show=True))
             data.append(np.zeros(2))
         return self.server.gui.add_uplot(
-            tuple(data), tuple(series), title=title, aspect=2.0,
+            tuple(data), tuple(series), title=title, height=115,
             scales={"x": up.Scale(time=False, auto=True), "y": up.Scale(auto=True)},
             legend=up.Legend(show=True))
 
@@ -478,11 +482,13 @@ class PanelMixin:
 
     def update_readouts(self, snap: dict) -> None:
         """Status line, per-lane τ / f table, saturating joints, diverged lanes."""
-        rtf = snap["realtime_factor"]
-        state = "playing" if snap["playing"] else "paused"
-        self.status.content = (
-            f"**t** = {snap['t']:.2f} s · {state} · real-time factor ×{rtf:.2f} "
-            f"(headroom ×{snap['capacity']:.1f}) · missed samples {snap['missed_steps']}")
+        if snap["playing"]:
+            speed = (f"real-time factor ×{snap['realtime_factor']:.2f} (headroom "
+                     f"×{snap['capacity']:.1f})")
+        else:
+            speed = "paused"
+        self.status.content = (f"**t** = {snap['t']:.2f} s · {speed} · missed samples "
+                               f"{snap['missed_steps']}")
         lines = ["| lane | τ [N·m] | f [N·m] | saturated |", "|---|---|---|---|"]
         for i, lane in enumerate(snap["lanes"]):
             tau = " ".join(f"{x:+.1f}" for x in lane["tau"])

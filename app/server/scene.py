@@ -87,7 +87,7 @@ class LaneView:
                                       color=GHOST, opacity=0.28, cast_shadow=False,
                                       receive_shadow=False)
                 self.ghosts.append((gi, gframe))
-        self.label = scene.add_label(f"{self.root}/label", name, position=(0.0, 0.0, 1.05),
+        self.label = scene.add_label(f"{self.root}/label", name, position=(0.0, 0.0, 0.85),
                                      anchor="bottom-center", font_screen_scale=1.3)
         self.spring = scene.add_line_segments(f"{self.root}/spring", np.zeros((1, 2, 3)),
                                               SPRING, thickness=0.006, visible=False)
