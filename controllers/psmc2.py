@@ -89,7 +89,7 @@ class PSMC2(Servo):
 
     def step(self, p_d, p) -> np.ndarray:
         """(36a)-(36e): return τ(k) for p_d(k), p(k); also sets ``sigma`` and ``tau_star``."""
-        p_d = np.asarray(p_d, dtype=float)
+        p_d = np.array(p_d, dtype=float)  # a copy: kept as history, caller may reuse its buffer
         e = p_d - p
         tau_f = self._M_T2 * (p_d - 2.0 * self.pd1 + self.pd2)  # (36a)
         e1 = self.e1

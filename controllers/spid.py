@@ -41,7 +41,7 @@ class SPID(Servo):
 
     def step(self, p_d, p) -> np.ndarray:
         """(7) clipped; ``sigma`` is reported as the error e for plotting."""
-        p_d = np.asarray(p_d, dtype=float)
+        p_d = np.array(p_d, dtype=float)  # a copy: kept as history, caller may reuse its buffer
         e = p_d - p
         integral = self.integral + self.dt * e
         tau_star = (

@@ -86,6 +86,8 @@ class ReferencePSMC2:
         d = brentq(r, lo, hi, xtol=1e-300, rtol=4 * np.finfo(float).eps, maxiter=500)
         tau = tau_pid(d)
         a = a1 + d
+        # Size of the terms that cancel in τ: float rounding is relative to this, not to τ.
+        self.term_scale = abs(M * acc_d) + abs(B * (d - da1) / T**2) + abs(K * d / T) + abs(L * a)
         self.a = [a, a1, a2]
         self.pd = [p_d, pd1]
         self.e = [e, e1]
@@ -568,6 +570,8 @@ def test_live_retune_keeps_state_and_bounds(variant, schedule, seed):
             tau_ref, _ = ref.step(p_d[k], p[k])
             a_hist.append(float(ctrl.proxy_state()[0]))
             ref.a = [a_hist[k - i] if k >= i else 0.0 for i in range(3)]  # per-step check
+            tol = 1e-9 * F + 1e-13 * ref.term_scale  # small F after a large p_d jump
         else:
             tau_ref = ref.step(p_d[k], p[k])
-        assert tau == pytest.approx(tau_ref, abs=1e-9 * F), k
+            tol = 1e-9 * F
+        assert tau == pytest.approx(tau_ref, abs=tol), k

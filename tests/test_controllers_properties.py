@@ -232,3 +232,17 @@ def test_gains_that_do_not_fit_the_state_are_refused():
         ctrl.gains = Gains(K=np.ones((3, 1)))
     with pytest.raises(ValueError, match="does not broadcast"):
         make_controller("spid", Gains(F=np.ones(3)), 1e-3, 2)
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_caller_may_reuse_its_input_buffers(variant):
+    """The servo keeps p_d as history; a caller that refills one buffer must not corrupt it."""
+    fresh = make_controller(variant, Gains(), 1e-3, 1)
+    reused = make_controller(variant, Gains(), 1e-3, 1)
+    buf_pd, buf_p = np.zeros(1), np.zeros(1)
+    for k in range(50):
+        x, y = 1e-3 * np.sin(0.1 * k), 2e-4 * np.sin(0.07 * k)
+        buf_pd[0], buf_p[0] = x, y
+        t_reused = float(reused.step(buf_pd, buf_p)[0])
+        t_fresh = float(fresh.step(np.array([x]), np.array([y]))[0])
+        assert t_reused == t_fresh, k
