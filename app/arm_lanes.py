@@ -16,13 +16,174 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from app.loop import DivergedError, Lane, Trace
-from controllers import LABELS, Admittance, Gains, make_controller
+from app.loop import DivergedError, Lane, StepSample, Trace
+from controllers import LABELS, SPID, Admittance, Gains, make_controller, psmc2_coefficients
 from plants.arm import Arm, ArmParams
 from plants.hand import HandParams, SpringHand
 from plants.sensor import ForceSensor, SensorParams
 
 DT = 1e-3
+
+
+class JointSpaceKernel:
+    """Admittance (40) + servo (36)/(7) for all joints of one lane in a dozen numpy calls.
+
+    The same laws as :class:`controllers.Admittance` and the lead's servos (same state,
+    same coefficients (31)-(34), rounding differs at the 1e-12 level), arranged for speed:
+    the state is one array ``H[group, lag, joint]`` with groups ``a`` (the proxy state of
+    (36e), or SPID's integral), ``p_d`` and ``e = p_d − p`` at lags 0-3, so that
+    ``τ*``, ``σ`` and the new ``a`` are one multiply-and-sum with a coefficient tensor and
+    the history shift is one slice copy.
+
+    The servo and the admittance stay the source of truth for gains and parameters: a new
+    ``servo.gains`` or ``admittance.set_params`` is picked up at the next step (identity
+    check), and after each step ``servo.a1 ... e2`` / ``admittance.p_d, v_d`` are views of
+    this state. If someone steps or resets them directly, the kernel reloads from them.
+    """
+
+    def __init__(self, servo, admittance) -> None:
+        self.servo, self.adm = servo, admittance
+        self.spid = isinstance(servo, SPID)
+        self.dt = float(servo.dt)
+        self.dof = int(servo.dof)
+        self._eg = None
+        self._adm_params = (None, None)
+        self.H = np.zeros((3, 4, self.dof))
+        self._flat = self.H.reshape(12, self.dof)
+        self.vd = np.zeros(self.dof)
+        self._views = None
+        self.load()
+
+    # -- coefficients ------------------------------------------------------------------
+    def _coefficients(self) -> None:
+        g = self.servo.effective_gains
+        T, d = self.dt, self.dof
+        K, B, L, M, H, J, F = (np.broadcast_to(np.asarray(getattr(g, n), float), (d,))
+                               for n in ("K", "B", "L", "M", "H", "J", "F"))
+        C = np.zeros((3, 3, 4, d))  # [output: tau*, sigma, a_new][group][lag]
+        M_T2 = M / T**2
+        tau_f = np.zeros((3, 4, d))
+        tau_f[1, 0], tau_f[1, 1], tau_f[1, 2] = M_T2, -2 * M_T2, M_T2  # (36a)
+        if self.spid:
+            B_T = B / T
+            C[0] = tau_f
+            C[0, 2, 0] += B_T + K + L * T
+            C[0, 2, 1] -= B_T
+            C[0, 0, 1] += L
+            C[1, 2, 0] = 1.0
+            C[2, 0, 1], C[2, 2, 0] = 1.0, T  # I(k) = I(k-1) + T e(k)
+            gamma = np.zeros(d)
+        else:
+            Cs, C1, C2, C3, D = psmc2_coefficients(K, B, L, H, J, T)
+            s0, s1, s2 = 1 + H / T + J / T**2, -(H / T + 2 * J / T**2), J / T**2
+            C[1, 2, 0], C[1, 2, 1], C[1, 2, 2] = s0, s1, s2  # (36b)
+            C[0] = tau_f + Cs * C[1]  # (36c)
+            C[0, 0, 1], C[0, 0, 2], C[0, 0, 3] = C1, -C2, C3
+            gamma = T * T / D  # (36e)
+            C[2] = -gamma * tau_f
+            C[2, 0, 1], C[2, 0, 2] = (2 * B + K * T) / D, -B / D
+        self._C = C.reshape(3, 12, d).copy()
+        self._gamma = gamma
+        self._F, self._mF = F.copy(), -F
+        self._F_sat = F * (1 - 1e-12)
+        self._eg = g
+
+    def _admittance_coefficients(self) -> None:
+        adm = self.adm
+        m = np.broadcast_to(np.asarray(adm.m, float), (self.dof,))
+        b = np.broadcast_to(np.asarray(adm.b, float), (self.dof,))
+        den = m + b * self.dt
+        self._ca, self._cb = m / den, self.dt / den
+        self._adm_params = (adm.m, adm.b)
+
+    # -- state -------------------------------------------------------------------------
+    def load(self) -> None:
+        """Copy the servo's and the admittance's state in (after their reset or step)."""
+        s, adm, H = self.servo, self.adm, self.H
+        H[:] = 0.0
+        if self.spid:
+            H[0, 0] = s.integral
+            H[2, 0] = s.e1
+        else:
+            H[0, 0], H[0, 1], H[0, 2] = s.a1, s.a2, s.a3
+            H[2, 0], H[2, 1] = s.e1, s.e2
+        H[1, 0], H[1, 1] = s.pd1, s.pd2
+        self.vd[:] = adm.v_d
+        self._export()
+
+    def _export(self) -> None:
+        """Point the servo's and admittance's state at this kernel's arrays (views).
+
+        Between steps lag 0 holds sample k, i.e. the servo's ``a1, pd1, e1`` ("k-1" for
+        the next step); the next step shifts the lags before it writes lag 0.
+        """
+        s, adm, H = self.servo, self.adm, self.H
+        if self.spid:
+            s.integral, s.e1 = H[0, 0], H[2, 0]
+        else:
+            s.a1, s.a2, s.a3 = H[0, 0], H[0, 1], H[0, 2]
+            s.e1, s.e2 = H[2, 0], H[2, 1]
+        s.pd1, s.pd2 = H[1, 0], H[1, 1]
+        adm.p_d, adm.v_d = H[1, 0], self.vd
+        self._views = (s.pd1, adm.v_d)
+
+    def _stale(self) -> bool:
+        s, adm = self.servo, self.adm
+        return self._views is None or s.pd1 is not self._views[0] or adm.v_d is not self._views[1]
+
+    def step(self, p: np.ndarray, f: np.ndarray, f_d=0.0) -> np.ndarray:
+        """(40) then (36)/(7): return ``τ(k)``; ``p_d``, ``sigma`` are left in attributes."""
+        if self._eg is not self.servo.effective_gains:
+            self._coefficients()
+        adm = self.adm
+        if self._adm_params[0] is not adm.m or self._adm_params[1] is not adm.b:
+            self._admittance_coefficients()
+        if self._stale():
+            self.load()
+        H = self.H
+        H[:, 1:] = H[:, :-1]  # lag shift: k-1 -> k-2 ...
+        vd = self.vd
+        vd *= self._ca
+        vd -= self._cb * (f - f_d)  # (40a)
+        np.add(H[1, 1], self.dt * vd, out=H[1, 0])  # (40b): p_d(k)
+        np.subtract(H[1, 0], p, out=H[2, 0])  # e(k)
+        R = (self._C * self._flat).sum(axis=1)  # τ*, σ, a(k) without its τ term
+        tau = np.minimum(np.maximum(R[0], self._mF), self._F)  # (36d)
+        np.multiply(self._gamma, tau, out=H[0, 0])
+        H[0, 0] += R[2]  # (36e)
+        self.p_d = H[1, 0]
+        self.sigma = R[1]
+        self.tau_star = R[0]
+        s = self.servo
+        s.sigma, s.tau_star = R[1], R[0]
+        return tau
+
+
+class ArmLane(Lane):
+    """A :class:`app.loop.Lane` whose step runs :class:`JointSpaceKernel` (same signals)."""
+
+    def reset(self) -> None:
+        super().reset()
+        self.kernel = JointSpaceKernel(self.servo, self.admittance)
+        self._zero = np.zeros(self.plant.dof)
+
+    def step(self, t: float) -> StepSample:
+        """Steps 1-4 of :mod:`app.loop` with the fused kernel."""
+        arm = self.plant
+        p = arm.position()
+        f = arm._f_joint
+        f_d = self.f_d(t)
+        tau = self.kernel.step(p, f, f_d)
+        arm.step(tau)
+        k = self.kernel
+        if not isinstance(f_d, np.ndarray):
+            f_d = np.broadcast_to(np.asarray(f_d, float), p.shape)
+        sample = StepSample(p=p, p_d=k.p_d.copy(), tau=tau, f=f, f_d=f_d, sigma=k.sigma,
+                            saturated=np.abs(tau) >= k._F_sat)
+        self.last = sample
+        if not arm.is_finite():
+            self.diverged = True
+        return sample
 
 
 def make_arm_lane(variant: str, gains: Gains, virtual_object: tuple, *,
@@ -49,7 +210,7 @@ def make_arm_lane(variant: str, gains: Gains, virtual_object: tuple, *,
     dof = arm.dof
     m, b = virtual_object
     zero = np.zeros(dof)
-    return Lane(name=name or LABELS.get(variant, variant),
+    return ArmLane(name=name or LABELS.get(variant, variant),
                 servo=make_controller(variant, gains, dt, dof),
                 admittance=Admittance(m, b, dt, dof), plant=arm,
                 f_d=f_d if f_d is not None else (lambda t: zero))
@@ -69,7 +230,8 @@ def run_arm(lanes: Sequence[Lane], duration: float, dt: float = DT, hand_motion=
     """Step arm lanes together; record joint signals and task-space extras.
 
     Order at sample k (DESIGN.md): hand target x_h(t_k) set, then for each lane p(k), f(k)
-    read, ``p_d(k) = adm.step(f, f_d)``, ``τ(k) = servo.step(p_d, p)``, ``plant.step(τ)``.
+    read, ``p_d(k) = adm.step(f, f_d)``, ``τ(k) = servo.step(p_d, p)``, ``plant.step(τ)``;
+    for an :class:`ArmLane` the last two are its :class:`JointSpaceKernel` (same laws).
 
     ``Trace.extra`` holds ``x`` (tool point [m]), ``xdot`` [m/s], ``f_sensor`` (3-D force
     robot -> hand and environment [N]) and ``x_h`` (hand target, NaN when no hand), each
@@ -95,12 +257,17 @@ def run_arm(lanes: Sequence[Lane], duration: float, dt: float = DT, hand_motion=
 
         bar = tqdm(total=n, desc=progress if isinstance(progress, str) else "simulating arm",
                    unit="step", unit_scale=True, leave=False, mininterval=0.25)
+    times = np.arange(n) * dt
+    targets = None
+    if hand_motion is not None:
+        targets = np.array([hand_motion.target(t) for t in times.tolist()], float).reshape(n, -1)
+    kernels = [getattr(lane, "kernel", None) for lane in lanes]
     for k in steps:
         t = k * dt
-        target = hand_motion.target(t) if hand_motion is not None else None
-        for lane, buf in zip(lanes, bufs):
+        target = targets[k] if targets is not None else None
+        for lane, buf, kernel in zip(lanes, bufs, kernels):
             arm = lane.plant
-            if hand_motion is not None:
+            if target is not None:
                 arm.hand_target = target
             p = arm.position()
             f = arm.measured_force()
@@ -108,13 +275,16 @@ def run_arm(lanes: Sequence[Lane], duration: float, dt: float = DT, hand_motion=
             buf["x"][k] = arm.x
             buf["xdot"][k] = arm.xdot
             buf["f_sensor"][k] = arm.f_sensor
-            if target is not None:
-                buf["x_h"][k] = target
-            p_d = lane.admittance.step(f, f_d)
-            tau = lane.servo.step(p_d, p)
+            if kernel is not None:
+                tau = kernel.step(p, f, f_d)
+                p_d, sigma = kernel.p_d, kernel.sigma
+            else:
+                p_d = lane.admittance.step(f, f_d)
+                tau = lane.servo.step(p_d, p)
+                sigma = lane.servo.sigma
             arm.step(tau)
             buf["p"][k], buf["p_d"][k], buf["tau"][k] = p, p_d, tau
-            buf["f"][k], buf["f_d"][k], buf["sigma"][k] = f, f_d, lane.servo.sigma
+            buf["f"][k], buf["f_d"][k], buf["sigma"][k] = f, f_d, sigma
         if k % check_every == check_every - 1 or k == n - 1:
             if bar is not None:
                 bar.update(min(check_every, n - bar.n))
@@ -122,6 +292,9 @@ def run_arm(lanes: Sequence[Lane], duration: float, dt: float = DT, hand_motion=
                 if not lane.plant.is_finite():
                     lane.diverged = True
                     raise DivergedError(f"lane {lane.name!r} diverged by t = {t:.3f} s")
+    if targets is not None:
+        for buf in bufs:
+            buf["x_h"][:] = targets
     if bar is not None:
         bar.close()
     t = np.arange(n) * dt

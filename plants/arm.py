@@ -54,6 +54,7 @@ from typing import Optional, Sequence, Union
 
 import numpy as np
 import pinocchio as pin
+from scipy.linalg.lapack import dposv as _dposv
 
 Vector = Union[float, Sequence[float]]
 
@@ -242,8 +243,7 @@ def solve_friction(
 
     Method (exact for the active set): guess which joints stick (``S``, ``v_S = 0``) and the
     signs of the sliding ones (``R``, ``λ_R = c_R s_R``); then ``λ_S`` solves the small
-    linear system ``W_SS λ_S = u_S − W_SR λ_R`` (or, when fewer joints slide than stick,
-    ``A_RR v_R = (A u)_R − λ_R`` with ``A = W⁻¹``). The guess is accepted only if every KKT
+    linear system ``W_SS λ_S = u_S − W_SR λ_R`` (Cholesky). The guess is accepted only if every KKT
     condition holds (``|λ_S| ≤ c_S``, ``s_R v_R ≥ 0``); otherwise the violating joints are
     flipped (block principal pivoting). If that does not settle within ``max_pivots``,
     projected Gauss-Seidel sweeps on ``λ`` (convergent for SPD ``W``) produce a new guess,
@@ -256,7 +256,7 @@ def solve_friction(
         stuck_hint, sign_hint: warm start (e.g. the previous step's ``v == 0`` and signs).
         Wu_inv: ``W⁻¹ u`` if known (it is ``h τ`` when the arm starts at rest); used to
             test "everything sticks" without a solve.
-        A: ``W⁻¹`` or a callable returning it (only called when it saves work).
+        A: unused (kept for callers of the first version).
 
     Returns:
         ``(v, lam)``.
@@ -301,49 +301,39 @@ def solve_friction(
 
 
 def _polish(W, u, c, stuck, sign, Wu_inv, cache):
-    """Solve the linear system of one active-set guess and check its KKT conditions."""
+    """Solve the linear system of one active-set guess and check its KKT conditions.
+
+    With ``λ_R = c_R s_R`` and ``r = u − W_{:,R} λ_R``, the stuck joints need
+    ``W_SS λ_S = r_S`` (Cholesky, LAPACK ``dposv``); then ``v = r − W_{:,S} λ_S``.
+    """
     n = u.shape[0]
-    n_stuck = int(np.count_nonzero(stuck))
     lam = c * sign
+    n_stuck = int(np.count_nonzero(stuck))
     if n_stuck == 0:
         v = u - W @ lam
+    elif n_stuck == n:
+        lam = Wu_inv.copy() if Wu_inv is not None else np.linalg.solve(W, u)
+        v = np.zeros(n)
     else:
-        if n_stuck == n:
-            lam = Wu_inv.copy() if Wu_inv is not None else np.linalg.solve(W, u)
-            v = np.zeros(n)
-        elif n_stuck == 1:
-            i = int(stuck.argmax())
-            lam[i] = (u[i] - W[i] @ lam) / W[i, i]
-            v = u - W @ lam
-        elif n - n_stuck < n_stuck and cache[0] is not None:
-            if callable(cache[0]):
-                cache[0] = cache[0]()
-            A = cache[0]
-            R = np.flatnonzero(~stuck)
-            S = np.flatnonzero(stuck)
-            r = A @ u
-            if R.size == 1:
-                i = R[0]
-                v_R = (r[i] - lam[i]) / A[i, i]
-                lam = r - A[:, i] * v_R
-                lam[i] = c[i] * sign[i]
-                v = np.zeros(n)
-                v[i] = v_R
-            else:
-                v_R = np.linalg.solve(A[np.ix_(R, R)], r[R] - lam[R])
-                lam[S] = r[S] - A[np.ix_(S, R)] @ v_R
-                v = np.zeros(n)
-                v[R] = v_R
+        S = np.flatnonzero(stuck)
+        r = u - W @ lam
+        if n_stuck == 1:
+            i = S[0]
+            lam_i = r[i] / W[i, i]
+            v = r - W[:, i] * lam_i
+            lam[i] = lam_i
         else:
-            S = np.flatnonzero(stuck)
-            R = np.flatnonzero(~stuck)
-            lam[S] = np.linalg.solve(W[np.ix_(S, S)], u[S] - W[np.ix_(S, R)] @ lam[R])
-            v = u - W @ lam
-        v[stuck] = 0.0
-    flip_stuck = (sign * v < 0.0) & ~stuck  # sliding against its friction: make it stick
-    flip_slide = (np.abs(lam) > c) & stuck  # holding needs more than F_c: let it slide
-    ok = not (flip_stuck | flip_slide).any()
-    return ok, v, lam, flip_stuck, flip_slide
+            _, lam_S, info = _dposv(W[S][:, S], r[S])
+            if info != 0:  # not positive definite numerically: fall back to LU
+                lam_S = np.linalg.solve(W[S][:, S], r[S])
+            v = r - W[:, S] @ lam_S
+            lam[S] = lam_S
+        v[S] = 0.0
+    slide_ok = (sign * v > 0.0) | stuck
+    hold_ok = np.abs(lam) <= c  # sliding joints have |λ| = c exactly
+    if slide_ok.all() and hold_ok.all():
+        return True, v, lam, None, None
+    return False, v, lam, ~slide_ok, ~hold_ok  # flips: slide -> stick, stick -> slide
 
 
 _ZERO3 = np.zeros(3)
@@ -423,6 +413,10 @@ class Arm:
         self.lower = np.array(self.model.lowerPositionLimit, float)
         self.upper = np.array(self.model.upperPositionLimit, float)
         self._check_limits = params.limit_stiffness > 0 or params.limit_damping > 0
+        with np.errstate(invalid="ignore"):  # unbounded joints: ±inf limits never trigger
+            self._mid = 0.5 * (self.lower + self.upper)
+            self._half = 0.5 * (self.upper - self.lower)
+        self._mid = np.where(np.isfinite(self._mid), self._mid, 0.0)
 
         n_sub = int(params.substeps)
         self._h = self.dt / n_sub
@@ -442,6 +436,8 @@ class Arm:
         self.dof = int(self.active.size)
         self._all_active = self.dof == nv
         self._c = self._h * self.coulomb[self.active]
+        self._frictionless = not self._c.any()
+        self._hD = self._h * self.viscous
 
         self.environment = environment
         if hand is None:
@@ -473,8 +469,7 @@ class Arm:
         self.q = q
         self.v = v
         self._tau_full = np.zeros(self.nv)
-        self._sign = np.sign(v[self.active])
-        self._stuck = self._sign == 0
+        self._remember_active_set(v[self.active])
         self.lam = np.zeros(self.dof)
         if self._sensor is not None:
             self._sensor.reset(np.zeros(3))  # 3-D mode, steady state at 0 (no contact at rest)
@@ -544,21 +539,23 @@ class Arm:
         tau_net = tau - pin.nonLinearEffects(dyn, dd, q, v)
         if self._JTf is not None:
             tau_net -= self._JTf  # force on the robot is −f
-        if self._check_limits and ((q - self.lower).min() < 0.0 or (self.upper - q).min() < 0.0):
-            tau_net += self._limit_torque(q, v)
+        if self._check_limits:
+            dist = np.abs(q - self._mid)
+            if (dist > self._half).any():
+                tau_net += self._limit_torque(q, v)
         if self._all_active:
             W = pin.computeMinverse(dyn, dd, q)
-            rest = not v.any()
-            u = v + W @ (h * (tau_net - self.viscous * v))
-            v_new, self.lam = solve_friction(
-                W,
-                u,
-                self._c,
-                self._stuck,
-                self._sign,
-                h * tau_net if rest else None,
-                lambda: pin.crba(dyn, dd, q),
-            )
+            u = v + W @ (h * tau_net - self._hD * v)
+            if self._frictionless:
+                v_new = u
+            else:
+                v_new = self._warm_friction(W, u)
+                if v_new is None:
+                    stuck = v == 0.0
+                    v_new, self.lam = solve_friction(
+                        W, u, self._c, stuck, np.sign(v),
+                        h * tau_net if stuck.all() else None)
+                self._remember_active_set(v_new)
             self.v = v_new
         else:
             a = self.active
@@ -566,16 +563,54 @@ class Arm:
             W = np.linalg.inv(A)
             va = v[a]
             ta = tau_net[a]
-            rest = not va.any()
-            u = va + W @ (h * (ta - self.viscous[a] * va))
+            stuck = va == 0.0
+            u = va + W @ (h * ta - self._hD[a] * va)
             v_new, self.lam = solve_friction(
-                W, u, self._c, self._stuck, self._sign, h * ta if rest else None, A
-            )
+                W, u, self._c, stuck, np.sign(va), h * ta if stuck.all() else None, A)
             self.v = np.zeros(self.nv)
             self.v[a] = v_new
-        self._stuck = v_new == 0.0
-        self._sign = np.sign(v_new)
         self.q = q + h * self.v
+
+    def _remember_active_set(self, v_new: np.ndarray) -> None:
+        """Keep the stuck/sliding pattern of this step as the next step's first guess."""
+        stuck = v_new == 0.0
+        self._sign = np.sign(v_new)
+        self._stuck_mask = stuck
+        self._stuck_idx = np.flatnonzero(stuck)
+        self._n_stuck = int(self._stuck_idx.size)
+
+    def _warm_friction(self, W: np.ndarray, u: np.ndarray):
+        """:func:`_polish` for last step's active set, inlined (the usual case); None if the
+        set changed, then :func:`solve_friction` pivots from it."""
+        n_stuck = self._n_stuck
+        if n_stuck == self.dof:
+            return None
+        sign = self._sign
+        c = self._c
+        lam = c * sign
+        r = u - W @ lam
+        if n_stuck == 0:
+            v_new = r
+        elif n_stuck == 1:
+            i = int(self._stuck_idx[0])
+            lam_i = r[i] / W[i, i]
+            if abs(lam_i) > c[i]:
+                return None
+            v_new = r - W[:, i] * lam_i
+            v_new[i] = 0.0
+            lam[i] = lam_i
+        else:
+            S = self._stuck_idx
+            _, lam_S, info = _dposv(W[S][:, S], r[S])
+            if info != 0 or (np.abs(lam_S) > c[S]).any():
+                return None
+            v_new = r - W[:, S] @ lam_S
+            v_new[S] = 0.0
+            lam[S] = lam_S
+        if not ((sign * v_new > 0.0) | self._stuck_mask).all():
+            return None
+        self.lam = lam
+        return v_new
 
     def _limit_torque(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Soft joint limits: spring-damper pushing back beyond the URDF limits [N·m]."""
@@ -587,7 +622,8 @@ class Arm:
 
     def is_finite(self) -> bool:
         """False once q or v is non-finite or runs away (|v| > 1e3 rad/s)."""
-        return bool(np.all(np.isfinite(self.q)) and np.all(np.abs(self.v) < 1e3))
+        vv = float(self.v @ self.v)  # NaN fails the comparison too
+        return vv < 1e6 and math.isfinite(float(self.q @ self.q))
 
     # -- extras for the app and the tests ----------------------------------------------------
     def tool_position(self) -> np.ndarray:

@@ -9,6 +9,7 @@ import trimesh
 from scipy.optimize import minimize
 
 from app.arm_lanes import make_arm_lane, run_arm
+from app.loop import Lane
 from app.loop import run as loop_run
 from controllers import Gains
 from plants.arm import Arm, ArmParamError, ArmParams, solve_friction
@@ -323,27 +324,54 @@ def test_sensor_noise_is_seeded_and_filtered():
     assert reading(1, 20.0)[100:].std() < 0.5 * a.std()
 
 
-def test_run_arm_equals_the_generic_loop():
-    """app.arm_lanes.run_arm gives the same traces as app.loop.run, to the last bit."""
+@pytest.mark.parametrize("variant", ["psmc2+aff", "psmc", "spid+aff"])
+def test_fused_kernel_equals_the_lead_servo_and_admittance(variant):
+    """run_arm with ArmLane's JointSpaceKernel gives the traces of app.loop.run on a plain
+    Lane (controllers' servo.step and Admittance.step), through saturation, to rounding."""
     gains = Gains(K=np.full(6, 5000.0), B=np.full(6, 50.0), L=np.full(6, 1000.0), M=1.0,
-                  H=0.2, J=0.01, F=np.full(6, 5.0))
+                  H=0.2, J=0.01, F=np.array([5.0, 5.0, 3.0, 2.0, 2.0, 2.0]))
 
     class Motion:
         def __init__(self, x0):
             self.x0 = x0
 
         def target(self, t):
-            return self.x0 + np.array([0.0, 0.1 * t, 0.0])
+            return self.x0 + np.array([0.0, 0.1 * t, 0.05 * t])
 
-    lanes_a = [make_arm_lane("psmc2+aff", gains, (0.5, 0.5))]
-    lanes_b = [make_arm_lane("psmc2+aff", gains, (0.5, 0.5))]
-    motion = Motion(lanes_a[0].plant.tool_position())
-    a = run_arm(lanes_a, 0.3, hand_motion=motion)[0]
+    fused = make_arm_lane(variant, gains, (0.5, 0.5))
+    ref = make_arm_lane(variant, gains, (0.5, 0.5))
+    plain = Lane(ref.name, ref.servo, ref.admittance, ref.plant, ref.f_d)
+    motion = Motion(fused.plant.tool_position())
+    a = run_arm([fused], 0.4, hand_motion=motion)[0]
 
     def before(t, k):
-        lanes_b[0].plant.hand_target = motion.target(t)
+        plain.plant.hand_target = motion.target(t)
 
-    b = loop_run(lanes_b, 0.3, 1e-3, before_step=before)[0]
-    for name in ("p", "p_d", "tau", "f", "sigma", "saturated"):
-        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
-    assert a.saturated.any()
+    b = loop_run([plain], 0.4, 1e-3, before_step=before)[0]
+    for name in ("p", "p_d", "tau", "f", "sigma"):  # rounding: 1e-8 of the signal's range
+        x, y = getattr(a, name), getattr(b, name)
+        np.testing.assert_allclose(x, y, rtol=0, atol=1e-8 * np.abs(y).max(), err_msg=name)
+    assert a.saturated.any() and (~a.saturated).any()
+    # the servo object sees the kernel's state (views), so it can carry on by itself
+    fused.servo.step(fused.kernel.p_d, fused.plant.position())
+
+
+def test_kernel_picks_up_live_gain_and_virtual_object_changes():
+    gains = Gains(K=np.full(6, 5000.0), B=np.full(6, 50.0), L=np.full(6, 1000.0), M=1.0,
+                  H=0.2, J=0.01, F=np.full(6, 5.0))
+    fused = make_arm_lane("psmc2+aff", gains, (0.5, 0.5))
+    ref = make_arm_lane("psmc2+aff", gains, (0.5, 0.5))
+    plain = Lane(ref.name, ref.servo, ref.admittance, ref.plant, ref.f_d)
+    for lane in (fused, plain):
+        lane.reset()
+        lane.plant.hand_target = lane.plant.tool_position() + np.array([0.0, 0.05, 0.0])
+    for k in range(300):
+        if k == 100:
+            for lane in (fused, plain):
+                lane.servo.gains = gains.replace(F=np.full(6, 1.0), K=np.full(6, 8000.0))
+                lane.admittance.set_params(np.full(6, 0.2), 2.0)
+        sa, sb = fused.step(k * 1e-3), plain.step(k * 1e-3)
+        np.testing.assert_allclose(sa.tau, sb.tau, rtol=0, atol=1e-8 * 5.0)
+    assert np.abs(sa.tau).max() <= 1.0
+
+

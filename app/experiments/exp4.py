@@ -241,6 +241,6 @@ def main(argv: Sequence[str] | None = None) -> int:
 if __name__ == "__main__":  # pragma: no cover
     raise SystemExit(main())
 
-__all__ = ["ADAPTATION", "F_UR5", "Exp4Setup", "TABLE_I", "VARIANTS", "circle_distance", "exp4_setup",
-           "lane_metrics", "main", "plot", "run"]
+__all__ = ["ADAPTATION", "F_UR5", "Exp4Setup", "TABLE_I", "VARIANTS", "circle_distance",
+           "exp4_setup", "lane_metrics", "main", "plot", "run"]
 
