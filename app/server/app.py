@@ -128,7 +128,8 @@ class TunerApp(PanelMixin):
                     self.release_hand()
                 return
             self._drag_client = event.client_id
-            self.move_hand(np.asarray(event.target.position, float))
+            if event.phase == "update":  # grabbing alone does not move the target
+                self.move_hand(np.asarray(event.target.position, float))
         except Exception as exc:  # noqa: BLE001
             log.error("hand callback failed:\n%s", traceback.format_exc())
             self.notify("Error", f"{type(exc).__name__}: {exc}", client=event.client, color="red")

@@ -563,6 +563,7 @@ class Simulation:
             raise SimInputError(f"scenario: {exc}") from None
         with self._lock:
             self.scenario = scenario
+            self._hand_displacement = None  # a new scenario starts with the hand let go
             schedule = scenario.f_d_schedule()
             for sl in self.lanes:
                 sl.lane.f_d = schedule
