@@ -11,7 +11,6 @@ scripted hand and the task-space signals (tool point, 3-D force, hand target) re
 
 from __future__ import annotations
 
-import time
 from typing import Callable, Sequence
 
 import numpy as np
@@ -305,61 +304,3 @@ def run_arm(lanes: Sequence[Lane], duration: float, dt: float = DT, hand_motion=
         saturated = np.abs(buf["tau"]) >= F * (1 - 1e-12)
         out.append(Trace(name=lane.name, t=t, **buf, saturated=saturated, extra=extra))
     return out
-
-
-# -- bench ---------------------------------------------------------------------------------
-def _time_per_call(fn: Callable[[], object], n: int) -> float:
-    """Best of three runs of ``n`` calls, seconds per call."""
-    best = float("inf")
-    for _ in range(3):
-        t0 = time.perf_counter()
-        for _ in range(n):
-            fn()
-        best = min(best, (time.perf_counter() - t0) / n)
-    return best
-
-
-def bench_rows(n: int = 3000) -> list[tuple[str, float, str]]:
-    """Arm figures for ``psmc-tuner bench``: ``(name, value, unit)`` rows.
-
-    * bare ``pinocchio.aba`` on the UR5 [µs];
-    * one full closed-loop arm step (servo + admittance + dynamics + friction + hand +
-      sensor) with PSMC2+AFF while the hand drags the tool, and its ratio to aba;
-    * the real-time factor of three lanes (PSMC2+AFF, PSMC+AFF, SPID+AFF) stepped together.
-    """
-    import pinocchio as pin
-
-    from app.experiments.exp4 import exp4_setup
-
-    setup = exp4_setup()
-    arm = Arm(setup.arm_params)
-    q, v, tau = arm.q.copy(), np.full(arm.nv, 0.1), np.zeros(arm.nv)
-    aba = _time_per_call(lambda: pin.aba(arm.model, arm.data, q, v, tau), 20 * n)
-
-    lanes = setup.lanes(("psmc2+aff",))
-    hand = setup.circle
-    for lane in lanes:
-        lane.reset()
-    k = [0]
-
-    def one_step():
-        t = k[0] * DT
-        k[0] += 1
-        lane = lanes[0]
-        lane.plant.hand_target = hand.target(t)
-        lane.step(t)
-
-    for _ in range(2500):  # into the circle, where torques saturate
-        one_step()
-    step = _time_per_call(one_step, n)
-
-    lanes3 = setup.lanes(("psmc2+aff", "psmc+aff", "spid+aff"))
-    t0 = time.perf_counter()
-    run_arm(lanes3, 2.0, DT, hand_motion=hand)
-    rtf = 2.0 / (time.perf_counter() - t0)
-    return [
-        ("arm: bare pinocchio.aba (UR5)", aba * 1e6, "µs"),
-        ("arm: closed-loop step, 1 lane (PSMC2+AFF)", step * 1e6, "µs"),
-        ("arm: closed-loop step / aba", step / aba, "x (target <= 8)"),
-        ("arm: 3 lanes real-time factor (run_arm)", rtf, "x real time (target >= 10)"),
-    ]
