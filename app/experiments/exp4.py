@@ -182,8 +182,8 @@ def plot(result: ExperimentResult, path: Path) -> None:
     ring = np.asarray(c.center)[None] + circ["radius"] * (
         np.cos(th)[:, None] * u + np.sin(th)[:, None] * v)
     t0 = result.params["metrics_from_t"]
-    fmax = max(float(np.linalg.norm(tr.extra["f_sensor"], axis=1).max()) for tr in traces) or 1.0
     for i, tr in enumerate(traces):
+        fmax = float(np.linalg.norm(tr.extra["f_sensor"], axis=1).max()) or 1.0  # own scale
         ax = fig.add_subplot(gs[0, i], projection="3d")
         sel = tr.t >= t0
         x = tr.extra["x"]
@@ -193,7 +193,8 @@ def plot(result: ExperimentResult, path: Path) -> None:
         idx = np.flatnonzero(sel)[::100]
         scale = 0.08 / fmax
         ax.quiver(x[idx, 0], x[idx, 1], x[idx, 2], -f[idx, 0] * scale, -f[idx, 1] * scale,
-                  -f[idx, 2] * scale, color="tab:red", lw=0.7, label="hand force on tool")
+                  -f[idx, 2] * scale, color="tab:red", lw=0.7,
+                  label=f"hand force on tool (longest = {fmax:.0f} N)")
         ax.set_title(tr.name)
         ax.set_xlabel("x [m]", fontsize=7)
         ax.set_ylabel("y [m]", fontsize=7)
@@ -208,7 +209,7 @@ def plot(result: ExperimentResult, path: Path) -> None:
             ax.legend(fontsize=6, loc="upper left")
         axf = fig.add_subplot(gs[1, i])
         axf.plot(tr.t, np.linalg.norm(f, axis=1), color="k", lw=0.7)
-        axf.set_ylim(0, fmax * 1.05)
+        axf.set_ylim(0, fmax * 1.1)
         axf.set_ylabel("‖f‖ [N]", fontsize=8)
         m = result.metrics["circle"][tr.name]
         axf.set_title(f"path RMS {m['path_rms'] * 1000:.0f} mm, peak ‖f‖ {m['f_peak']:.0f} N, "
