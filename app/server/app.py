@@ -59,10 +59,12 @@ class TunerApp(PanelMixin):
         # Plain lights instead of the HDRI map: much cheaper in software WebGL (the test
         # browser, laptops without a GPU) and the arm's own colours read better.
         server.scene.configure_environment_map(hdri=None)
-        server.scene.add_grid("/grid", width=6.0, height=6.0, cell_size=0.25,
-                              position=(0.0, 0.0, 0.0))
+        server.scene.add_grid(
+            "/grid", width=6.0, height=6.0, cell_size=0.25, position=(0.0, 0.0, 0.0)
+        )
         self.handle = server.scene.add_transform_controls(
-            "/hand", scale=0.22, disable_rotations=True, depth_test=False, line_width=3.0)
+            "/hand", scale=0.22, disable_rotations=True, depth_test=False, line_width=3.0
+        )
         self.handle.on_update(self._on_handle)
         server.on_client_connect(self._on_connect)
         server.on_client_disconnect(self._on_disconnect)
@@ -70,13 +72,20 @@ class TunerApp(PanelMixin):
         self.refresh()
         self._thread = None
         if start_thread:
-            self._thread = threading.Thread(target=self._display_loop, name="psmc-display",
-                                            daemon=True)
+            self._thread = threading.Thread(
+                target=self._display_loop, name="psmc-display", daemon=True
+            )
             self._thread.start()
 
     # ------------------------------------------------------------------ notifications
-    def notify(self, title: str, body: str, client=None, color: str | None = None,
-               auto_close: float | None = 6.0) -> None:
+    def notify(
+        self,
+        title: str,
+        body: str,
+        client=None,
+        color: str | None = None,
+        auto_close: float | None = 6.0,
+    ) -> None:
         """Show a notification to ``client`` (or every connected tab); remember it."""
         self.messages.append((title, body))
         targets = [client] if client is not None else list(self.server.get_clients().values())
@@ -119,8 +128,11 @@ class TunerApp(PanelMixin):
         try:
             if self.sim.scenario.hand_motion != "none":
                 if event.phase == "start":
-                    self.notify("Scripted hand", "the scenario moves the hand; press "
-                                "'stop script' to drag it yourself", client=event.client)
+                    self.notify(
+                        "Scripted hand",
+                        "the scenario moves the hand; press 'stop script' to drag it yourself",
+                        client=event.client,
+                    )
                 return
             if event.phase == "end":
                 self._drag_client = None
@@ -169,8 +181,9 @@ class TunerApp(PanelMixin):
         self._views = []
         plant = self.sim.lanes[0].plant
         for i, (sl, lane) in enumerate(zip(self.sim.lanes, snap["lanes"])):
-            self._views.append(LaneView(self.server.scene, i, sl.name, plant.model,
-                                        plant.visual_model, sl.offset))
+            self._views.append(
+                LaneView(self.server.scene, i, sl.name, plant.model, plant.visual_model, sl.offset)
+            )
         self._env_key = None
         self._place_camera()
         self.sync_panel()
@@ -204,8 +217,12 @@ class TunerApp(PanelMixin):
                 snap = self.refresh()
                 for ev in self.sim.drain_events():
                     color = "red" if ev.kind in ("diverged", "error") else None
-                    self.notify("Lane diverged" if ev.kind == "diverged" else "Simulation",
-                                ev.message, color=color, auto_close=None if color else 6.0)
+                    self.notify(
+                        "Lane diverged" if ev.kind == "diverged" else "Simulation",
+                        ev.message,
+                        color=color,
+                        auto_close=None if color else 6.0,
+                    )
                 if t0 >= next_readout:
                     next_readout = t0 + 1.0 / READOUT_HZ
                     self.update_readouts(snap)
@@ -285,8 +302,14 @@ def make_live(rerun: str, preset):
         return None
 
 
-def serve(host: str = "127.0.0.1", port: int = 8080, preset=None, robot: str | None = None,
-          rerun: str = "serve", block: bool = True):
+def serve(
+    host: str = "127.0.0.1",
+    port: int = 8080,
+    preset=None,
+    robot: str | None = None,
+    rerun: str = "serve",
+    block: bool = True,
+):
     """Start the web app (``psmc-tuner serve``) and print its URL.
 
     Args:

@@ -39,8 +39,11 @@ POLE_RADIUS, TOOL_RADIUS = 0.02, 0.01
 def _home(robot: str):
     arm = _default_arm(robot)
     link_inertia = float(arm.mass_matrix()[0, 0] - arm.armature[0])
-    return (tuple(float(x) for x in arm.tool_position()), link_inertia,
-            tuple(float(a) for a in arm.armature))
+    return (
+        tuple(float(x) for x in arm.tool_position()),
+        link_inertia,
+        tuple(float(a) for a in arm.armature),
+    )
 
 
 def home_tool(robot: str) -> tuple[float, float, float]:
@@ -77,24 +80,37 @@ def to_arm_preset(preset: Preset, robot: str = "ur5") -> Preset:
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        gains = Gains(**{n: np.asarray(getattr(g, n)) * scale[n] if np.ndim(getattr(g, n))
-                         else float(getattr(g, n)) * scale[n] for n in GAIN_FIELDS})
+        gains = Gains(
+            **{
+                n: np.asarray(getattr(g, n)) * scale[n]
+                if np.ndim(getattr(g, n))
+                else float(getattr(g, n)) * scale[n]
+                for n in GAIN_FIELDS
+            }
+        )
     vo = preset.virtual_object
-    virtual_object = VirtualObject(m=np.asarray(vo.m) * r * r if np.ndim(vo.m) else vo.m * r * r,
-                                   b=np.asarray(vo.b) * r * r if np.ndim(vo.b) else vo.b * r * r)
+    virtual_object = VirtualObject(
+        m=np.asarray(vo.m) * r * r if np.ndim(vo.m) else vo.m * r * r,
+        b=np.asarray(vo.b) * r * r if np.ndim(vo.b) else vo.b * r * r,
+    )
     sc = preset.scenario
     tangent = (-y / r, x / r, 0.0)
     scenario = dataclasses.replace(
-        sc, f_d=sc.f_d * r, f_d_switch=tuple(v * r for v in sc.f_d_switch), hand_axis=tangent)
+        sc, f_d=sc.f_d * r, f_d_switch=tuple(v * r for v in sc.f_d_switch), hand_axis=tangent
+    )
     env = dict(preset.environment)
     kind = env.pop("kind", "none")
     if kind in ("wall", "rubber"):
         # contact point: start_gap along the arc on the negative side of the home tool
         phi0 = math.atan2(y, x)
         phi_c = phi0 - (sc.start_gap + POLE_RADIUS + TOOL_RADIUS) / r
-        pole = {"kind": "pole", "center": [r * math.cos(phi_c), r * math.sin(phi_c)],
-                "radius": POLE_RADIUS, "tool_radius": TOOL_RADIUS,
-                "damping": float(env.get("damping", 50.0))}
+        pole = {
+            "kind": "pole",
+            "center": [r * math.cos(phi_c), r * math.sin(phi_c)],
+            "radius": POLE_RADIUS,
+            "tool_radius": TOOL_RADIUS,
+            "damping": float(env.get("damping", 50.0)),
+        }
         if kind == "rubber":
             pole["law"] = "rubber"
         else:
@@ -112,11 +128,17 @@ def to_arm_preset(preset: Preset, robot: str = "ur5") -> Preset:
     if "viscous" in p1:
         plant["viscous"] = [float(p1["viscous"]) * r * r, *_arm_default("viscous", robot)[1:]]
     arm = dataclasses.replace(
-        preset, name=preset.name, gains=gains, virtual_object=virtual_object,
-        plant=plant, environment=environment,
+        preset,
+        name=preset.name,
+        gains=gains,
+        virtual_object=virtual_object,
+        plant=plant,
+        environment=environment,
         scenario=scenario,
-        description=(preset.description + " — on the arm's base joint (r = "
-                     f"{r:.3f} m)").strip(" —"))
+        description=(preset.description + f" — on the arm's base joint (r = {r:.3f} m)").strip(
+            " —"
+        ),
+    )
     try:
         return preset_from_dict(arm.to_dict(), source=preset.name)
     except PresetError:

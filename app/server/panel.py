@@ -34,22 +34,46 @@ GAIN_SLIDERS: dict[str, tuple[float, float, float]] = {
     "F": (0.5, 50.0, 0.5),
 }
 #: Units per gain in joint-space mode (rotational reading of footnote 1).
-JOINT_UNITS = {"K": "N·m/rad", "B": "N·m·s/rad", "L": "N·m/(rad·s)", "M": "kg·m²",
-               "H": "s", "J": "s²", "F": "N·m"}
-SPEEDS = {"real time (1×)": 1.0, "slow motion (0.25×)": 0.25, "slow motion (0.1×)": 0.1,
-          "0.5×": 0.5, "2×": 2.0}
+JOINT_UNITS = {
+    "K": "N·m/rad",
+    "B": "N·m·s/rad",
+    "L": "N·m/(rad·s)",
+    "M": "kg·m²",
+    "H": "s",
+    "J": "s²",
+    "F": "N·m",
+}
+SPEEDS = {
+    "real time (1×)": 1.0,
+    "slow motion (0.25×)": 0.25,
+    "slow motion (0.1×)": 0.1,
+    "0.5×": 0.5,
+    "2×": 2.0,
+}
 MODE_LABELS = {"6-DOF joint space": "joint_space", "base joint": "base_joint"}
 SCENARIOS = {
     "free (drag the hand)": dict(kind="free", hand_motion="none"),
-    "Exp I: f_d switching −8 / −3 N·m": dict(kind="exp1", hand_motion="none",
-                                              f_d_switch=(-8.0, -3.0), f_d_period=0.5),
+    "Exp I: f_d switching −8 / −3 N·m": dict(
+        kind="exp1", hand_motion="none", f_d_switch=(-8.0, -3.0), f_d_period=0.5
+    ),
     "Exp II: constant f_d": dict(kind="exp2", hand_motion="none", f_d=-5.0, f_d_switch=()),
-    "Exp III: hand back and forth 1 Hz": dict(kind="exp3", hand_motion="back_and_forth",
-                                               hand_amplitude=0.1, hand_frequency=1.0,
-                                               f_d=0.0, f_d_switch=()),
-    "Exp IV: hand draws a circle": dict(kind="exp4", hand_motion="circle", hand_amplitude=0.1,
-                                        hand_frequency=1.0 / 3.0, hand_normal=(0.0, 0.0, 1.0),
-                                        f_d=0.0, f_d_switch=()),
+    "Exp III: hand back and forth 1 Hz": dict(
+        kind="exp3",
+        hand_motion="back_and_forth",
+        hand_amplitude=0.1,
+        hand_frequency=1.0,
+        f_d=0.0,
+        f_d_switch=(),
+    ),
+    "Exp IV: hand draws a circle": dict(
+        kind="exp4",
+        hand_motion="circle",
+        hand_amplitude=0.1,
+        hand_frequency=1.0 / 3.0,
+        hand_normal=(0.0, 0.0, 1.0),
+        f_d=0.0,
+        f_d_switch=(),
+    ),
 }
 LANE_COLORS = ("#1f77b4", "#d62728", "#2ca02c")
 
@@ -64,7 +88,7 @@ def env_defaults(kind: str, tool) -> dict:
 
 
 def label_to_variant(label: str) -> str:
-    """"PSMC2+AFF" -> "psmc2+aff"."""
+    """ "PSMC2+AFF" -> "psmc2+aff"."""
     for v, lab in LABELS.items():
         if lab == label:
             return v
@@ -117,8 +141,12 @@ class PanelMixin:
         self.pause_button = gui.add_button("pause")
         self.step_button = gui.add_button("single step", hint="pause and advance one sample (1 ms)")
         self.reset_button = gui.add_button("reset", hint="every lane back to rest at home")
-        self.speed_dropdown = gui.add_dropdown("speed", tuple(SPEEDS), initial_value="real time (1×)",
-                                               hint="sim seconds per wall second")
+        self.speed_dropdown = gui.add_dropdown(
+            "speed",
+            tuple(SPEEDS),
+            initial_value="real time (1×)",
+            hint="sim seconds per wall second",
+        )
         self._on(self.play_button, lambda e: self.sim.play())
         self._on(self.pause_button, lambda e: self.sim.pause())
         self._on(self.step_button, lambda e: (self.sim.pause(), self.sim.single_step(1)))
@@ -141,8 +169,11 @@ class PanelMixin:
         with self.live_panel.add_tab("Plots (last 5 s)"):
             self.plot_joint = gui.add_dropdown("plot joint", ("1",), initial_value="1")
             self.plots = {}
-            for sig, title in (("tau", "τ: servo output"), ("f", "f: measured force"),
-                               ("p", "p: joint position")):
+            for sig, title in (
+                ("tau", "τ: servo output"),
+                ("f", "f: measured force"),
+                ("p", "p: joint position"),
+            ):
                 self.plots[sig] = self._add_plot(title)
         with self.live_panel.add_tab("Readouts"):
             self.readout = gui.add_markdown("")
@@ -158,20 +189,32 @@ class PanelMixin:
     def _build_controller(self) -> None:
         gui = self.server.gui
         labels = tuple(LABELS[v] for v in VARIANTS)
-        self.variant_dropdown = gui.add_dropdown("scheme", labels, initial_value=LABELS[self.sim.variant],
-                                                 hint="internal position servo (Sec. V-A)")
-        self.compare_checkbox = gui.add_checkbox("compare 3 lanes", False,
-                                                 hint="three arms side by side, same gains, one hand")
+        self.variant_dropdown = gui.add_dropdown(
+            "scheme",
+            labels,
+            initial_value=LABELS[self.sim.variant],
+            hint="internal position servo (Sec. V-A)",
+        )
+        self.compare_checkbox = gui.add_checkbox(
+            "compare 3 lanes", False, hint="three arms side by side, same gains, one hand"
+        )
         self.compare_dropdowns = []
         for i, v in enumerate(self.sim.compare_variants):
             d = gui.add_dropdown(f"lane {i + 1}", labels, initial_value=LABELS[v], visible=False)
             self._on(d, self._on_compare_variant)
             self.compare_dropdowns.append(d)
-        self.mode_dropdown = gui.add_dropdown("mode", tuple(MODE_LABELS),
-                                              hint="6-DOF joint-space admittance (Exp. IV) or base "
-                                                   "joint only, others locked (Exp. I–III)")
-        self.joint_dropdown = gui.add_dropdown("joint", ("all joints",), initial_value="all joints",
-                                               hint="which joint the sliders edit")
+        self.mode_dropdown = gui.add_dropdown(
+            "mode",
+            tuple(MODE_LABELS),
+            hint="6-DOF joint-space admittance (Exp. IV) or base "
+            "joint only, others locked (Exp. I–III)",
+        )
+        self.joint_dropdown = gui.add_dropdown(
+            "joint",
+            ("all joints",),
+            initial_value="all joints",
+            hint="which joint the sliders edit",
+        )
         self.sliders = {}
         for name, (lo, hi, step) in GAIN_SLIDERS.items():
             rng, meaning = GAIN_FIELDS[name]
@@ -181,13 +224,16 @@ class PanelMixin:
             s._unit = unit  # type: ignore[attr-defined]
             self._on(s, functools.partial(self._on_gain, name))
             self.sliders[name] = s
-        self.scale_number = gui.add_number("all joints ×", 1.0, step=0.05,
-                                           hint="multiply K, B, L, M of every joint")
+        self.scale_number = gui.add_number(
+            "all joints ×", 1.0, step=0.05, hint="multiply K, B, L, M of every joint"
+        )
         self.scale_button = gui.add_button("apply scale")
         with gui.add_folder("Virtual object (6)"):
             self.vo_numbers = {
                 "m": gui.add_number("m", 1.0, step=0.01, hint="virtual mass [kg or kg·m²], > 0"),
-                "b": gui.add_number("b", 1.0, step=0.01, hint="virtual damping [N·s/m or N·m·s/rad], ≥ 0"),
+                "b": gui.add_number(
+                    "b", 1.0, step=0.01, hint="virtual damping [N·s/m or N·m·s/rad], ≥ 0"
+                ),
             }
         self._on(self.variant_dropdown, self._on_variant)
         self._on(self.compare_checkbox, self._on_compare)
@@ -201,42 +247,65 @@ class PanelMixin:
         gui = self.server.gui
         hand = self._hand_params()
         self.hand_numbers = {
-            "stiffness": gui.add_number("hand stiffness", hand["stiffness"], step=10.0,
-                                        hint="K_h [N/m], ≥ 0"),
-            "damping": gui.add_number("hand damping", hand["damping"], step=1.0,
-                                      hint="D_h [N·s/m], ≥ 0"),
-            "max_force": gui.add_number("hand force cap", hand["max_force"], step=1.0,
-                                        hint="safety cap on |h| [N], > 0"),
+            "stiffness": gui.add_number(
+                "hand stiffness", hand["stiffness"], step=10.0, hint="K_h [N/m], ≥ 0"
+            ),
+            "damping": gui.add_number(
+                "hand damping", hand["damping"], step=1.0, hint="D_h [N·s/m], ≥ 0"
+            ),
+            "max_force": gui.add_number(
+                "hand force cap", hand["max_force"], step=1.0, hint="safety cap on |h| [N], > 0"
+            ),
         }
         for key, h in self.hand_numbers.items():
             self._on(h, functools.partial(self._on_hand, key))
-        self.hold_checkbox = gui.add_checkbox("hold after release", False,
-                                              hint="keep the hand on the handle when you let go")
+        self.hold_checkbox = gui.add_checkbox(
+            "hold after release", False, hint="keep the hand on the handle when you let go"
+        )
         self.release_button = gui.add_button("release hand")
         self._on(self.release_button, lambda e: self.release_hand())
-        self.env_dropdown = gui.add_dropdown("environment", ("none", "wall", "pole"),
-                                             initial_value=self.sim.environment.get("kind", "none"))
-        self.env_stiffness = gui.add_number("env stiffness", 1e4, step=100.0,
-                                            hint="contact stiffness [N/m], ≥ 0")
-        self.env_position = gui.add_vector3("env position", (0.75, 0.0, 0.0), step=0.01,
-                                            hint="wall: a point of the plane; pole: axis (x, y) [m]")
+        self.env_dropdown = gui.add_dropdown(
+            "environment",
+            ("none", "wall", "pole"),
+            initial_value=self.sim.environment.get("kind", "none"),
+        )
+        self.env_stiffness = gui.add_number(
+            "env stiffness", 1e4, step=100.0, hint="contact stiffness [N/m], ≥ 0"
+        )
+        self.env_position = gui.add_vector3(
+            "env position",
+            (0.75, 0.0, 0.0),
+            step=0.01,
+            hint="wall: a point of the plane; pole: axis (x, y) [m]",
+        )
         self._on(self.env_dropdown, self._on_env)
         self._on(self.env_stiffness, self._on_env)
         self._on(self.env_position, self._on_env)
 
     def _build_scenario(self) -> None:
         gui = self.server.gui
-        self.scenario_dropdown = gui.add_dropdown("scenario", tuple(SCENARIOS),
-                                                  initial_value=tuple(SCENARIOS)[0])
+        self.scenario_dropdown = gui.add_dropdown(
+            "scenario", tuple(SCENARIOS), initial_value=tuple(SCENARIOS)[0]
+        )
         sc = self.sim.scenario
-        self.fd_number = gui.add_number("f_d", sc.f_d, step=0.1,
-                                        hint="constant desired force [N or N·m] (Exp. II)")
-        self.fd_switch_text = gui.add_text("f_d switch", ", ".join(f"{x:g}" for x in sc.f_d_switch),
-                                           hint="values cycled every period, e.g. -8, -3 (Exp. I)")
+        self.fd_number = gui.add_number(
+            "f_d", sc.f_d, step=0.1, hint="constant desired force [N or N·m] (Exp. II)"
+        )
+        self.fd_switch_text = gui.add_text(
+            "f_d switch",
+            ", ".join(f"{x:g}" for x in sc.f_d_switch),
+            hint="values cycled every period, e.g. -8, -3 (Exp. I)",
+        )
         self.fd_period = gui.add_number("f_d period", sc.f_d_period, step=0.05, hint="[s], > 0")
-        self.amp_number = gui.add_number("hand amplitude", sc.hand_amplitude, step=0.01,
-                                         hint="back-and-forth amplitude / circle radius [m]")
-        self.freq_number = gui.add_number("hand frequency", sc.hand_frequency, step=0.05, hint="[Hz]")
+        self.amp_number = gui.add_number(
+            "hand amplitude",
+            sc.hand_amplitude,
+            step=0.01,
+            hint="back-and-forth amplitude / circle radius [m]",
+        )
+        self.freq_number = gui.add_number(
+            "hand frequency", sc.hand_frequency, step=0.05, hint="[Hz]"
+        )
         self.scenario_button = gui.add_button("start scenario", hint="restart from rest and play")
         self.stop_script_button = gui.add_button("stop script (free hand)")
         self._on(self.scenario_dropdown, self._on_scenario_choice)
@@ -251,7 +320,9 @@ class PanelMixin:
         self.preset_dropdown = gui.add_dropdown("preset", names, initial_value=names[0])
         self.load_button = gui.add_button("load preset")
         self.export_button = gui.add_button("export (TOML)")
-        self.import_button = gui.add_upload_button("import (TOML)", mime_type=".toml,text/plain,*/*")
+        self.import_button = gui.add_upload_button(
+            "import (TOML)", mime_type=".toml,text/plain,*/*"
+        )
         self._on(self.load_button, self._on_load_preset)
         self._on(self.export_button, self._on_export)
         self._on(self.import_button, self._on_import)
@@ -263,13 +334,18 @@ class PanelMixin:
         series = [up.Series(label="t [s]")]
         data = [x]
         for i in range(3):
-            series.append(up.Series(label=f"lane {i + 1}", stroke=LANE_COLORS[i], width=1.5,
-                                    show=True))
+            series.append(
+                up.Series(label=f"lane {i + 1}", stroke=LANE_COLORS[i], width=1.5, show=True)
+            )
             data.append(np.zeros(2))
         return self.server.gui.add_uplot(
-            tuple(data), tuple(series), title=title, height=115,
+            tuple(data),
+            tuple(series),
+            title=title,
+            height=115,
             scales={"x": up.Scale(time=False, auto=True), "y": up.Scale(auto=True)},
-            legend=up.Legend(show=True))
+            legend=up.Legend(show=True),
+        )
 
     # ------------------------------------------------------------------ sync (sim -> widgets)
     def _hand_params(self) -> dict[str, float]:
@@ -291,8 +367,11 @@ class PanelMixin:
         try:
             sim = self.sim
             names = sim.joint_names
-            joint_opts = ("all joints",) + tuple(f"{i + 1} {n}" for i, n in enumerate(names)) \
-                if sim.dof > 1 else (f"1 {names[0]}",)
+            joint_opts = (
+                ("all joints",) + tuple(f"{i + 1} {n}" for i, n in enumerate(names))
+                if sim.dof > 1
+                else (f"1 {names[0]}",)
+            )
             if tuple(self.joint_dropdown.options) != joint_opts:
                 self.joint_dropdown.options = joint_opts
                 self.joint_dropdown.value = joint_opts[0]
@@ -330,8 +409,10 @@ class PanelMixin:
             self.fd_period.value = float(sc.f_d_period)
             self.amp_number.value = float(sc.hand_amplitude)
             self.freq_number.value = float(sc.hand_frequency)
-            self.speed_dropdown.value = next((k for k, v in SPEEDS.items()
-                                              if math.isclose(v, sim.speed)), self.speed_dropdown.value)
+            self.speed_dropdown.value = next(
+                (k for k, v in SPEEDS.items() if math.isclose(v, sim.speed)),
+                self.speed_dropdown.value,
+            )
         finally:
             self._syncing = False
 
@@ -419,14 +500,19 @@ class PanelMixin:
         try:
             switch = tuple(float(x) for x in text.replace(";", ",").split(",") if x.strip())
         except ValueError:
-            raise ValueError(f"f_d switch must be numbers separated by commas, got {text!r}") from None
+            raise ValueError(
+                f"f_d switch must be numbers separated by commas, got {text!r}"
+            ) from None
         if base.get("hand_motion") == "back_and_forth":  # along the base joint's arc
             x, y, _ = self.sim.lanes[0].home_tool
             base["hand_axis"] = (-float(y), float(x), 0.0)
-        base.update(f_d=float(self.fd_number.value), f_d_switch=switch,
-                    f_d_period=float(self.fd_period.value),
-                    hand_amplitude=float(self.amp_number.value),
-                    hand_frequency=float(self.freq_number.value))
+        base.update(
+            f_d=float(self.fd_number.value),
+            f_d_switch=switch,
+            f_d_period=float(self.fd_period.value),
+            hand_amplitude=float(self.amp_number.value),
+            hand_frequency=float(self.freq_number.value),
+        )
         self.sim.set_scenario(**base)
         self.sim.play()
         self.sync_panel()
@@ -466,8 +552,12 @@ class PanelMixin:
         preset = parse_preset(upload.content, source=upload.name or "<upload>")  # raises first
         self.sim.apply_preset(preset)
         self.sync_panel()
-        self.notify("Imported", f"preset {preset.name!r} from {upload.name}",
-                    client=getattr(event, "client", None), auto_close=4.0)
+        self.notify(
+            "Imported",
+            f"preset {preset.name!r} from {upload.name}",
+            client=getattr(event, "client", None),
+            auto_close=4.0,
+        )
 
     # ------------------------------------------------------------------ readouts
     def _rerun_text(self) -> str:
@@ -483,12 +573,15 @@ class PanelMixin:
     def update_readouts(self, snap: dict) -> None:
         """Status line, per-lane τ / f table, saturating joints, diverged lanes."""
         if snap["playing"]:
-            speed = (f"real-time factor ×{snap['realtime_factor']:.2f} (headroom "
-                     f"×{snap['capacity']:.1f})")
+            speed = (
+                f"real-time factor ×{snap['realtime_factor']:.2f} (headroom "
+                f"×{snap['capacity']:.1f})"
+            )
         else:
             speed = "paused"
-        self.status.content = (f"**t** = {snap['t']:.2f} s · {speed} · missed samples "
-                               f"{snap['missed_steps']}")
+        self.status.content = (
+            f"**t** = {snap['t']:.2f} s · {speed} · missed samples {snap['missed_steps']}"
+        )
         lines = ["| lane | τ [N·m] | f [N·m] | saturated |", "|---|---|---|---|"]
         for i, lane in enumerate(snap["lanes"]):
             tau = " ".join(f"{x:+.1f}" for x in lane["tau"])
@@ -501,7 +594,7 @@ class PanelMixin:
                 if b.visible != lane["diverged"]:
                     b.visible = lane["diverged"]
                     b.label = f"reset {lane['name']}"
-        for b in self.lane_reset_buttons[len(snap["lanes"]):]:
+        for b in self.lane_reset_buttons[len(snap["lanes"]) :]:
             if b.visible:
                 b.visible = False
         self.readout.content = "\n".join(lines)

@@ -56,8 +56,16 @@ def _wxyz(rotation: np.ndarray) -> np.ndarray:
 class LaneView:
     """The scene nodes of one lane (arm, red copies, ghost, spring, arrow, label)."""
 
-    def __init__(self, scene, index: int, name: str, model, visual_model, offset: np.ndarray,
-                 ghost: bool = True) -> None:
+    def __init__(
+        self,
+        scene,
+        index: int,
+        name: str,
+        model,
+        visual_model,
+        offset: np.ndarray,
+        ghost: bool = True,
+    ) -> None:
         self.scene, self.model, self.visual_model = scene, model, visual_model
         self.data = model.createData()
         self.root = f"/lane{index}"
@@ -77,25 +85,45 @@ class LaneView:
                 continue
             frame = scene.add_frame(f"{self.root}/link{gi}", show_axes=False)
             mesh = scene.add_glb(f"{self.root}/link{gi}/mesh", glb)
-            red = scene.add_mesh_simple(f"{self.root}/link{gi}/red", verts, faces, color=RED,
-                                        visible=False)
+            red = scene.add_mesh_simple(
+                f"{self.root}/link{gi}/red", verts, faces, color=RED, visible=False
+            )
             self.geoms.append((gi, frame, mesh, red))
             self.joint_of_geom.append(int(geom.parentJoint))
             if ghost:
                 gframe = scene.add_frame(f"{self.root}/ghost/link{gi}", show_axes=False)
-                scene.add_mesh_simple(f"{self.root}/ghost/link{gi}/mesh", verts, faces,
-                                      color=GHOST, opacity=0.28, cast_shadow=False,
-                                      receive_shadow=False)
+                scene.add_mesh_simple(
+                    f"{self.root}/ghost/link{gi}/mesh",
+                    verts,
+                    faces,
+                    color=GHOST,
+                    opacity=0.28,
+                    cast_shadow=False,
+                    receive_shadow=False,
+                )
                 self.ghosts.append((gi, gframe))
-        self.label = scene.add_label(f"{self.root}/label", name, position=(0.0, 0.0, 0.85),
-                                     anchor="bottom-center", font_screen_scale=1.3)
-        self.spring = scene.add_line_segments(f"{self.root}/spring", np.zeros((1, 2, 3)),
-                                              SPRING, thickness=0.006, visible=False)
-        self.arrow = scene.add_arrows(f"{self.root}/force", np.zeros((1, 2, 3)), FORCE,
-                                      shaft_radius=0.008, head_radius=0.02, head_length=0.04,
-                                      visible=False)
-        self.target = scene.add_icosphere(f"{self.root}/target", radius=0.02, color=SPRING,
-                                          visible=False)
+        self.label = scene.add_label(
+            f"{self.root}/label",
+            name,
+            position=(0.0, 0.0, 0.85),
+            anchor="bottom-center",
+            font_screen_scale=1.3,
+        )
+        self.spring = scene.add_line_segments(
+            f"{self.root}/spring", np.zeros((1, 2, 3)), SPRING, thickness=0.006, visible=False
+        )
+        self.arrow = scene.add_arrows(
+            f"{self.root}/force",
+            np.zeros((1, 2, 3)),
+            FORCE,
+            shaft_radius=0.008,
+            head_radius=0.02,
+            head_length=0.04,
+            visible=False,
+        )
+        self.target = scene.add_icosphere(
+            f"{self.root}/target", radius=0.02, color=SPRING, visible=False
+        )
         self._red_state = [False] * len(self.geoms)
         self._last_q: np.ndarray | None = None
         self._last_qd: np.ndarray | None = None
@@ -119,8 +147,11 @@ class LaneView:
                 frame.position, frame.wxyz = p, wxyz
             self._last_q = q.copy()
         q_d = lane["q_d"]
-        if self.ghosts and np.all(np.isfinite(q_d)) and (
-                self._last_qd is None or np.max(np.abs(q_d - self._last_qd)) > POSE_TOLERANCE):
+        if (
+            self.ghosts
+            and np.all(np.isfinite(q_d))
+            and (self._last_qd is None or np.max(np.abs(q_d - self._last_qd)) > POSE_TOLERANCE)
+        ):
             for (gi, gframe), (p, wxyz) in zip(self.ghosts, self._poses(q_d)):
                 gframe.position, gframe.wxyz = p, wxyz
             self._last_qd = q_d.copy()
@@ -169,15 +200,29 @@ def add_environment(scene, root: str, env) -> list:
         center = point - normal * 0.005
         if abs(normal[2]) < 0.5:  # a vertical wall: stand the panel on the floor
             center[2] = 0.6
-        nodes.append(scene.add_box(f"{root}/env", dimensions=(1.2, 1.2, 0.01), color=color,
-                                   opacity=0.45, wxyz=_wxyz(R), position=tuple(center)))
+        nodes.append(
+            scene.add_box(
+                f"{root}/env",
+                dimensions=(1.2, 1.2, 0.01),
+                color=color,
+                opacity=0.45,
+                wxyz=_wxyz(R),
+                position=tuple(center),
+            )
+        )
     elif hasattr(env, "center") and hasattr(env, "radius"):
         z0, z1 = max(float(env.z_min), 0.0), min(float(env.z_max), 1.4)
         if z1 > z0:
             c = env.center
-            nodes.append(scene.add_cylinder(f"{root}/env", radius=float(env.radius),
-                                            height=z1 - z0, color=color,
-                                            position=(float(c[0]), float(c[1]), (z0 + z1) / 2)))
+            nodes.append(
+                scene.add_cylinder(
+                    f"{root}/env",
+                    radius=float(env.radius),
+                    height=z1 - z0,
+                    color=color,
+                    position=(float(c[0]), float(c[1]), (z0 + z1) / 2),
+                )
+            )
     return nodes
 
 

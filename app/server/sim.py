@@ -24,7 +24,15 @@ import numpy as np
 
 from app.loop import Lane
 from app.presets import Preset, PresetError, Scenario, VirtualObject
-from controllers import GAIN_FIELDS, LABELS, VARIANTS, GainError, Gains, GainWarning, make_controller
+from controllers import (
+    GAIN_FIELDS,
+    LABELS,
+    VARIANTS,
+    GainError,
+    Gains,
+    GainWarning,
+    make_controller,
+)
 
 #: Lanes of the compare switch (Sec. V: the paper's three internal servos).
 DEFAULT_COMPARE = ("psmc2+aff", "psmc+aff", "spid+aff")
@@ -55,8 +63,13 @@ class SimConfig:
     rerun_block_seconds: float = 0.1
 
     def __post_init__(self) -> None:
-        for name in ("speed", "history_seconds", "lane_spacing", "block_steps",
-                     "rerun_block_seconds"):
+        for name in (
+            "speed",
+            "history_seconds",
+            "lane_spacing",
+            "block_steps",
+            "rerun_block_seconds",
+        ):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} = {v!r} is out of range; allowed range (0, inf)")
@@ -88,8 +101,10 @@ class History:
     def __init__(self, capacity: int, dof: int) -> None:
         self.capacity, self.dof = int(capacity), int(dof)
         self.t = np.zeros(self.capacity)
-        self.data = {s: np.zeros((self.capacity, dof), bool if s == "saturated" else float)
-                     for s in self.SIGNALS}
+        self.data = {
+            s: np.zeros((self.capacity, dof), bool if s == "saturated" else float)
+            for s in self.SIGNALS
+        }
         self._written = 0  # samples copied into the arrays
         self._pending_t: list[float] = []
         self._pending: list = []
@@ -98,6 +113,18 @@ class History:
     def count(self) -> int:
         """Samples ever appended."""
         return self._written + len(self._pending)
+
+    @property
+    def pending(self) -> int:
+        """Samples queued but not yet copied into the arrays."""
+        return len(self._pending)
+
+    def pending_bounded(self, bound: float) -> bool:
+        """True if every queued ``p_d`` is finite and within ``±bound``."""
+        if not self._pending:
+            return True
+        a = np.abs([s.p_d for s in self._pending])
+        return bool(np.all(a < bound))
 
     def append(self, t: float, sample) -> None:
         """Store one :class:`app.loop.StepSample` taken at time ``t`` [s]."""
@@ -165,14 +192,17 @@ class SimLane:
 
 
 def default_preset() -> Preset:
-    """The app's default: UR5, joint-space admittance, PSMC2+AFF (shipped ``default`` if present)."""
+    """The default: UR5, joint-space admittance, PSMC2+AFF (the shipped ``default`` if any)."""
     from app.presets import list_presets, load_preset
 
     if "default" in list_presets():
         return load_preset("default")
-    return Preset(name="default", description="UR5, joint-space admittance, PSMC2+AFF",
-                  plant={"kind": "arm", "robot": "ur5", "mode": "joint_space"},
-                  environment={"kind": "none"})
+    return Preset(
+        name="default",
+        description="UR5, joint-space admittance, PSMC2+AFF",
+        plant={"kind": "arm", "robot": "ur5", "mode": "joint_space"},
+        environment={"kind": "none"},
+    )
 
 
 def _build_lanes(preset: Preset, variants: Sequence[str]) -> list:
@@ -188,12 +218,26 @@ def _make_motion(sc: Scenario):
     if sc.hand_motion == "back_and_forth":
         axis = np.asarray(sc.hand_axis, float)
         axis = axis / (np.linalg.norm(axis) or 1.0)
-        return ("back_and_forth", BackAndForth(amplitude=sc.hand_amplitude,
-                                               frequency=max(sc.hand_frequency, 1e-6),
-                                               fade_in=sc.hand_fade_in), axis)
-    return ("circle", Circle(center=(0.0, 0.0, 0.0), radius=sc.hand_amplitude,
-                             period=1.0 / max(sc.hand_frequency, 1e-6),
-                             normal=tuple(sc.hand_normal), fade_in=sc.hand_fade_in), None)
+        return (
+            "back_and_forth",
+            BackAndForth(
+                amplitude=sc.hand_amplitude,
+                frequency=max(sc.hand_frequency, 1e-6),
+                fade_in=sc.hand_fade_in,
+            ),
+            axis,
+        )
+    return (
+        "circle",
+        Circle(
+            center=(0.0, 0.0, 0.0),
+            radius=sc.hand_amplitude,
+            period=1.0 / max(sc.hand_frequency, 1e-6),
+            normal=tuple(sc.hand_normal),
+            fade_in=sc.hand_fade_in,
+        ),
+        None,
+    )
 
 
 def _per_joint(value, dof: int) -> np.ndarray:
@@ -212,9 +256,13 @@ class Simulation:
             :func:`app.presets.build_lanes`).
     """
 
-    def __init__(self, preset: Preset | None = None, live=None,
-                 config: SimConfig | None = None,
-                 lane_factory: LaneFactory | None = None) -> None:
+    def __init__(
+        self,
+        preset: Preset | None = None,
+        live=None,
+        config: SimConfig | None = None,
+        lane_factory: LaneFactory | None = None,
+    ) -> None:
         self.config = config or SimConfig()
         self._lock = threading.RLock()
         self._lane_factory = lane_factory or _build_lanes
@@ -254,8 +302,9 @@ class Simulation:
             self.preset = preset
             self.variant = preset.variant
             self.compare = False
-            self.compare_variants = tuple(preset.compare) if len(preset.compare) == 3 \
-                else DEFAULT_COMPARE
+            self.compare_variants = (
+                tuple(preset.compare) if len(preset.compare) == 3 else DEFAULT_COMPARE
+            )
             self.gains = preset.gains
             self.virtual_object = preset.virtual_object
             self.scenario = preset.scenario
@@ -267,9 +316,16 @@ class Simulation:
             p = self.preset
             plant = dict(p.plant)
             preset = dataclasses.replace(
-                p, variant=self.variant, compare=tuple(self.compare_variants), gains=self.gains,
-                virtual_object=self.virtual_object, plant=plant,
-                environment=dict(p.environment), hand=dict(p.hand), scenario=self.scenario)
+                p,
+                variant=self.variant,
+                compare=tuple(self.compare_variants),
+                gains=self.gains,
+                virtual_object=self.virtual_object,
+                plant=plant,
+                environment=dict(p.environment),
+                hand=dict(p.hand),
+                scenario=self.scenario,
+            )
         from app.presets import parse_preset, preset_to_toml
 
         return parse_preset(preset_to_toml(preset), source="<current state>")
@@ -292,12 +348,23 @@ class Simulation:
         n = len(loops)
         for i, (variant, loop) in enumerate(zip(variants, loops)):
             loop.name = LABELS[variant]
-            offset = np.array([0.0, (i - (n - 1) / 2.0) * self.config.lane_spacing, 0.0]) if n > 1 \
+            offset = (
+                np.array([0.0, (i - (n - 1) / 2.0) * self.config.lane_spacing, 0.0])
+                if n > 1
                 else np.zeros(3)
+            )
             dof = loop.plant.dof
             cap = int(round(self.config.history_seconds / preset.dt))
-            out.append(SimLane(name=loop.name, variant=variant, lane=loop, offset=offset,
-                               home_tool=np.zeros(3), history=History(cap, dof)))
+            out.append(
+                SimLane(
+                    name=loop.name,
+                    variant=variant,
+                    lane=loop,
+                    offset=offset,
+                    home_tool=np.zeros(3),
+                    history=History(cap, dof),
+                )
+            )
         return out
 
     def _install(self, lanes: list[SimLane]) -> None:
@@ -314,12 +381,13 @@ class Simulation:
 
     def _rebuild(self, preset: Preset | None = None, variants: Sequence[str] | None = None) -> None:
         preset = preset or self.preset
-        variants = variants or self._variants_for(preset, self.variant, self.compare,
-                                                  self.compare_variants)
+        variants = variants or self._variants_for(
+            preset, self.variant, self.compare, self.compare_variants
+        )
         with self._lock:
-            preset = dataclasses.replace(preset, gains=self.gains,
-                                         virtual_object=self.virtual_object,
-                                         scenario=self.scenario)
+            preset = dataclasses.replace(
+                preset, gains=self.gains, virtual_object=self.virtual_object, scenario=self.scenario
+            )
         lanes = self._make_lanes(preset, variants)
         with self._lock:
             self.preset = preset
@@ -337,7 +405,7 @@ class Simulation:
 
     @property
     def mode(self) -> str:
-        """"joint_space" (Exp. IV) or "base_joint" (Exp. I-III on the arm)."""
+        """ "joint_space" (Exp. IV) or "base_joint" (Exp. I-III on the arm)."""
         return self.preset.plant.get("mode", "joint_space")
 
     @property
@@ -346,8 +414,11 @@ class Simulation:
         plant = self.lanes[0].plant
         names = list(getattr(plant, "joint_names", []))
         if len(names) != plant.dof:
-            names = names[: plant.dof] if len(names) > plant.dof else \
-                [f"joint{i + 1}" for i in range(plant.dof)]
+            names = (
+                names[: plant.dof]
+                if len(names) > plant.dof
+                else [f"joint{i + 1}" for i in range(plant.dof)]
+            )
         return names
 
     # ------------------------------------------------------------------ controller
@@ -366,7 +437,9 @@ class Simulation:
                 raise GainError(f"unknown gain {name!r}; gains are {', '.join(GAIN_FIELDS)}")
         with self._lock:
             dof = self.dof
-            if joint is not None and not (isinstance(joint, (int, np.integer)) and 0 <= joint < dof):
+            if joint is not None and not (
+                isinstance(joint, (int, np.integer)) and 0 <= joint < dof
+            ):
                 raise GainError(f"joint = {joint!r} is out of range; allowed range [0, {dof - 1}]")
             changes = {}
             for name, value in values.items():
@@ -411,8 +484,9 @@ class Simulation:
     def joint_gains(self, joint: int = 0) -> dict[str, float]:
         """The gains of one servo coordinate as floats (what the sliders show)."""
         with self._lock:
-            return {n: float(_per_joint(getattr(self.gains, n), self.dof)[joint])
-                    for n in GAIN_FIELDS}
+            return {
+                n: float(_per_joint(getattr(self.gains, n), self.dof)[joint]) for n in GAIN_FIELDS
+            }
 
     def set_variant(self, variant: str) -> None:
         """Swap the servo scheme of the single lane live (the plant keeps its state)."""
@@ -459,7 +533,7 @@ class Simulation:
 
     # ------------------------------------------------------------------ plant, hand, env
     def set_mode(self, mode: str) -> None:
-        """"joint_space" (6-DOF, Exp. IV) or "base_joint" (other joints locked, Exp. I-III)."""
+        """ "joint_space" (6-DOF, Exp. IV) or "base_joint" (other joints locked, Exp. I-III)."""
         if mode not in MODES:
             raise SimInputError(f"mode {mode!r} is not one of {', '.join(MODES)}")
         if mode == self.mode:
@@ -468,10 +542,14 @@ class Simulation:
         with self._lock:
             old_gains, old_vo = self.gains, self.virtual_object
             # per-joint arrays do not fit the other mode: keep the first joint's values
-            self.gains = Gains(**{n: float(np.ravel(getattr(old_gains, n))[0]) for n in GAIN_FIELDS}) \
-                if mode == "base_joint" else self._expand_gains(old_gains, 6)
-            self.virtual_object = VirtualObject(m=float(np.ravel(old_vo.m)[0]),
-                                                b=float(np.ravel(old_vo.b)[0]))
+            self.gains = (
+                Gains(**{n: float(np.ravel(getattr(old_gains, n))[0]) for n in GAIN_FIELDS})
+                if mode == "base_joint"
+                else self._expand_gains(old_gains, 6)
+            )
+            self.virtual_object = VirtualObject(
+                m=float(np.ravel(old_vo.m)[0]), b=float(np.ravel(old_vo.b)[0])
+            )
         try:
             self._rebuild(preset)
         except Exception:
@@ -490,9 +568,12 @@ class Simulation:
         from app.presets import preset_from_dict
 
         with self._lock:
-            data = dataclasses.replace(self.preset, gains=self.gains,
-                                       virtual_object=self.virtual_object,
-                                       scenario=self.scenario).to_dict()
+            data = dataclasses.replace(
+                self.preset,
+                gains=self.gains,
+                virtual_object=self.virtual_object,
+                scenario=self.scenario,
+            ).to_dict()
         data[section] = values
         try:
             return preset_from_dict(data, source=section)
@@ -677,8 +758,11 @@ class Simulation:
         sl.diverged, sl.reason = False, ""
         sl.history = History(sl.history.capacity, plant.dof)
         sl.logged = 0
-        d = self._script_displacement(self.t) if self.scenario.hand_motion != "none" \
+        d = (
+            self._script_displacement(self.t)
+            if self.scenario.hand_motion != "none"
             else self._hand_displacement
+        )
         plant.hand_target = None if d is None else sl.home_tool + d
 
     def _step_n(self, n: int) -> None:
@@ -699,17 +783,26 @@ class Simulation:
                 except (ArithmeticError, ValueError, np.linalg.LinAlgError, RuntimeError) as exc:
                     self._diverge(sl, f"{type(exc).__name__}: {exc}")
                     continue
-                sl.history.append(t, sample)
-                if sl.lane.diverged or not (-RUNAWAY_POSITION < sample.p_d.max() < RUNAWAY_POSITION
-                                            and -RUNAWAY_POSITION < sample.p_d.min()):
-                    self._diverge(sl, "state is not finite or ran away")
+                h = sl.history
+                h.append(t, sample)
+                if sl.lane.diverged:
+                    self._diverge(sl, "the arm's state is not finite or ran away")
+                elif h.pending >= h.CHUNK - 1 and not h.pending_bounded(RUNAWAY_POSITION):
+                    # the virtual object (p_d) ran away: checked once per history chunk
+                    self._diverge(sl, f"the virtual object ran away (|p_d| > {RUNAWAY_POSITION:g})")
             self.k += 1
             self.t = self.k * dt
 
     def _diverge(self, sl: SimLane, reason: str) -> None:
         sl.diverged, sl.reason = True, reason
-        self.events.put(SimEvent("diverged", f"lane {sl.name} diverged at t = {self.t:.3f} s "
-                                             f"({reason}); it is paused, press reset", sl.name))
+        self.events.put(
+            SimEvent(
+                "diverged",
+                f"lane {sl.name} diverged at t = {self.t:.3f} s "
+                f"({reason}); it is paused, press reset",
+                sl.name,
+            )
+        )
 
     def _log_rerun(self, force: bool = False) -> None:
         """Send the samples logged since the last block to rerun (``rr.send_columns``)."""
@@ -810,24 +903,39 @@ class Simulation:
                 plant = sl.plant
                 last = sl.lane.last
                 q = np.array(plant.q, dtype=float)
-                lanes.append({
-                    "name": sl.name, "variant": sl.variant, "offset": sl.offset.copy(),
-                    "q": q, "q_d": self._ghost(plant, q, sl.lane.admittance.p_d),
-                    "tool": np.array(plant.tool_position(), dtype=float),
-                    "home_tool": sl.home_tool.copy(),
-                    "hand_target": None if plant.hand_target is None
-                    else np.array(plant.hand_target, dtype=float),
-                    "f_sensor": np.array(getattr(plant, "f_sensor", np.zeros(3)), dtype=float),
-                    "f_hand": np.array(getattr(plant, "f_hand", np.zeros(3)), dtype=float),
-                    "tau": np.array(last.tau, dtype=float), "f": np.array(last.f, dtype=float),
-                    "p": np.array(last.p, dtype=float), "p_d": np.array(last.p_d, dtype=float),
-                    "saturated": np.array(last.saturated, dtype=bool),
-                    "active_joints": self._active_joints(plant),
-                    "diverged": sl.diverged, "reason": sl.reason,
-                })
-            return {"t": self.t, "playing": self.playing, "speed": self._speed,
-                    "realtime_factor": self.realtime_factor, "capacity": self.capacity,
-                    "missed_steps": self.missed_steps, "lanes": lanes}
+                lanes.append(
+                    {
+                        "name": sl.name,
+                        "variant": sl.variant,
+                        "offset": sl.offset.copy(),
+                        "q": q,
+                        "q_d": self._ghost(plant, q, sl.lane.admittance.p_d),
+                        "tool": np.array(plant.tool_position(), dtype=float),
+                        "home_tool": sl.home_tool.copy(),
+                        "hand_target": None
+                        if plant.hand_target is None
+                        else np.array(plant.hand_target, dtype=float),
+                        "f_sensor": np.array(getattr(plant, "f_sensor", np.zeros(3)), dtype=float),
+                        "f_hand": np.array(getattr(plant, "f_hand", np.zeros(3)), dtype=float),
+                        "tau": np.array(last.tau, dtype=float),
+                        "f": np.array(last.f, dtype=float),
+                        "p": np.array(last.p, dtype=float),
+                        "p_d": np.array(last.p_d, dtype=float),
+                        "saturated": np.array(last.saturated, dtype=bool),
+                        "active_joints": self._active_joints(plant),
+                        "diverged": sl.diverged,
+                        "reason": sl.reason,
+                    }
+                )
+            return {
+                "t": self.t,
+                "playing": self.playing,
+                "speed": self._speed,
+                "realtime_factor": self.realtime_factor,
+                "capacity": self.capacity,
+                "missed_steps": self.missed_steps,
+                "lanes": lanes,
+            }
 
     @staticmethod
     def _active_joints(plant) -> np.ndarray:
@@ -864,6 +972,14 @@ class Simulation:
                 return out
 
 
-__all__ = ["DEFAULT_COMPARE", "History", "SimConfig", "SimEvent", "SimInputError", "SimLane",
-           "Simulation",
-           "Scenario", "default_preset"]
+__all__ = [
+    "DEFAULT_COMPARE",
+    "History",
+    "SimConfig",
+    "SimEvent",
+    "SimInputError",
+    "SimLane",
+    "Simulation",
+    "Scenario",
+    "default_preset",
+]
