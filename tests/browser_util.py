@@ -10,7 +10,8 @@
   a browser.
 - ``launch_chromium``: Debian's chromium via playwright with the flags from DESIGN.md;
   a missing binary is a test FAILURE with a clear message, never a skip.
-- ``pixel_variance`` / ``scene_clip``: how "the 3D canvas is not blank" is measured.
+- ``canvas_screenshot`` / ``pixel_variance``: how "the 3D canvas is not blank" is
+  measured (overlays hidden, so the panel cannot pass for a drawn scene).
 - ``wait_until``: poll a predicate (no timing assertions: the timeout only bounds a hang).
 - ``screenshot_dir``: where screenshots go (env ``PSMC_SCREENSHOT_DIR``, default a
   ``psmc-screenshots`` folder in the system temp dir).
@@ -343,11 +344,27 @@ def screenshot_dir() -> Path:
 
 
 def scene_clip(viewport: dict = VIEWPORT) -> dict:
-    """Part of the page where only the 3D canvas shows: leaves out viser's control panel
-    (top right, ~340 px wide), the notifications (top left) and the orientation gizmo
-    (bottom left)."""
+    """The page area measured for "the 3D canvas is not blank": all of it except the
+    bottom strip where viser draws its orientation gizmo (bottom left)."""
     w, h = viewport["width"], viewport["height"]
-    return {"x": 80, "y": 160, "width": w - 80 - 380, "height": h - 160 - 80}
+    return {"x": 0, "y": 0, "width": w, "height": h - 110}
+
+
+#: CSS that hides every HTML overlay (control panel, plots, notifications, labels) but
+#: keeps the WebGL canvas: visibility is inherited, and the canvas opts back in.
+CANVAS_ONLY_CSS = ("* { visibility: hidden !important; } "
+                   "canvas { visibility: visible !important; }")
+
+
+def canvas_screenshot(page: Any, clip: Optional[dict] = None, timeout: float = 60_000) -> bytes:
+    """PNG of what WebGL drew in ``clip``: the HTML overlays are hidden for the shot, so
+    panels and text cannot make a blank 3D view look drawn."""
+    style = page.add_style_tag(content=CANVAS_ONLY_CSS)
+    try:
+        return page.screenshot(clip=clip or scene_clip(page.viewport_size or VIEWPORT),
+                               timeout=timeout)
+    finally:
+        style.evaluate("e => e.remove()")
 
 
 def pixel_variance(png: bytes) -> float:

@@ -7,19 +7,22 @@ Screenshots go to ``$PSMC_SCREENSHOT_DIR`` (default ``<tmp>/psmc-screenshots``).
 
 from __future__ import annotations
 
+import os
+import re
 import time
 
+import numpy as np
 import pytest
 import viser
 
 try:
     from browser_util import (
         VIEWPORT,
+        canvas_screenshot,
         free_port,
         label_row,
         launch_chromium,
         pixel_variance,
-        scene_clip,
         screenshot_dir,
         visible_input,
         wait_until,
@@ -27,11 +30,11 @@ try:
 except ImportError:  # tests/ imported as a package
     from tests.browser_util import (
         VIEWPORT,
+        canvas_screenshot,
         free_port,
         label_row,
         launch_chromium,
         pixel_variance,
-        scene_clip,
         screenshot_dir,
         visible_input,
         wait_until,
@@ -64,7 +67,7 @@ def page(browser):
 
 
 def scene_variance(page) -> float:
-    return pixel_variance(page.screenshot(clip=scene_clip()))
+    return pixel_variance(canvas_screenshot(page))
 
 
 # =========================================================================== harness
@@ -98,3 +101,121 @@ def test_harness_variance_tells_blank_from_drawn(page):
         page.screenshot(path=str(screenshot_dir() / "harness-box.png"))
     finally:
         server.stop()
+
+
+# =========================================================================== the app
+
+#: The UR5's meshes render dark grey: at least this many pixels darker than DARK in the
+#: scene area means the arm is drawn (a 0.5 m box gives ~2800; the arm ~5000; the lane
+#: label's text alone a few hundred).
+DARK, ARM_DARK_PIXELS = 90, 2000
+GAIN_LABELS = ("K", "B", "L", "M", "H", "J", "F")
+
+
+@pytest.fixture(scope="module")
+def served():
+    """``serve(..., block=False)``: the code path of ``psmc-tuner serve --rerun off``, in
+    process so the test can read the simulation (sim thread running, playing)."""
+    from app.server.app import serve
+
+    app = serve(host="127.0.0.1", port=free_port(), rerun="off", block=False)
+    if not os.environ.get("PSMC_BROWSER_FULL_GRAPHICS"):
+        # Software WebGL (swiftshader) on 2 cores: viser's default HDRI environment map
+        # costs 10-30 s of prefiltering before the first lit frame, and shadow maps make
+        # each frame of the ~190k-triangle scene (arm + ghost) 2-3x slower. The test
+        # turns both off; every node of the scene is the one users get. Set
+        # PSMC_BROWSER_FULL_GRAPHICS=1 for screenshots with the full look.
+        app.server.scene.configure_environment_map(hdri=None)
+        app.server.scene.configure_default_lights(enabled=True, cast_shadow=False)
+    yield app
+    app.close()
+    app.sim.stop()
+    app.server.stop()
+
+
+@pytest.fixture(scope="module")
+def app_page(browser, served):
+    """One tab on the app, shared by the tests below (in file order)."""
+    context = browser.new_context(viewport=VIEWPORT)
+    pg = context.new_page()
+    pg.set_default_timeout(60_000)
+    pg.goto(f"http://127.0.0.1:{served.server.get_port()}/")
+    yield pg
+    context.close()
+
+
+def dark_pixels(png: bytes, level: int = DARK) -> int:
+    import io
+
+    from PIL import Image
+
+    return int((np.asarray(Image.open(io.BytesIO(png)).convert("L")) < level).sum())
+
+
+#: Labels of the rows that hold a slider (one DOM query: every playwright round trip
+#: costs a frame, and software WebGL draws the arm at ~1-3 frames/s on this machine).
+SLIDER_LABELS_JS = """() => Array.from(document.querySelectorAll('[role=slider]')).map(th => {
+  const row = th.closest('.mantine-Flex-root[style*="align-items"]') || th.parentElement;
+  const lab = row ? row.querySelector('label') : null;
+  return lab ? lab.textContent.trim() : null; })"""
+
+
+def test_page_loads_with_the_gain_sliders(app_page):
+    label_row(app_page, "K").wait_for(state="visible")
+    labels = app_page.evaluate(SLIDER_LABELS_JS)
+    assert [x for x in labels if x in GAIN_LABELS] == list(GAIN_LABELS), labels
+
+
+def test_3d_canvas_shows_the_arm(app_page):
+    """Poll until the meshes are drawn: the scene area is not blank and holds the arm."""
+    shots = {}
+
+    def drawn():
+        png = canvas_screenshot(app_page)
+        shots["v"], shots["dark"] = pixel_variance(png), dark_pixels(png)
+        return shots["v"] > NOT_BLANK_VARIANCE and shots["dark"] > ARM_DARK_PIXELS
+
+    wait_until(drawn, 90, "the arm to be rendered", interval=0.5,
+               on_fail=lambda: f"last variance {shots.get('v')}, dark pixels {shots.get('dark')}")
+    app_page.screenshot(path=str(screenshot_dir() / "app-default.png"), timeout=60_000)
+
+
+def test_slider_in_the_page_changes_the_gain_on_the_server(app_page, served):
+    sim = served.sim
+    box = visible_input(label_row(app_page, "K"))
+    box.fill("45000")
+    box.press("Enter")
+    wait_until(lambda: float(np.max(sim.gains.K)) == 45000.0, 20, "K = 45000 on the server")
+    assert float(np.max(sim.lanes[0].lane.servo.gains.K)) == 45000.0
+    f_before = float(np.max(sim.gains.F))
+    thumb = label_row(app_page, "F").get_by_role("slider")
+    thumb.focus()
+    thumb.press("ArrowRight")  # one step (0.5 N) up
+    wait_until(lambda: float(np.max(sim.gains.F)) > f_before, 20, "F to go up by one step")
+    assert float(np.max(sim.gains.F)) == pytest.approx(f_before + served.sliders["F"].step)
+
+
+def test_scripted_hand_motion_started_from_the_page_moves_the_arm(app_page, served):
+    """Scenario tab -> pick Exp IV -> start scenario: the hand draws its circle and the
+    server-side arm configuration moves."""
+    sim = served.sim
+    # Paused, the scene stops changing and the page idles (software WebGL redraws the
+    # moving arm at ~1 frame/s, which makes every click wait); "start scenario" plays.
+    sim.pause()
+    assert not sim.playing
+    app_page.get_by_role("tab", name="Scenario").click()
+    row = label_row(app_page, "scenario")
+    visible_input(row).click()
+    app_page.get_by_role("option", name=re.compile("Exp IV")).click()
+    wait_until(lambda: "IV" in served.scenario_dropdown.value, 20, "the dropdown choice")
+    app_page.get_by_role("button", name="start scenario").click()
+    wait_until(lambda: sim.scenario.hand_motion == "circle" and sim.playing, 20,
+               "the scenario to start")
+    q_start = sim.lanes[0].plant.q.copy()
+    wait_until(lambda: np.abs(sim.lanes[0].plant.q - q_start).max() > 1e-2, 60,
+               "the arm to move (server-side q)",
+               on_fail=lambda: f"t = {sim.t:.2f} s, dq = "
+                               f"{np.abs(sim.lanes[0].plant.q - q_start).max():.2e}")
+    assert sim.snapshot()["lanes"][0]["hand_target"] is not None
+    time.sleep(1.0)  # let the scene catch up with the motion for the picture
+    app_page.screenshot(path=str(screenshot_dir() / "app-exp4.png"), timeout=60_000)
