@@ -484,12 +484,21 @@ class Arm:
         self.xdot = xdot = J @ self.v
         f = None
         if self.hand_target is not None:
-            hp = self.hand.params  # same law as SpringHand.force_on_robot, fewer numpy calls
-            on_robot = hp.stiffness * (self.hand_target - x) - hp.damping * xdot
-            norm = math.sqrt(on_robot @ on_robot)
+            # Same law as SpringHand.force_on_robot, in plain floats (3 components).
+            hp = self.hand.params
+            k, dmp = hp.stiffness, hp.damping
+            tx, ty, tz = self.hand_target.tolist() if isinstance(self.hand_target, np.ndarray) \
+                else (float(c) for c in self.hand_target)
+            px, py, pz = x.tolist()
+            vx, vy, vz = xdot.tolist()
+            hx = k * (tx - px) - dmp * vx
+            hy = k * (ty - py) - dmp * vy
+            hz = k * (tz - pz) - dmp * vz
+            norm = math.sqrt(hx * hx + hy * hy + hz * hz)
             if norm > hp.max_force:
-                on_robot *= hp.max_force / norm
-            self.f_hand = f = -on_robot
+                sc = hp.max_force / norm
+                hx, hy, hz = hx * sc, hy * sc, hz * sc
+            self.f_hand = f = np.array((-hx, -hy, -hz))
         else:
             self.f_hand = _ZERO3
         if self.environment is not None:
@@ -555,7 +564,7 @@ class Arm:
                     v_new, self.lam = solve_friction(
                         W, u, self._c, stuck, np.sign(v),
                         h * tau_net if stuck.all() else None)
-                self._remember_active_set(v_new)
+                    self._remember_active_set(v_new)  # (a warm success keeps the set)
             self.v = v_new
         else:
             a = self.active
