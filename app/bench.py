@@ -26,13 +26,15 @@ this file's sections::
 
     @register
     def arm_section(ctx: BenchContext) -> list[Row]:
-        us = ctx.per_step(lambda n: ..., n=ctx.steps(2000))  # seconds per step
-        return [Row("arm", "aba", us * 1e6, "µs/step")]
+        s = ctx.per_step(lambda n: run_n_steps(n), n=ctx.steps(2000))  # seconds per step
+        return [Row("arm", "aba", s * 1e6, "µs/step", target="...", status="PASS")]
 
 and put the defining module's name in :data:`EXTENSION_MODULES` (it is imported, if it
 exists, before the sections run). A section returns a list of :class:`Row`; it can read
 figures of earlier sections from ``ctx.figures`` (e.g. ``ctx.figures["floor_s"]``) and
-publish its own there.
+publish its own there. A section that raises becomes an ``n/a`` row, never a crash.
+Until ``app/server/bench.py`` registers a section itself, :func:`serve_section` adapts
+its ``bench_rows()``.
 """
 
 from __future__ import annotations
