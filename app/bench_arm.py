@@ -6,8 +6,8 @@ Rows, in one run (CPU time of the bench thread, best of interleaved rounds):
 * one full closed-loop arm step (PSMC2+AFF servo + admittance + dynamics + friction +
   hand + sensor) in the middle of Experiment IV's circle, where torques saturate, and its
   ratio to aba (target ≤ 8×);
-* the same step through the generic path (``controllers`` servo and admittance objects
-  stepped one by one), for comparison with the fused :class:`app.arm_lanes.JointSpaceKernel`;
+* the same step through the generic :class:`app.loop.Lane` (``controllers`` servo and
+  admittance objects), for comparison with :class:`app.arm_lanes.ArmLane`'s fused kernel;
 * the real-time factor of three lanes (PSMC2+AFF, PSMC+AFF, SPID+AFF) stepped together by
   :func:`app.arm_lanes.run_arm` with recording (target ≥ 10×).
 """
@@ -41,6 +41,7 @@ def arm_section(ctx: BenchContext) -> list[Row]:
     import pinocchio as pin
 
     from app.arm_lanes import run_arm
+    from app.loop import Lane
 
     setup, (lane, generic) = _exp4_lanes(("psmc2+aff", "psmc2+aff"))
     circle = setup.circle
@@ -67,12 +68,13 @@ def arm_section(ctx: BenchContext) -> list[Row]:
         for _ in range(n):
             step(t_now)
 
-    def plain(n, arm=generic.plant, adm=generic.admittance, servo=generic.servo):
-        f_d = np.zeros(arm.dof)
+    plain_lane = Lane(generic.name, generic.servo, generic.admittance, generic.plant,
+                      generic.f_d)
+
+    def plain(n, lane=plain_lane):  # app.loop.Lane.step: servo.step + Admittance.step
+        step = lane.step
         for _ in range(n):
-            p = arm.position()
-            p_d = adm.step(arm.measured_force(), f_d)
-            arm.step(servo.step(p_d, p))
+            step(t_now)
 
     n = ctx.steps(3000)
     per = ctx.per_step_many({"aba": aba, "fused": fused, "plain": plain}, n)
@@ -94,7 +96,7 @@ def arm_section(ctx: BenchContext) -> list[Row]:
         Row(SECTION, "closed-loop step (fused kernel)", per["fused"] * 1e6, "µs/step",
             None, f"<= {ABA_RATIO_MAX:g}x aba", "PASS" if ratio <= ABA_RATIO_MAX else "MISS",
             f"{ratio:.1f}x aba"),
-        Row(SECTION, "closed-loop step (servo/adm objects)", per["plain"] * 1e6, "µs/step",
+        Row(SECTION, "closed-loop step (app.loop.Lane)", per["plain"] * 1e6, "µs/step",
             None, "", "", f"{per['plain'] / per['aba']:.1f}x aba"),
         Row(SECTION, "3 lanes, run_arm, real-time factor", rtf, "x real time", None,
             f">= {REALTIME_MIN:g}x", "PASS" if rtf >= REALTIME_MIN else "MISS",
