@@ -575,3 +575,35 @@ def test_live_retune_keeps_state_and_bounds(variant, schedule, seed):
             tau_ref = ref.step(p_d[k], p[k])
             tol = 1e-9 * F
         assert tau == pytest.approx(tau_ref, abs=tol), k
+
+
+def test_retune_jump_is_the_pid_change_on_the_kept_proxy():
+    """Documented meaning of carrying the proxy across a gain change (PSMC2 docstring).
+
+    Unsaturated, with H and J unchanged, (26b) fixes a(k) whatever K, B, L are, so at the
+    change τ jumps by exactly ΔB∇²a/T² + ΔK∇a/T + ΔL·a (26a) on the kept proxy history.
+    """
+    T, k0 = 1e-3, 300
+    g1 = Gains(K=60000.0, B=1000.0, L=90000.0, M=10.0, H=0.4, J=0.04, F=1e6)
+    g2 = g1.replace(K=30000.0, B=1500.0, L=20000.0)
+    p_d, p = _inputs_unsat()
+    same = make_controller("psmc2+aff", g1, T, 1)
+    tuned = make_controller("psmc2+aff", g1, T, 1)
+    for c in (same, tuned):
+        c.reset(np.array([p_d[0]]), np.array([p[0]]))
+    a_hist = [0.0, 0.0, 0.0]
+    for k in range(k0 + 1):
+        if k == k0:
+            tuned.gains = g2
+        t_same = float(same.step(np.array([p_d[k]]), np.array([p[k]]))[0])
+        t_tuned = float(tuned.step(np.array([p_d[k]]), np.array([p[k]]))[0])
+        a_hist.append(float(same.proxy_state()[0]))
+        if k < k0:
+            assert t_tuned == t_same
+    a, a1, a2 = a_hist[-1], a_hist[-2], a_hist[-3]
+    assert float(tuned.proxy_state()[0]) == pytest.approx(a, rel=1e-9)
+    jump = (
+        (g2.B - g1.B) * (a - 2 * a1 + a2) / T**2 + (g2.K - g1.K) * (a - a1) / T + (g2.L - g1.L) * a
+    )
+    assert abs(jump) > 0.01 * abs(t_same)  # the change is visible
+    assert t_tuned - t_same == pytest.approx(jump, rel=1e-6, abs=1e-9 * abs(t_same))
