@@ -9,6 +9,8 @@ sends what a browser tab sends (``FakeViserClient``).
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 import viser
@@ -531,14 +533,50 @@ def test_app_base_joint_mode_moves_only_the_base(tuner):
     assert float(np.max(sim.gains.K)) == 5000.0
 
 
+def test_app_environment_from_the_panel_stops_the_arm(tuner):
+    """The hand pushes the tool 0.15 m through where the panel's wall is: with the
+    environment "none" the tool passes that plane; with "wall" chosen in the panel it
+    stops at it and the contact force appears (robot -> wall, into it: f_env . n < 0)."""
+    sim, app = tuner.sim, tuner.app
+    app.env_dropdown.value = "wall"
+    env = sim.environment
+    assert env["kind"] == "wall"
+    p0 = np.asarray(env["point"], float)
+    n = np.asarray(env["normal"], float) / np.linalg.norm(env["normal"])
+
+    def push() -> tuple[float, float]:
+        """Min signed distance of the tool to the plane [m], min f_env . n [N] over 1 s."""
+        sim.reset()
+        gap = float(n @ (sim.lanes[0].home_tool - p0))
+        assert gap > 0.0, "the tool starts on the free side"
+        sim.hand_displacement = -n * (gap + 0.15)
+        dist, fn = [], []
+        for _ in range(100):
+            sim.advance(0.01)
+            dist.append(float(n @ (_lane_snap(sim)["tool"] - p0)))
+            fn.append(float(n @ sim.lanes[0].plant.f_env))
+        return min(dist), min(fn)
+
+    d_wall, f_wall = push()
+    assert d_wall > -0.05, f"the tool went {-d_wall:.3f} m into the wall"
+    assert f_wall < -50.0, f"contact force along the normal only {f_wall:.1f} N"
+    app.env_dropdown.value = "none"
+    assert sim.environment["kind"] == "none"
+    d_free, f_free = push()
+    assert d_free < -0.08 and f_free == 0.0, (d_free, f_free)
+
+
 def test_sim_real_time_thread_plays_and_pauses(sim):
     """start() + play() advances time in the background; pause() freezes it."""
     sim.start()
     sim.play()
     wait_until(lambda: sim.t > 0.1, 20, "the sim thread to advance time")
     sim.pause()
-    time_at_pause = sim.t
+    # a block already being stepped when pause() returns may still finish; after the
+    # thread has seen the pause (its real-time factor drops to 0) time stands still
     wait_until(lambda: sim.realtime_factor == 0.0, 5, "the thread to notice the pause")
+    time_at_pause = sim.t
+    time.sleep(0.2)  # an observation window, not a speed requirement
     assert sim.t == time_at_pause
     sim.stop()
 
