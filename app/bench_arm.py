@@ -53,7 +53,7 @@ def arm_section(ctx: BenchContext) -> list[Row]:
         for _ in range(n):
             pin.aba(model, data, q, v, zero)
 
-    warm = 2500  # into the circle, where torques saturate
+    warm = max(10, int(2500 * min(1.0, ctx.scale)))  # into the circle: torques saturate
     for ln in (lane, generic):
         ln.reset()
         for k in range(warm):
@@ -82,7 +82,7 @@ def arm_section(ctx: BenchContext) -> list[Row]:
     ctx.figures["arm.aba_s"] = per["aba"]
     ctx.figures["arm.step_s"] = per["fused"]
 
-    seconds = 1.0 if ctx.quick else 3.0
+    seconds = max(0.02, (1.0 if ctx.quick else 3.0) * min(1.0, ctx.scale))
     _, lanes3 = _exp4_lanes(("psmc2+aff", "psmc+aff", "spid+aff"))
     best = float("inf")
     for _ in range(max(1, min(ctx.repeats, 3))):
