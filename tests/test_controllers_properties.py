@@ -195,6 +195,12 @@ def test_batch_of_10k_parameter_sets_equals_each_alone(variant):
         alone.reset(P_d[0, i], P[0, i])
         single = np.array([alone.step(P_d[k, i], P[k, i])[0] for k in range(n_steps)])
         np.testing.assert_allclose(taus[:, i, 0], single, rtol=1e-12, atol=1e-12 * g.F)
+    # Every row, by row independence: a shuffled batch gives the shuffled τ, bit for bit.
+    perm = rng.permutation(n_lanes)
+    shuffled = make_controller(variant, Gains(**{n: v[perm] for n, v in rows.items()}), 1e-3, 1)
+    shuffled.reset(P_d[0][perm], P[0][perm])
+    for k in range(n_steps):
+        np.testing.assert_array_equal(shuffled.step(P_d[k][perm], P[k][perm]), taus[k][perm])
 
 
 @pytest.mark.parametrize("variant", ["psmc2+aff", "psmc", "spid+aff"])
