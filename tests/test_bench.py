@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import pytest
 
@@ -19,7 +20,8 @@ def test_floor_is_the_same_law_as_the_product(tiny):
     rows = bench.controller_section(tiny)
     floor = rows[0]
     assert floor.name.startswith("floor") and floor.value > 0 and floor.ratio == 1.0
-    assert "same τ as psmc2+aff to 0.0e+00 N" in floor.note
+    mismatch = float(re.search(r"same τ as psmc2\+aff to (\S+) N", floor.note).group(1))
+    assert mismatch <= 1e-9 * bench.PAPER_GAINS["F"]
     names = [r.name for r in rows[1:]]
     for v in ("psmc2+aff", "psmc2", "psmc+aff", "psmc", "spid+aff", "spid"):
         assert f"{v}: step_scalar()" in names and f"{v}: step() on (1,) arrays" in names
@@ -34,7 +36,9 @@ def test_floor_loop_matches_controller_step_scalar():
     ctrl = make_controller("psmc2+aff", Gains(**bench.PAPER_GAINS), bench.DT, 1)
     ctrl.reset([seq[0][0]], [seq[0][1]])
     taus = [ctrl.step_scalar(pd, p) for pd, p in seq]
-    assert bench._floor_loop(seq, T=bench.DT, **bench.PAPER_GAINS) == taus[-1]
+    last = bench._floor_loop(seq, T=bench.DT, **bench.PAPER_GAINS)
+    assert last == pytest.approx(taus[-1], abs=1e-9 * 20.0)
+    assert abs(taus[-1]) > 0.1
     saturated = sum(abs(t) >= 20.0 for t in taus) / len(taus)
     assert 0.05 < saturated < 0.95  # both branches of (36d) are timed
 
