@@ -219,6 +219,51 @@ def test_sim_refuses_bad_panel_values_and_changes_nothing(sim):
     assert sim.lanes[0].lane.admittance.m == vo.m  # the live virtual object kept too
 
 
+def test_sim_loop_order_p_read_before_the_plant_steps(sim):
+    """At sample k the lane records p(k) as read before tau(k) is applied (app.loop order):
+    the recorded p of the last step is the position before it, not after."""
+    sim.hand_displacement = [0.05, 0.0, 0.0]
+    sim.advance(0.05)  # moving now
+    p_before = sim.lanes[0].plant.position().copy()
+    sim.single_step(1)
+    h = sim.history(seconds=0.01)[sim.lanes[0].name]
+    np.testing.assert_array_equal(h["p"][-1], p_before)
+    assert not np.array_equal(sim.lanes[0].plant.position(), p_before)
+
+
+def test_sim_scenario_f_d_schedule_reaches_the_lane(sim):
+    """Exp I's switching desired force: f_d = -8 on [0, 0.5) s, -3 on [0.5, 1) s."""
+    sim.set_scenario(kind="exp1", f_d_switch=(-8.0, -3.0), f_d_period=0.5)
+    assert sim.t == 0.0
+    sim.advance(1.0)
+    h = sim.history(seconds=2.0)[sim.lanes[0].name]
+    t, f_d = h["t"], h["f_d"][:, 0]
+    np.testing.assert_array_equal(f_d[t < 0.5 - 1e-9], -8.0)
+    np.testing.assert_array_equal(f_d[(t > 0.5 + 1e-9) & (t < 1.0 - 1e-9)], -3.0)
+
+
+def test_sim_divergence_is_an_event_and_reset_recovers(sim):
+    """A non-finite state pauses the lane and queues one "diverged" event naming it;
+    advancing further neither raises nor steps it; reset brings it back at rest."""
+    sl = sim.lanes[0]
+    sim.advance(0.01)
+    sl.plant.v = np.full_like(sl.plant.v, np.inf)  # fault injection
+    sim.advance(0.05)
+    assert sl.diverged
+    events = sim.drain_events()
+    assert [(e.kind, e.lane) for e in events] == [("diverged", sl.name)]
+    assert "\n" not in events[0].message
+    count = sl.history.count
+    sim.advance(0.05)
+    assert sl.history.count == count and sim.drain_events() == []
+    assert sim.snapshot()["lanes"][0]["diverged"]
+    sim.reset()
+    assert not sl.diverged and sim.t == 0.0
+    assert np.all(np.isfinite(sl.plant.q)) and np.all(sl.plant.v == 0.0)
+    sim.advance(0.05)
+    assert sl.history.count == 50 and not sl.diverged
+
+
 # =========================================================================== part 3: the app
 
 
