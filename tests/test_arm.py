@@ -376,3 +376,24 @@ def test_kernel_picks_up_live_gain_and_virtual_object_changes():
     assert np.abs(sa.tau).max() <= 1.0
 
 
+
+
+def test_base_joint_lane_with_noisy_sensor_runs_and_holds_the_other_joints():
+    gains = Gains(K=2000.0, B=40.0, L=500.0, M=2.0, H=0.2, J=0.01, F=4.0)
+    lane = make_arm_lane("psmc2+aff", gains, (1.0, 1.0), arm_params=ArmParams(mode="base_joint"),
+                         sensor=SensorParams(noise_std=0.5, cutoff_hz=30.0, seed=3))
+
+    class Push:
+        def __init__(self, x0):
+            self.x0 = x0
+
+        def target(self, t):
+            return self.x0 + np.array([0.0, 0.05, 0.0])
+
+    q0 = lane.plant.q.copy()
+    tr = run_arm([lane], 1.0, hand_motion=Push(lane.plant.tool_position()))[0]
+    assert tr.p.shape == (1000, 1) and tr.tau.shape == (1000, 1)
+    assert np.all(np.abs(tr.tau) <= 4.0)
+    assert abs(tr.p[-1, 0] - q0[0]) > 0.01  # the hand turned the base joint
+    assert np.array_equal(lane.plant.q[1:], q0[1:])
+    assert np.std(np.diff(tr.f[:, 0])) > 0  # noise reached the admittance
