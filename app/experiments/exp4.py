@@ -21,6 +21,7 @@ and RMS ``‖f‖``, roughness of ``‖f‖`` (RMS of ``d‖f‖/dt``), saturati
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from pathlib import Path
 from typing import Sequence
 
@@ -29,7 +30,7 @@ import numpy as np
 from app.arm_lanes import DT, make_arm_lanes, run_arm
 from app.experiments.common import ExperimentResult, cli, format_table
 from app.loop import Trace
-from controllers import Gains
+from controllers import Gains, GainWarning
 from plants.arm import Arm, ArmParams
 from plants.hand import Circle, HandParams
 
@@ -96,8 +97,10 @@ class Exp4Setup:
 def exp4_setup(**overrides) -> Exp4Setup:
     """The default setup (Table I on the UR5), with optional field overrides."""
     t = TABLE_I
-    gains = Gains(K=np.array(t["K"]), B=np.array(t["B"]), L=np.array(t["L"]),
-                  M=np.array(t["M"]), H=t["H"], J=t["J"], F=np.array(F_UR5))
+    with warnings.catch_warnings():  # J > H²/4 is Table I's own choice (see ADAPTATION)
+        warnings.simplefilter("ignore", GainWarning)
+        gains = Gains(K=np.array(t["K"]), B=np.array(t["B"]), L=np.array(t["L"]),
+                      M=np.array(t["M"]), H=t["H"], J=t["J"], F=np.array(F_UR5))
     setup = Exp4Setup(gains=gains, virtual_object=(np.array(t["m"]), np.array(t["b"])),
                       arm_params=ArmParams(robot="ur5"),
                       hand=HandParams(stiffness=1000.0, damping=30.0, max_force=100.0))
