@@ -59,11 +59,14 @@ class TunerApp(PanelMixin):
         # Plain lights instead of the HDRI map: much cheaper in software WebGL (the test
         # browser, laptops without a GPU) and the arm's own colours read better.
         server.scene.configure_environment_map(hdri=None)
+        server.scene.add_light_hemisphere(
+            "/lights/sky", sky_color=(255, 255, 255), ground_color=(110, 110, 120), intensity=1.6
+        )
         server.scene.add_grid(
             "/grid", width=6.0, height=6.0, cell_size=0.25, position=(0.0, 0.0, 0.0)
         )
         self.handle = server.scene.add_transform_controls(
-            "/hand", scale=0.22, disable_rotations=True, depth_test=False, line_width=3.0
+            "/hand", scale=0.15, disable_rotations=True, depth_test=False, line_width=3.0
         )
         self.handle.on_update(self._on_handle)
         server.on_client_connect(self._on_connect)
@@ -110,9 +113,9 @@ class TunerApp(PanelMixin):
     def _place_camera(self, clients=None) -> None:
         n = len(self.sim.lanes)
         if n > 1:
-            pos, look = (2.9, -1.9, 1.9), (0.35, 0.25, 0.15)
+            pos, look = (2.7, -2.6, 1.8), (0.3, 0.0, 0.15)
         else:
-            pos, look = (1.35, -1.05, 0.85), (0.45, 0.05, 0.15)
+            pos, look = (-0.45, -1.5, 1.0), (0.38, 0.02, 0.18)
         self.server.initial_camera.position = pos
         self.server.initial_camera.look_at = look
         for c in clients if clients is not None else self.server.get_clients().values():

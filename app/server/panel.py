@@ -9,6 +9,7 @@ reported the same way and never reaches viser's worker thread.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import logging
 import math
@@ -51,28 +52,45 @@ SPEEDS = {
     "2×": 2.0,
 }
 MODE_LABELS = {"6-DOF joint space": "joint_space", "base joint": "base_joint"}
-SCENARIOS = {
-    "free (drag the hand)": dict(kind="free", hand_motion="none"),
-    "Exp I: f_d switching −8 / −3 N·m": dict(
-        kind="exp1", hand_motion="none", f_d_switch=(-8.0, -3.0), f_d_period=0.5
+#: Scenario choices: the shipped preset that sets the experiment up (run on the arm; a
+#: 1-DOF preset on its base joint, see app.server.convert), and the scenario fields used
+#: when that preset is not shipped.
+SCENARIOS: dict[str, tuple[str | None, dict]] = {
+    "free (drag the hand)": (None, dict(kind="free", hand_motion="none", f_d=0.0, f_d_switch=())),
+    "Exp I: f_d −8 / −3 N against the pole (base joint)": (
+        "exp1-pole",
+        dict(kind="exp1", hand_motion="none", f_d_switch=(-5.0, -1.9)),
     ),
-    "Exp II: constant f_d": dict(kind="exp2", hand_motion="none", f_d=-5.0, f_d_switch=()),
-    "Exp III: hand back and forth 1 Hz": dict(
-        kind="exp3",
-        hand_motion="back_and_forth",
-        hand_amplitude=0.1,
-        hand_frequency=1.0,
-        f_d=0.0,
-        f_d_switch=(),
+    "Exp I on the rubber sheet (base joint)": (
+        "exp1-rubber",
+        dict(kind="exp1", hand_motion="none", f_d_switch=(-5.0, -1.9)),
     ),
-    "Exp IV: hand draws a circle": dict(
-        kind="exp4",
-        hand_motion="circle",
-        hand_amplitude=0.1,
-        hand_frequency=1.0 / 3.0,
-        hand_normal=(0.0, 0.0, 1.0),
-        f_d=0.0,
-        f_d_switch=(),
+    "Exp II: approach the pole, constant f_d (base joint)": (
+        "exp2-pole",
+        dict(kind="exp2", hand_motion="none", f_d=-3.1, f_d_switch=()),
+    ),
+    "Exp III: hand back and forth 1 Hz (base joint)": (
+        "exp3",
+        dict(
+            kind="exp3",
+            hand_motion="back_and_forth",
+            hand_amplitude=0.1,
+            hand_frequency=1.0,
+            f_d=0.0,
+            f_d_switch=(),
+        ),
+    ),
+    "Exp IV: hand draws a circle (6-DOF)": (
+        "exp4",
+        dict(
+            kind="exp4",
+            hand_motion="circle",
+            hand_amplitude=0.1,
+            hand_frequency=1.0 / 2.4,
+            hand_normal=(0.0, 0.0, 1.0),
+            f_d=0.0,
+            f_d_switch=(),
+        ),
     ),
 }
 LANE_COLORS = ("#1f77b4", "#d62728", "#2ca02c")
@@ -344,6 +362,7 @@ class PanelMixin:
             title=title,
             height=115,
             scales={"x": up.Scale(time=False, auto=True), "y": up.Scale(auto=True)},
+            axes=(up.Axis(), up.Axis(size=48)),
             legend=up.Legend(show=True),
         )
 
@@ -482,20 +501,32 @@ class PanelMixin:
             self.sim.set_environment(**values)
         self.sync_panel()
 
+    def _scenario_source(self, label: str):
+        """``(preset or None, scenario)`` for a scenario choice (preset run on the arm)."""
+        from app.presets import list_presets, load_preset
+        from app.server.convert import to_arm_preset
+
+        name, fallback = SCENARIOS[label]
+        if name is not None and name in list_presets():
+            robot = self.sim.preset.plant.get("robot", "ur5")
+            preset = to_arm_preset(load_preset(name), robot)
+            return preset, preset.scenario
+        return None, dataclasses.replace(self.sim.scenario, **fallback)
+
     def _on_scenario_choice(self, event) -> None:
-        sc = SCENARIOS[self.scenario_dropdown.value]
+        _, sc = self._scenario_source(self.scenario_dropdown.value)
         self._syncing = True
         try:
-            self.fd_number.value = float(sc.get("f_d", 0.0))
-            self.fd_switch_text.value = ", ".join(f"{x:g}" for x in sc.get("f_d_switch", ()))
-            self.fd_period.value = float(sc.get("f_d_period", self.fd_period.value))
-            self.amp_number.value = float(sc.get("hand_amplitude", self.amp_number.value))
-            self.freq_number.value = float(sc.get("hand_frequency", self.freq_number.value))
+            self.fd_number.value = float(sc.f_d)
+            self.fd_switch_text.value = ", ".join(f"{x:g}" for x in sc.f_d_switch)
+            self.fd_period.value = float(sc.f_d_period)
+            self.amp_number.value = float(sc.hand_amplitude)
+            self.freq_number.value = float(sc.hand_frequency)
         finally:
             self._syncing = False
 
     def _on_start_scenario(self, event) -> None:
-        base = dict(SCENARIOS[self.scenario_dropdown.value])
+        label = self.scenario_dropdown.value
         text = self.fd_switch_text.value.strip()
         try:
             switch = tuple(float(x) for x in text.replace(";", ",").split(",") if x.strip())
@@ -503,23 +534,37 @@ class PanelMixin:
             raise ValueError(
                 f"f_d switch must be numbers separated by commas, got {text!r}"
             ) from None
-        if base.get("hand_motion") == "back_and_forth":  # along the base joint's arc
-            x, y, _ = self.sim.lanes[0].home_tool
-            base["hand_axis"] = (-float(y), float(x), 0.0)
-        base.update(
+        fields = dict(
             f_d=float(self.fd_number.value),
             f_d_switch=switch,
             f_d_period=float(self.fd_period.value),
             hand_amplitude=float(self.amp_number.value),
             hand_frequency=float(self.freq_number.value),
         )
-        self.sim.set_scenario(**base)
+        preset, sc = self._scenario_source(label)
+        if preset is not None:
+            self.notify("Loading", f"{label}: preset {preset.name}…", auto_close=2.0)
+            self.sim.apply_preset(preset, compare=self.sim.compare)
+            self.sim.set_scenario(**fields)
+        else:
+            _, fallback = SCENARIOS[label]
+            if fallback.get("hand_motion") == "circle" and self.sim.mode != "joint_space":
+                self.sim.set_mode("joint_space")
+            if fallback.get("hand_motion") == "back_and_forth":  # along the base joint's arc
+                x, y, _ = self.sim.lanes[0].home_tool
+                fields["hand_axis"] = (-float(y), float(x), 0.0)
+            self.sim.set_scenario(**{**fallback, **fields})
         self.sim.play()
         self.sync_panel()
 
     def _on_stop_scenario(self, event) -> None:
         self.sim.set_scenario(kind="free", hand_motion="none", f_d=0.0, f_d_switch=())
-        self.scenario_dropdown.value = tuple(SCENARIOS)[0]
+        self.release_hand()
+        self._syncing = True
+        try:
+            self.scenario_dropdown.value = tuple(SCENARIOS)[0]
+        finally:
+            self._syncing = False
         self.sync_panel()
 
     def _on_reset_lane(self, i: int, event) -> None:

@@ -110,7 +110,7 @@ class LaneView:
             font_screen_scale=1.3,
         )
         self.spring = scene.add_line_segments(
-            f"{self.root}/spring", np.zeros((1, 2, 3)), SPRING, thickness=0.006, visible=False
+            f"{self.root}/spring", np.zeros((1, 2, 3)), SPRING, thickness=0.01, visible=False
         )
         self.arrow = scene.add_arrows(
             f"{self.root}/force",

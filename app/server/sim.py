@@ -286,8 +286,12 @@ class Simulation:
         self.apply_preset(preset if preset is not None else default_preset())
 
     # ------------------------------------------------------------------ state & presets
-    def apply_preset(self, preset: Preset) -> None:
-        """Load a preset (validated); on failure raise :class:`PresetError`, change nothing."""
+    def apply_preset(self, preset: Preset, compare: bool = False) -> None:
+        """Load a preset (validated); on failure raise :class:`PresetError`, change nothing.
+
+        A 1-DOF preset runs on the arm's base joint (:mod:`app.server.convert`). With
+        ``compare`` the preset's ``compare`` lanes run side by side, else its ``variant``.
+        """
         if not isinstance(preset, Preset):
             raise PresetError(f"expected a Preset, got {type(preset).__name__}")
         if preset.plant.get("kind") != "arm":  # Exp. I-III: the arm's base joint
@@ -296,15 +300,14 @@ class Simulation:
             current = getattr(self, "preset", None)
             robot = current.plant.get("robot", "ur5") if current is not None else "ur5"
             preset = to_arm_preset(preset, robot)
-        variants = self._variants_for(preset, preset.variant, False, preset.compare)
+        compare_variants = tuple(preset.compare) if len(preset.compare) == 3 else DEFAULT_COMPARE
+        variants = self._variants_for(preset, preset.variant, compare, compare_variants)
         lanes = self._make_lanes(preset, variants)
         with self._lock:
             self.preset = preset
             self.variant = preset.variant
-            self.compare = False
-            self.compare_variants = (
-                tuple(preset.compare) if len(preset.compare) == 3 else DEFAULT_COMPARE
-            )
+            self.compare = bool(compare)
+            self.compare_variants = compare_variants
             self.gains = preset.gains
             self.virtual_object = preset.virtual_object
             self.scenario = preset.scenario
