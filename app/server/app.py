@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from app.server.panel import PanelMixin
-from app.server.scene import LaneView, add_environment
+from app.server.scene import ArmsView, LaneView, add_environment
 from app.server.sim import Simulation
 
 log = logging.getLogger(__name__)
@@ -52,6 +52,7 @@ class TunerApp(PanelMixin):
         self._drag_client: int | None = None
         self._stop = threading.Event()
         self._views: list[LaneView] = []
+        self._arms: ArmsView | None = None
         self._env_nodes: list = []
         self._generation = -1
         self._env_key: Any = None
@@ -173,20 +174,29 @@ class TunerApp(PanelMixin):
                 self._draw_environment()
                 self._env_key = env_key
             with self.server.atomic():
+                if self._arms is not None:
+                    self._arms.update(snap["lanes"])
                 for view, lane in zip(self._views, snap["lanes"]):
                     view.update(lane)
                 self._place_handle(snap)
             return snap
 
     def _rebuild_views(self, snap) -> None:
+        if self._arms is not None:
+            self._arms.remove()
         for view in self._views:
             self.server.scene.remove_by_name(view.root)
-        self._views = []
-        plant = self.sim.lanes[0].plant
-        for i, (sl, lane) in enumerate(zip(self.sim.lanes, snap["lanes"])):
-            self._views.append(
-                LaneView(self.server.scene, i, sl.name, plant.model, plant.visual_model, sl.offset)
-            )
+        lanes = self.sim.lanes
+        plant = lanes[0].plant
+        self._arms = ArmsView(
+            self.server.scene,
+            plant.model,
+            plant.visual_model,
+            np.array([sl.offset for sl in lanes]),
+        )
+        self._views = [
+            LaneView(self.server.scene, i, sl.name, sl.offset) for i, sl in enumerate(lanes)
+        ]
         self._env_key = None
         self._place_camera()
         self.sync_panel()

@@ -1,12 +1,18 @@
 """The 3D scene: arms from pinocchio's visual meshes, ghosts, hand spring, force arrows,
 environment. Drawing only: it reads :meth:`app.server.sim.Simulation.snapshot`.
 
-Each lane's arm sits under ``/lane<i>`` at the lane's base offset. Every visual geometry
-of the pinocchio visual model becomes a frame ``/lane<i>/link<g>`` posed from forward
-kinematics, holding the coloured mesh (GLB, materials of the .dae kept) and a red copy
-that is shown instead while the joint driving that link saturates (``|τ| = F``). The
-ghost ``/lane<i>/ghost/link<g>`` is a translucent copy posed at the virtual object's
-configuration ``p_d``.
+The arms of all lanes are drawn with batched instances, one node per visual geometry
+(link) of the pinocchio visual model, one instance per lane, so a frame costs a few
+array updates however many lanes run:
+
+* ``/arms/link<g>``: the coloured mesh (GLB, the .dae materials kept) posed by forward
+  kinematics at the lane's base offset;
+* ``/arms/red<g>``: a red copy shown instead (instance scale 1 vs 0) while the joint that
+  drives the link saturates (``|τ| = F``);
+* ``/arms/ghost<g>``: a translucent copy at the virtual object's configuration ``p_d``.
+
+Per lane, ``/lane<i>`` (at the base offset) holds the label, the hand spring (line from
+the tool to the hand target), the hand-force arrow and the environment.
 """
 
 from __future__ import annotations
@@ -53,55 +59,142 @@ def _wxyz(rotation: np.ndarray) -> np.ndarray:
     return np.array([q.w, q.x, q.y, q.z])
 
 
-class LaneView:
-    """The scene nodes of one lane (arm, red copies, ghost, spring, arrow, label)."""
+def _wxyz_batch(rotations: np.ndarray) -> np.ndarray:
+    """Quaternions (w, x, y, z) of rotation matrices (N, 3, 3)."""
+    return np.array([_wxyz(R) for R in rotations])
 
-    def __init__(
-        self,
-        scene,
-        index: int,
-        name: str,
-        model,
-        visual_model,
-        offset: np.ndarray,
-        ghost: bool = True,
-    ) -> None:
+
+class ArmsView:
+    """Every lane's arm, red saturation copy and ghost, as batched instances per link."""
+
+    def __init__(self, scene, model, visual_model, offsets: np.ndarray, ghost: bool = True) -> None:
         self.scene, self.model, self.visual_model = scene, model, visual_model
         self.data = model.createData()
-        self.root = f"/lane{index}"
-        self.offset = np.asarray(offset, float)
-        scene.add_frame(self.root, show_axes=False, position=tuple(self.offset))
-        self.geoms: list[tuple[int, Any, Any, Any]] = []  # (geom index, frame, mesh, red)
-        self.ghosts: list[tuple[int, Any]] = []
-        self.joint_of_geom: list[int] = []
+        self.offsets = np.asarray(offsets, float).reshape(-1, 3)
+        n = len(self.offsets)
+        eye = np.tile(np.array([1.0, 0.0, 0.0, 0.0], np.float32), (n, 1))
+        zero = np.zeros((n, 3), np.float32)
+        self.links: list[dict[str, Any]] = []
         for gi, geom in enumerate(visual_model.geometryObjects):
             path = getattr(geom, "meshPath", "")
             if not path or not Path(path).is_file():
                 continue
             try:
-                glb, verts, faces = load_mesh(path, tuple(float(s) for s in geom.meshScale))
+                glb, verts, faces = load_mesh(path, tuple(float(x) for x in geom.meshScale))
             except Exception as exc:  # noqa: BLE001 - one bad mesh must not hide the arm
                 log.warning("cannot load mesh %s: %s", path, exc)
                 continue
-            frame = scene.add_frame(f"{self.root}/link{gi}", show_axes=False)
-            mesh = scene.add_glb(f"{self.root}/link{gi}/mesh", glb)
-            red = scene.add_mesh_simple(
-                f"{self.root}/link{gi}/red", verts, faces, color=RED, visible=False
-            )
-            self.geoms.append((gi, frame, mesh, red))
-            self.joint_of_geom.append(int(geom.parentJoint))
-            if ghost:
-                gframe = scene.add_frame(f"{self.root}/ghost/link{gi}", show_axes=False)
-                scene.add_mesh_simple(
-                    f"{self.root}/ghost/link{gi}/mesh",
+            jid = int(geom.parentJoint)
+            link = {
+                "gi": gi,
+                "joint_q": int(model.joints[jid].idx_q) if jid >= 1 else -1,
+                "mesh": scene.add_batched_glb(
+                    f"/arms/link{gi}",
+                    glb,
+                    eye,
+                    zero,
+                    batched_scales=np.ones(n, np.float32),
+                    lod="off",
+                ),
+                "red": scene.add_batched_meshes_simple(
+                    f"/arms/red{gi}",
                     verts,
                     faces,
-                    color=GHOST,
+                    eye,
+                    zero,
+                    batched_scales=np.zeros(n, np.float32),
+                    batched_colors=RED,
+                    lod="off",
+                ),
+                "ghost": scene.add_batched_meshes_simple(
+                    f"/arms/ghost{gi}",
+                    verts,
+                    faces,
+                    eye,
+                    zero,
+                    batched_colors=GHOST,
                     opacity=0.28,
+                    lod="off",
                     cast_shadow=False,
                     receive_shadow=False,
-                )
-                self.ghosts.append((gi, gframe))
+                    visible=ghost,
+                ),
+                "red_on": np.zeros(n, bool),
+            }
+            self.links.append(link)
+        self._last_q: np.ndarray | None = None
+        self._last_qd: np.ndarray | None = None
+
+    def _poses(self, qs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Positions (N, G, 3) and quaternions (N, G, 4) of every link of every lane."""
+        n, g = len(qs), len(self.links)
+        pos = np.zeros((n, g, 3), np.float32)
+        rot = np.zeros((n, g, 4), np.float32)
+        geoms = self.visual_model.geometryObjects
+        for i, q in enumerate(qs):
+            pin.forwardKinematics(self.model, self.data, q)
+            for k, link in enumerate(self.links):
+                geom = geoms[link["gi"]]
+                M = self.data.oMi[geom.parentJoint] * geom.placement
+                pos[i, k] = M.translation + self.offsets[i]
+                rot[i, k] = _wxyz(M.rotation)
+        return pos, rot
+
+    @staticmethod
+    def _moved(qs: np.ndarray, last: np.ndarray | None) -> bool:
+        return (
+            last is None
+            or last.shape != qs.shape
+            or float(np.max(np.abs(qs - last))) > POSE_TOLERANCE
+        )
+
+    def update(self, lanes: list[dict[str, Any]]) -> None:
+        """Pose the arms and ghosts, show the red copy of saturating links."""
+        qs = np.array([lane["q"] for lane in lanes], float)
+        qds = np.array([lane["q_d"] for lane in lanes], float)
+        qs = np.where(np.isfinite(qs), qs, self._last_q if self._last_q is not None else 0.0)
+        qds = np.where(np.isfinite(qds), qds, qs)
+        sat_q = [
+            {int(j) for j, s in zip(lane["active_joints"], lane["saturated"]) if s}
+            for lane in lanes
+        ]
+        moved = self._moved(qs, self._last_q)
+        if moved:
+            pos, rot = self._poses(qs)
+            self._last_q = qs
+        for k, link in enumerate(self.links):
+            red_on = np.array([link["joint_q"] in s for s in sat_q])
+            red_changed = not np.array_equal(red_on, link["red_on"])
+            if moved:
+                link["mesh"].batched_positions = pos[:, k]
+                link["mesh"].batched_wxyzs = rot[:, k]
+                if red_on.any() or red_changed:
+                    link["red"].batched_positions = pos[:, k]
+                    link["red"].batched_wxyzs = rot[:, k]
+            if red_changed:
+                link["mesh"].batched_scales = (~red_on).astype(np.float32)
+                link["red"].batched_scales = red_on.astype(np.float32)
+                link["red_on"] = red_on
+        if self._moved(qds, self._last_qd):
+            gpos, grot = self._poses(qds)
+            for k, link in enumerate(self.links):
+                link["ghost"].batched_positions = gpos[:, k]
+                link["ghost"].batched_wxyzs = grot[:, k]
+            self._last_qd = qds
+
+    def remove(self) -> None:
+        """Take the arms out of the scene."""
+        self.scene.remove_by_name("/arms")
+
+
+class LaneView:
+    """The per-lane marks: label, hand spring, hand-force arrow, hand target."""
+
+    def __init__(self, scene, index: int, name: str, offset: np.ndarray) -> None:
+        self.scene = scene
+        self.root = f"/lane{index}"
+        self.offset = np.asarray(offset, float)
+        scene.add_frame(self.root, show_axes=False, position=tuple(self.offset))
         self.label = scene.add_label(
             f"{self.root}/label",
             name,
@@ -124,59 +217,18 @@ class LaneView:
         self.target = scene.add_icosphere(
             f"{self.root}/target", radius=0.02, color=SPRING, visible=False
         )
-        self._red_state = [False] * len(self.geoms)
-        self._last_q: np.ndarray | None = None
-        self._last_qd: np.ndarray | None = None
-
-    def _poses(self, q: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
-        pin.forwardKinematics(self.model, self.data, q)
-        out = []
-        for gi, *_ in self.geoms:
-            geom = self.visual_model.geometryObjects[gi]
-            M = self.data.oMi[geom.parentJoint] * geom.placement
-            out.append((M.translation.copy(), _wxyz(M.rotation)))
-        return out
 
     def update(self, lane: dict[str, Any]) -> None:
-        """Pose the arm and the ghost, colour saturating links, draw spring and arrow."""
-        q = lane["q"]
-        if not np.all(np.isfinite(q)):
-            return
-        if self._last_q is None or np.max(np.abs(q - self._last_q)) > POSE_TOLERANCE:
-            for (gi, frame, _, _), (p, wxyz) in zip(self.geoms, self._poses(q)):
-                frame.position, frame.wxyz = p, wxyz
-            self._last_q = q.copy()
-        q_d = lane["q_d"]
-        if (
-            self.ghosts
-            and np.all(np.isfinite(q_d))
-            and (self._last_qd is None or np.max(np.abs(q_d - self._last_qd)) > POSE_TOLERANCE)
-        ):
-            for (gi, gframe), (p, wxyz) in zip(self.ghosts, self._poses(q_d)):
-                gframe.position, gframe.wxyz = p, wxyz
-            self._last_qd = q_d.copy()
-        self._saturation(lane)
-        self._interaction(lane)
-
-    def _saturation(self, lane: dict[str, Any]) -> None:
-        saturated = {int(j) for j, s in zip(lane["active_joints"], lane["saturated"]) if s}
-        for k, ((gi, _, mesh, red), jid) in enumerate(zip(self.geoms, self.joint_of_geom)):
-            on = jid >= 1 and int(self.model.joints[jid].idx_q) in saturated
-            if on != self._red_state[k]:
-                red.visible, mesh.visible = on, not on
-                self._red_state[k] = on
-
-    def _interaction(self, lane: dict[str, Any]) -> None:
+        """Spring from the tool to the hand target and the hand's force on the robot."""
         tool, target = lane["tool"], lane["hand_target"]
-        if target is None or not np.all(np.isfinite(target)):
+        if target is None or not (np.all(np.isfinite(target)) and np.all(np.isfinite(tool))):
             if self.spring.visible:
                 self.spring.visible = self.arrow.visible = self.target.visible = False
             return
         self.spring.points = np.array([[tool, target]], np.float32)
-        self.target.position = target
-        on_robot = -lane["f_hand"]  # the hand's force on the robot (f_hand is robot -> hand)
-        norm = float(np.linalg.norm(on_robot))
-        show_arrow = norm > 0.05
+        self.target.position = tuple(float(x) for x in target)
+        on_robot = -lane["f_hand"]  # f_hand is robot -> hand
+        show_arrow = float(np.linalg.norm(on_robot)) > 0.05
         if show_arrow:
             self.arrow.points = np.array([[tool, tool + on_robot * FORCE_SCALE]], np.float32)
         if not self.spring.visible:
