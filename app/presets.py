@@ -587,7 +587,10 @@ def build_lanes(preset: Preset, variants=None, dt: float | None = None):
         dof = plant.dof
         servo = make_controller(variant, preset.gains, preset.dt, dof)
         adm = Admittance(preset.virtual_object.m, preset.virtual_object.b, preset.dt, dof)
-        lanes.append(Lane(LABELS[variant], servo, adm, plant, preset.scenario.f_d_schedule()))
+        lane_cls = Lane
+        if preset.plant["kind"] == "arm":
+            from app.arm_lanes import ArmLane as lane_cls  # fused joint-space kernel, same laws
+        lanes.append(lane_cls(LABELS[variant], servo, adm, plant, preset.scenario.f_d_schedule()))
     return lanes
 
 

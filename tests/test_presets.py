@@ -41,7 +41,11 @@ def test_shipped_preset_runs_one_second(name):
     preset = load_preset(name)
     lanes = build_lanes(preset)
     assert [lane.servo.variant for lane in lanes] == list(preset.compare)
-    traces = run(lanes, 1.0, preset.dt, before_step=scenario_driver(preset, lanes))
+    driver = scenario_driver(preset, lanes)
+    if driver is None and preset.plant["kind"] == "arm":  # the app's start: pull the hand 5 cm
+        for lane in lanes:
+            lane.plant.hand_target = lane.plant.tool_position() + [0.0, 0.05, 0.0]
+    traces = run(lanes, 1.0, preset.dt, before_step=driver)
     for trace, lane in zip(traces, lanes):
         assert trace.tau.shape == (1000, lane.plant.dof)
         assert np.all(np.isfinite(trace.p)) and np.all(np.isfinite(trace.f))
