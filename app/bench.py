@@ -8,9 +8,11 @@ machine inflates the figures less than wall time would; the load average is prin
   no objects (:func:`_floor_loop`). Every other per-step cost is compared with it.
 - each variant through :func:`controllers.make_controller` with ``dof = 1``: ``step()``
   on arrays and ``step_scalar()`` on floats;
-- the 1-DOF closed loop (sensor → admittance → servo → plant with its environment) on the
+- the 1-DOF closed loop (sensor → admittance → servo → plant with its environment): the
+  fused kernel :func:`app.fast1dof.run_fused` (one loop, all laws inlined, recording p,
+  p_d, τ, f, σ as the experiments do; the row with the target), and for comparison the
   plain-float fast paths of ``plants.joint1dof`` (``position_scalar``,
-  ``measured_force_scalar``, ``step_scalar``), with a per-component breakdown;
+  ``measured_force_scalar``, ``step_scalar``) called per sample, with a per-call breakdown;
 - the batched controller: 10⁴ parameter sets (gains of shape ``(10000, 1)``) per call,
   in lane-steps per second.
 
@@ -297,7 +299,8 @@ def _make_1dof(env_kind: str, sensor_kind: str):
 
 
 def _closed_loop(variant: str, env_kind: str, sensor_kind: str):
-    """Return ``loop(n)`` running the closed loop n samples, and a description of the end."""
+    """Return ``(loop, plant)``: ``loop(n)`` runs the closed loop n samples with five
+    fast-path calls per sample (the per-call path; nothing recorded)."""
     from controllers import Admittance, Gains, make_controller
 
     plant, f_d, m, b = _make_1dof(env_kind, sensor_kind)
@@ -321,9 +324,50 @@ def _closed_loop(variant: str, env_kind: str, sensor_kind: str):
     return loop, plant
 
 
+def _fused_loop(variant: str, env_kind: str, sensor_kind: str):
+    """Return ``(loop, plant)``: ``loop(n)`` runs n samples of :func:`app.fast1dof.run_fused`
+    into fresh lists p, p_d, τ, f, σ (what the experiments record), f_d given per sample."""
+    from app.fast1dof import fused_reason, run_fused
+    from controllers import Admittance, Gains, make_controller
+
+    plant, f_d, m, b = _make_1dof(env_kind, sensor_kind)
+    servo = make_controller(variant, Gains(**PAPER_GAINS), DT, 1)
+    adm = Admittance(m, b, DT, 1)
+    p0 = plant.position_scalar()
+    servo.reset([p0], [p0])
+    adm.reset([p0])
+    reason = fused_reason(servo, adm, plant)
+    if reason is not None:
+        raise ValueError(f"fused kernel does not apply: {reason}")
+
+    def loop(n: int) -> None:
+        out = ([0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n)
+        run_fused(servo, adm, plant, [f_d] * n, None, out)
+
+    return loop, plant
+
+
+def _fused_mismatch(variant: str, env_kind: str, sensor_kind: str, n: int = 2000) -> float:
+    """Largest |difference| of p, p_d, τ, f, σ between run_1dof's fused and per-call paths."""
+    from app.experiments.common import run_1dof
+    from app.loop import Lane
+    from controllers import Admittance, Gains, make_controller
+
+    traces = []
+    for fused in (True, False):
+        plant, f_d, m, b = _make_1dof(env_kind, sensor_kind)
+        lane = Lane(variant, make_controller(variant, Gains(**PAPER_GAINS), DT, 1),
+                    Admittance(m, b, DT, 1), plant, f_d=lambda t, f_d=f_d: f_d)
+        traces.append(run_1dof([lane], n * DT, DT, fused=fused)[0])
+    a, b = traces
+    return max(float(np.max(np.abs(getattr(a, s) - getattr(b, s))))
+               for s in ("p", "p_d", "tau", "f", "sigma"))
+
+
 @register
 def closed_loop_section(ctx: BenchContext) -> list[Row]:
-    """The 1-DOF closed loop on the plain-float fast paths, and its breakdown."""
+    """The 1-DOF closed loop: the fused kernel (app.fast1dof), the per-call fast paths, and
+    the per-call breakdown."""
     sec = "1-DOF closed loop (fast paths)"
     try:
         _make_1dof("pole", "ideal")
@@ -344,25 +388,33 @@ def closed_loop_section(ctx: BenchContext) -> list[Row]:
     loops: dict = {"floor": lambda m: _floor_loop(seq[:m], T=DT, **PAPER_GAINS)}
     plants = {}
     for case in cases:
-        loops[case], plants[case] = _closed_loop(*case)
+        loops[("fused",) + case], plants[("fused",) + case] = _fused_loop(*case)
+        loops[("calls",) + case], plants[("calls",) + case] = _closed_loop(*case)
     times = ctx.per_step_many(loops, n)
     floor_here = times.pop("floor")
-    for case, s in times.items():
-        variant, env, sensor = case
-        plant = plants[case]
+    mismatch = _fused_mismatch(*cases[0], n=max(100, min(2000, n)))
+    for key, s in times.items():
+        path, variant, env, sensor = key
+        plant = plants[key]
         ratio = s / floor_here
-        name = f"{variant}, {env}, {sensor} sensor"
-        note = f"wall {ctx.wall[case] * 1e6:.3f} µs" + ("" if plant.is_finite() else "; DIVERGED")
-        if case == cases[0]:
+        how = ("fused kernel, records p p_d τ f σ" if path == "fused"
+               else "5 calls/sample, no recording")
+        name = f"{variant}, {env}, {sensor} sensor: {how}"
+        note = f"wall {ctx.wall[key] * 1e6:.3f} µs" + ("" if plant.is_finite() else "; DIVERGED")
+        if key == ("fused",) + cases[0]:
             ctx.figures["closed_loop_s"] = s
             ctx.figures["closed_loop_floor_ratio"] = ratio
             ok = ratio <= CLOSED_LOOP_MAX_FLOOR_RATIO
-            note += f"; floor re-timed alongside: {floor_here * 1e6:.3f} µs"
-            ctx.figures["closed_loop_wall_floor_ratio"] = ctx.wall[case] / ctx.wall["floor"]
+            note += (f"; floor re-timed alongside: {floor_here * 1e6:.3f} µs"
+                     f"; same trace as the per-call path to {mismatch:.1e}")
+            ctx.figures["closed_loop_wall_floor_ratio"] = ctx.wall[key] / ctx.wall["floor"]
             rows.append(Row(sec, name, s * 1e6, "µs/step", ratio,
                             f"<= {CLOSED_LOOP_MAX_FLOOR_RATIO:g}x floor", "PASS" if ok else "MISS",
                             note))
         else:
+            if key == ("calls",) + cases[0]:
+                ctx.figures["closed_loop_per_call_s"] = s
+                ctx.figures["closed_loop_per_call_floor_ratio"] = ratio
             rows.append(Row(sec, name, s * 1e6, "µs/step", ratio, note=note))
     rows.extend(_breakdown(ctx, sec, floor_here))
     rows.extend(_runner_rows(ctx, sec, floor_here))
@@ -426,7 +478,10 @@ def _runner_rows(ctx: BenchContext, sec: str, floor: float) -> list[Row]:
         from app.experiments.common import run_1dof
 
         s = timed(lambda lanes: run_1dof(lanes, duration, DT))
-        rows.append(Row(sec, "app.experiments.common.run_1dof (records traces)", s * 1e6,
+        rows.append(Row(sec, "app.experiments.common.run_1dof (fused; records traces)",
+                        s * 1e6, "µs/step", s / floor))
+        s = timed(lambda lanes: run_1dof(lanes, duration, DT, fused=False))
+        rows.append(Row(sec, "run_1dof(fused=False) (per-call; records traces)", s * 1e6,
                         "µs/step", s / floor))
     except Exception as exc:  # noqa: BLE001 - report, never fail the bench
         rows.append(_na(sec, "app.experiments.common.run_1dof", f"{type(exc).__name__}: {exc}"))

@@ -1,7 +1,8 @@
 """What Experiments I-III share: lanes for the 1-DOF robot, the fast loop, schedules, output.
 
 :func:`run_1dof` is :func:`app.loop.run` on the plain-float fast paths
-(``servo.step_scalar``, ``admittance.step_scalar``, ``plant.step_scalar``). It follows the
+(``servo.step_scalar``, ``admittance.step_scalar``, ``plant.step_scalar``), or on their
+fused form :func:`app.fast1dof.run_fused` where it applies. It follows the
 same order at each sample (DESIGN.md), so it returns the same traces to the last bit;
 ``tests/test_experiments.py`` checks that.
 """
@@ -18,6 +19,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from app.fast1dof import fused_reason, run_fused
 from app.loop import DivergedError, Lane, Trace
 from controllers import LABELS, Admittance, Gains, make_controller
 from plants.contact import NoContact, RubberSheet, Wall
@@ -121,6 +123,7 @@ def run_1dof(
     check_every: int = 50,
     on_diverge: str = "raise",
     bar=None,
+    fused: bool = True,
 ) -> list[Trace]:
     """Run 1-DOF lanes on the scalar fast paths; same traces as :func:`app.loop.run`.
 
@@ -139,6 +142,9 @@ def run_1dof(
         on_diverge: ``"raise"`` (as :func:`app.loop.run`) or ``"stop"``: end that lane,
             set ``lane.diverged``, fill the rest of its trace with NaN and go on.
         bar: an open tqdm bar to advance instead of making one (for several runs).
+        fused: run a lane with :func:`app.fast1dof.run_fused` (one loop, all laws inlined,
+            same traces and final state) when :func:`app.fast1dof.fused_reason` allows;
+            False always takes the per-call path.
 
     Raises:
         DivergedError: a plant's state became non-finite or ran away (``on_diverge="raise"``).
@@ -167,7 +173,15 @@ def run_1dof(
     for lane in lanes:
         traces.append(
             _run_lane(
-                lane, times, targets, dt, record_extra, check_every, bar, on_diverge == "raise"
+                lane,
+                times,
+                targets,
+                dt,
+                record_extra,
+                check_every,
+                bar,
+                on_diverge == "raise",
+                fused,
             )
         )
     if own_bar:
@@ -175,7 +189,9 @@ def run_1dof(
     return traces
 
 
-def _run_lane(lane: Lane, times, targets, dt, record_extra, check_every, bar, strict) -> Trace:
+def _run_lane(
+    lane: Lane, times, targets, dt, record_extra, check_every, bar, strict, fused=True
+) -> Trace:
     plant, servo, adm = lane.plant, lane.servo, lane.admittance
     F = float(np.asarray(servo.effective_gains.F).reshape(-1)[0])
     F_sat = F * (1 - 1e-12)
@@ -192,27 +208,37 @@ def _run_lane(lane: Lane, times, targets, dt, record_extra, check_every, bar, st
     )
     chunk = max(1, int(check_every))
     end = n
-    for k0 in range(0, n, chunk):
-        for k in range(k0, min(n, k0 + chunk)):
-            if targets is not None:
-                plant.hand_target = targets[k]
-            p = pos()
-            f = meas()
-            if record_extra:
-                PL[k], FE[k], FH[k] = plant.link_position, plant.f_env, plant.f_hand
-            p_d = astep(f, f_ds[k])
-            tau = sstep(p_d, p)
-            pstep(tau)
-            P[k], PD[k], TAU[k], FF[k], SIG[k] = p, p_d, tau, f, servo.sigma_scalar
-        if bar is not None:
-            bar.update(min(n, k0 + chunk) - k0)
-        if not plant.is_finite():
+    if fused and fused_reason(servo, adm, plant) is None:  # app/fast1dof.py: same traces
+        extra_bufs = (PL, FE, FH) if record_extra else None
+        end = run_fused(servo, adm, plant, f_ds, targets, (P, PD, TAU, FF, SIG), extra_bufs,
+                        chunk, bar)
+        if end < n:
             lane.diverged = True
-            t_end = times[min(n, k0 + chunk) - 1]
             if strict:
+                t_end = times[min(n, end + chunk) - 1]
                 raise DivergedError(f"lane {lane.name!r} diverged by t = {t_end:.3f} s")
-            end = k0
-            break
+    else:
+        for k0 in range(0, n, chunk):
+            for k in range(k0, min(n, k0 + chunk)):
+                if targets is not None:
+                    plant.hand_target = targets[k]
+                p = pos()
+                f = meas()
+                if record_extra:
+                    PL[k], FE[k], FH[k] = plant.link_position, plant.f_env, plant.f_hand
+                p_d = astep(f, f_ds[k])
+                tau = sstep(p_d, p)
+                pstep(tau)
+                P[k], PD[k], TAU[k], FF[k], SIG[k] = p, p_d, tau, f, servo.sigma_scalar
+            if bar is not None:
+                bar.update(min(n, k0 + chunk) - k0)
+            if not plant.is_finite():
+                lane.diverged = True
+                t_end = times[min(n, k0 + chunk) - 1]
+                if strict:
+                    raise DivergedError(f"lane {lane.name!r} diverged by t = {t_end:.3f} s")
+                end = k0
+                break
     if end < n:
         nan = [math.nan] * (n - end)
         for buf in (P, PD, TAU, FF, SIG) + ((PL, FE, FH) if record_extra else ()):
