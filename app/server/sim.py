@@ -452,7 +452,7 @@ class Simulation:
                     raise GainError(f"{name} must be a number, got {value!r}") from None
                 current = getattr(self.gains, name)
                 if joint is None:
-                    changes[name] = value if np.ndim(current) == 0 else np.full(dof, value)
+                    changes[name] = value  # the same on every joint: a scalar
                 else:
                     arr = _per_joint(current, dof)
                     arr[joint] = value
