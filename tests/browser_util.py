@@ -350,15 +350,22 @@ def scene_clip(viewport: dict = VIEWPORT) -> dict:
     return {"x": 0, "y": 0, "width": w, "height": h - 110}
 
 
-#: CSS that hides every HTML overlay (control panel, plots, notifications, labels) but
-#: keeps the WebGL canvas: visibility is inherited, and the canvas opts back in.
+#: CSS that hides everything but the 3D view: visibility is inherited, and only the
+#: canvas marked by MARK_WEBGL_JS opts back in (uPlot's plots are canvases too).
 CANVAS_ONLY_CSS = ("* { visibility: hidden !important; } "
-                   "canvas { visibility: visible !important; }")
+                   "canvas[data-psmc-3d] { visibility: visible !important; }")
+#: Marks the canvas with the largest drawing buffer, which is viser's three.js view
+#: (viser also keeps a zero-sized full-page canvas; uPlot's are small).
+MARK_WEBGL_JS = """() => { let best = null, area = 0;
+  for (const c of document.querySelectorAll('canvas')) {
+    if (c.width * c.height > area) { area = c.width * c.height; best = c; } }
+  if (best) best.setAttribute('data-psmc-3d', '1'); return area; }"""
 
 
 def canvas_screenshot(page: Any, clip: Optional[dict] = None, timeout: float = 60_000) -> bytes:
-    """PNG of what WebGL drew in ``clip``: the HTML overlays are hidden for the shot, so
-    panels and text cannot make a blank 3D view look drawn."""
+    """PNG of what the 3D view drew in ``clip``: HTML overlays and the plot canvases are
+    hidden for the shot, so panels and text cannot make a blank 3D view look drawn."""
+    assert page.evaluate(MARK_WEBGL_JS) > 0, "the page has no canvas"
     style = page.add_style_tag(content=CANVAS_ONLY_CSS)
     try:
         return page.screenshot(clip=clip or scene_clip(page.viewport_size or VIEWPORT),

@@ -105,10 +105,10 @@ def test_harness_variance_tells_blank_from_drawn(page):
 
 # =========================================================================== the app
 
-#: The UR5's meshes render dark grey: at least this many pixels darker than DARK in the
-#: scene area means the arm is drawn (a 0.5 m box gives ~2800; the arm ~5000; the lane
-#: label's text alone a few hundred).
-DARK, ARM_DARK_PIXELS = 90, 2000
+#: The UR5's meshes render in dark blue-greys: at least ARM_DARK_PIXELS pixels of the 3D
+#: view darker than DARK mean the arm is drawn. Measured on this scene (overlays hidden):
+#: ~6700 with the arm, ~150 with the arm's nodes hidden (the grid's darkest lines).
+DARK, ARM_DARK_PIXELS = 120, 2000
 GAIN_LABELS = ("K", "B", "L", "M", "H", "J", "F")
 
 
@@ -140,6 +140,11 @@ def app_page(browser, served):
     pg = context.new_page()
     pg.set_default_timeout(60_000)
     pg.goto(f"http://127.0.0.1:{served.server.get_port()}/")
+    # serve() starts playing. Paused, nothing in the scene changes, so the page idles
+    # between the test's actions (software WebGL redraws the moving arm at ~1-3 frames/s
+    # on 2 busy cores, and every playwright action waits for frames). The last test
+    # starts the motion from the page itself.
+    served.sim.pause()
     yield pg
     context.close()
 
@@ -181,27 +186,33 @@ def test_3d_canvas_shows_the_arm(app_page):
 
 
 def test_slider_in_the_page_changes_the_gain_on_the_server(app_page, served):
+    """Typing into K's box and pressing the arrow key on F's slider (joint selector on
+    "all joints") set that gain on every joint of the running servo."""
     sim = served.sim
+
+    def every_joint(name: str) -> np.ndarray:
+        return np.broadcast_to(np.asarray(getattr(sim.gains, name), float), (sim.dof,))
+
     box = visible_input(label_row(app_page, "K"))
     box.fill("45000")
     box.press("Enter")
-    wait_until(lambda: float(np.max(sim.gains.K)) == 45000.0, 20, "K = 45000 on the server")
-    assert float(np.max(sim.lanes[0].lane.servo.gains.K)) == 45000.0
-    f_before = float(np.max(sim.gains.F))
+    wait_until(lambda: np.all(every_joint("K") == 45000.0), 20, "K = 45000 on the server")
+    np.testing.assert_array_equal(
+        np.broadcast_to(np.asarray(sim.lanes[0].lane.servo.gains.K, float), (sim.dof,)), 45000.0)
+    f_shown, step = served.sliders["F"].value, served.sliders["F"].step
     thumb = label_row(app_page, "F").get_by_role("slider")
     thumb.focus()
-    thumb.press("ArrowRight")  # one step (0.5 N) up
-    wait_until(lambda: float(np.max(sim.gains.F)) > f_before, 20, "F to go up by one step")
-    assert float(np.max(sim.gains.F)) == pytest.approx(f_before + served.sliders["F"].step)
+    thumb.press("ArrowRight")  # one step up from the value shown
+    wait_until(lambda: np.all(every_joint("F") == pytest.approx(f_shown + step)), 20,
+               f"F = {f_shown + step} on the server",
+               on_fail=lambda: f"F = {sim.gains.F}")
 
 
 def test_scripted_hand_motion_started_from_the_page_moves_the_arm(app_page, served):
     """Scenario tab -> pick Exp IV -> start scenario: the hand draws its circle and the
     server-side arm configuration moves."""
     sim = served.sim
-    # Paused, the scene stops changing and the page idles (software WebGL redraws the
-    # moving arm at ~1 frame/s, which makes every click wait); "start scenario" plays.
-    sim.pause()
+    sim.pause()  # (app_page paused it already) "start scenario" must be what plays
     assert not sim.playing
     app_page.get_by_role("tab", name="Scenario").click()
     row = label_row(app_page, "scenario")

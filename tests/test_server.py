@@ -88,6 +88,11 @@ def _gains_dict(g) -> dict:
     return {k: np.array(v, dtype=float) for k, v in g.as_dict().items()}
 
 
+def _joint_values(value, dof: int) -> np.ndarray:
+    """A gain or virtual-object value (scalar or per joint) as one value per joint."""
+    return np.broadcast_to(np.asarray(value, dtype=float), (dof,)).copy()
+
+
 def _assert_same_gains(a, b) -> None:
     da, db = _gains_dict(a), _gains_dict(b)
     assert da.keys() == db.keys()
@@ -163,18 +168,21 @@ def test_sim_gain_change_applies_from_the_next_step(sim):
     sim.advance(0.05)
     assert np.abs(_lane_snap(sim)["tau"]).max() > 2.0 + 1e-9
     g = sim.set_gains(F=2.0)
-    assert float(g.F) == 2.0 and float(sim.gains.F) == 2.0
+    assert np.all(_joint_values(g.F, sim.dof) == 2.0)
+    assert np.all(_joint_values(sim.gains.F, sim.dof) == 2.0)
     for sl in sim.lanes:
-        assert float(np.max(sl.lane.servo.gains.F)) == 2.0
+        assert np.all(_joint_values(sl.lane.servo.gains.F, sim.dof) == 2.0)
     sim.single_step(1)
     tau = _lane_snap(sim)["tau"]
     assert np.abs(tau).max() <= 2.0 + 1e-12
     assert np.isclose(np.abs(tau).max(), 2.0)  # still saturated, at the new bound
     # per joint: only that joint's value changes
+    K_before = _joint_values(sim.gains.K, sim.dof)
     g = sim.set_gains(joint=2, K=1234.0)
-    K = np.broadcast_to(np.asarray(g.K, dtype=float), (sim.dof,))
-    assert K[2] == 1234.0 and np.all(np.delete(K, 2) == 60000.0)
-    np.testing.assert_array_equal(np.asarray(sim.lanes[0].lane.servo.gains.K), K)
+    K = _joint_values(g.K, sim.dof)
+    assert K[2] == 1234.0
+    np.testing.assert_array_equal(np.delete(K, 2), np.delete(K_before, 2))
+    np.testing.assert_array_equal(_joint_values(sim.lanes[0].lane.servo.gains.K, sim.dof), K)
 
 
 @pytest.mark.parametrize("kwargs, field", [
@@ -212,11 +220,14 @@ def test_sim_refuses_bad_panel_values_and_changes_nothing(sim):
         with pytest.raises(ValueError) as info:
             call()
         assert field in str(info.value) and "\n" not in str(info.value), str(info.value)
-    assert (sim.virtual_object.m, sim.virtual_object.b) == (vo.m, vo.b)
+    np.testing.assert_array_equal(sim.virtual_object.m, vo.m)
+    np.testing.assert_array_equal(sim.virtual_object.b, vo.b)
     assert sim.hand == hand and sim.environment == env and sim.speed == speed
     assert sim.scenario == scenario and sim.variant == variant
     assert sim.hand_displacement is None
-    assert sim.lanes[0].lane.admittance.m == vo.m  # the live virtual object kept too
+    # the live virtual object kept too
+    np.testing.assert_array_equal(_joint_values(sim.lanes[0].lane.admittance.m, sim.dof),
+                                  _joint_values(vo.m, sim.dof))
 
 
 def test_sim_loop_order_p_read_before_the_plant_steps(sim):
@@ -336,19 +347,22 @@ def test_app_slider_changes_gain_from_the_next_step(tuner):
     sim.hand_displacement = [0.05, 0.0, 0.0]
     sim.advance(0.05)
     assert np.abs(_lane_snap(sim)["tau"]).max() > 3.0
-    app.sliders["F"].value = 3.0
-    assert float(sim.gains.F) == 3.0
-    assert float(np.max(sim.lanes[0].lane.servo.gains.F)) == 3.0
+    app.sliders["F"].value = 3.0  # "all joints" selected: every joint
+    assert np.all(_joint_values(sim.gains.F, sim.dof) == 3.0)
+    assert np.all(_joint_values(sim.lanes[0].lane.servo.gains.F, sim.dof) == 3.0)
     sim.single_step(1)
     tau = _lane_snap(sim)["tau"]
     assert np.abs(tau).max() == pytest.approx(3.0, abs=1e-12)
     options = app.joint_dropdown.options
     assert len(options) == 1 + sim.dof  # "all joints" + one per joint
+    K_before = _joint_values(sim.gains.K, sim.dof)
     app.joint_dropdown.value = options[3]  # third joint
+    assert app.sliders["K"].value == pytest.approx(K_before[2])  # shows that joint's value
     app.sliders["K"].value = 4321.0
-    K = np.broadcast_to(np.asarray(sim.gains.K, dtype=float), (sim.dof,))
-    assert K[2] == 4321.0 and np.all(np.delete(K, 2) == PAPER_GAINS["K"]), K
-    np.testing.assert_array_equal(np.asarray(sim.lanes[0].lane.servo.gains.K), K)
+    K = _joint_values(sim.gains.K, sim.dof)
+    assert K[2] == 4321.0
+    np.testing.assert_array_equal(np.delete(K, 2), np.delete(K_before, 2))
+    np.testing.assert_array_equal(_joint_values(sim.lanes[0].lane.servo.gains.K, sim.dof), K)
 
 
 def test_app_tab_edits_apply_refusals_notify_and_other_tabs_follow(tuner):
@@ -359,7 +373,8 @@ def test_app_tab_edits_apply_refusals_notify_and_other_tabs_follow(tuner):
     tab_a, tab_b = tuner.client(), tuner.client()
     k = _uuid(app.sliders["K"])
     tab_a.set_gui(k, 12300.0)
-    wait_until(lambda: float(np.max(sim.gains.K)) == 12300.0, 10, "K from the tab")
+    wait_until(lambda: np.all(_joint_values(sim.gains.K, sim.dof) == 12300.0), 10,
+               "K from the tab")
     wait_until(lambda: 12300.0 in tab_b.gui_values(k), 10, "the other tab to see K")
     for name, bad in (("K", -5.0), ("F", 0.0), ("B", -1.0)):
         before = sim.gains
@@ -369,16 +384,18 @@ def test_app_tab_edits_apply_refusals_notify_and_other_tabs_follow(tuner):
         title, body = tab_a.notifications()[-1]
         assert name in body and "\n" not in body, (title, body)
         _assert_same_gains(sim.gains, before)
-        wait_until(lambda: app.sliders[name].value == float(np.max(getattr(sim.gains, name))),
-                   10, f"the {name} slider to snap back")
-    assert float(np.max(sim.gains.K)) == 12300.0
+        shown = float(np.clip(_joint_values(getattr(sim.gains, name), sim.dof)[0],
+                              app.sliders[name].min, app.sliders[name].max))
+        wait_until(lambda: app.sliders[name].value == shown, 10,
+                   f"the {name} slider to snap back to {shown}")
+    assert np.all(_joint_values(sim.gains.K, sim.dof) == 12300.0)
     # number inputs too: virtual mass must be > 0
-    m_before = sim.virtual_object.m
+    m_before = np.array(sim.virtual_object.m, dtype=float)
     n = len(tab_a.notifications())
     tab_a.set_gui(_uuid(app.vo_numbers["m"]), 0.0)
     wait_until(lambda: len(tab_a.notifications()) > n, 10, "the refusal of m = 0")
     assert "m" in tab_a.notifications()[-1][1]
-    assert sim.virtual_object.m == m_before
+    np.testing.assert_array_equal(sim.virtual_object.m, m_before)
 
 
 def test_app_dragging_the_handle_moves_the_arm_and_a_dropped_tab_releases_it(tuner):
@@ -447,7 +464,7 @@ def test_app_bad_import_is_refused_and_changes_nothing(tuner):
         assert title == "Refused" and name in body and "\n" not in body, (name, title, body)
         assert preset_to_toml(sim.to_preset()) == before, f"{name} changed the state"
         assert sim.lanes == lanes_before, f"{name} rebuilt the lanes"
-    assert float(np.max(sim.gains.K)) == 23400.0
+    assert np.all(_joint_values(sim.gains.K, sim.dof) == 23400.0)
 
 
 def test_app_export_then_import_restores_the_state(tuner):
@@ -478,7 +495,8 @@ def test_app_export_then_import_restores_the_state(tuner):
     wait_until(lambda: len(tab.notifications()) > n, 10, "the import")
     assert tab.notifications()[-1][0] == "Imported", tab.notifications()[-1]
     assert preset_to_toml(sim.to_preset()) == exported
-    assert float(np.max(sim.gains.K)) == 45600.0 and float(sim.gains.F) == 12.5
+    assert np.all(_joint_values(sim.gains.K, sim.dof) == 45600.0)
+    assert np.all(_joint_values(sim.gains.F, sim.dof) == 12.5)
     assert sim.variant == "psmc+aff" and sim.lanes[0].variant == "psmc+aff"
     assert app.sliders["K"].value == 45600.0  # the panel shows the imported state
 
@@ -494,9 +512,9 @@ def test_app_compare_three_arms_one_hand_and_a_diverging_lane_pauses_alone(tuner
     offsets = np.array([sl.offset for sl in sim.lanes])
     assert len({tuple(o) for o in offsets}) == 3
     assert np.ptp(offsets[:, 2]) == 0.0  # in a row on the floor
-    app.sliders["F"].value = 15.0
+    app.sliders["F"].value = 17.5
     for sl in sim.lanes:
-        assert float(np.max(sl.lane.servo.gains.F)) == 15.0
+        assert np.all(_joint_values(sl.lane.servo.gains.F, sim.dof) == 17.5)
     tab = tuner.client()
     d = np.array([0.0, 0.04, 0.0])
     tab.drag("/hand", [app._home_world() + d], end=False)
@@ -525,7 +543,8 @@ def test_app_compare_three_arms_one_hand_and_a_diverging_lane_pauses_alone(tuner
     late = tuner.client()
     wait_until(lambda: late.received_frames > 0, 10, "a new tab to get the scene")
     late.set_gui(_uuid(app.sliders["K"]), 33300.0)
-    wait_until(lambda: float(np.max(sim.gains.K)) == 33300.0, 10, "an edit after divergence")
+    wait_until(lambda: np.all(_joint_values(sim.gains.K, sim.dof) == 33300.0), 10,
+               "an edit after divergence")
     late.click(_uuid(app.lane_reset_buttons[1]))
     wait_until(lambda: not sim.lanes[1].diverged, 10, "the lane reset")
     assert np.all(np.isfinite(sim.lanes[1].plant.q))
@@ -575,7 +594,7 @@ def test_app_base_joint_mode_moves_only_the_base(tuner):
     assert abs(q[0] - q0[0]) > 1e-3
     np.testing.assert_allclose(q[1:], q0[1:], atol=1e-12)
     app.sliders["K"].value = 5000.0
-    assert float(np.max(sim.gains.K)) == 5000.0
+    assert np.all(_joint_values(sim.gains.K, sim.dof) == 5000.0)
 
 
 def test_app_environment_from_the_panel_stops_the_arm(tuner):
