@@ -105,6 +105,7 @@ class ArmsView:
                     batched_scales=np.zeros(n, np.float32),
                     batched_colors=RED,
                     lod="off",
+                    visible=False,
                 ),
                 "ghost": scene.add_batched_meshes_simple(
                     f"/arms/ghost{gi}",
@@ -174,6 +175,7 @@ class ArmsView:
             if red_changed:
                 link["mesh"].batched_scales = (~red_on).astype(np.float32)
                 link["red"].batched_scales = red_on.astype(np.float32)
+                link["red"].visible = bool(red_on.any())  # no hidden triangles to draw
                 link["red_on"] = red_on
         if self._moved(qds, self._last_qd):
             gpos, grot = self._poses(qds)
