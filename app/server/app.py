@@ -315,6 +315,17 @@ def make_live(rerun: str, preset):
         return None
 
 
+def _exit_on_sigterm() -> None:
+    """Let ``kill PID`` (SIGTERM) run the same clean shutdown as Ctrl-C."""
+    import signal
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, interrupt)
+
+
 def serve(
     host: str = "127.0.0.1",
     port: int = 8080,
@@ -349,6 +360,7 @@ def serve(
         print(f"psmc-tuner: rerun viewer on {live.viewer_url}", flush=True)
     if not block:
         return app
+    _exit_on_sigterm()
     try:
         while True:
             time.sleep(3600)

@@ -362,7 +362,7 @@ class PanelMixin:
             title=title,
             height=115,
             scales={"x": up.Scale(time=False, auto=True), "y": up.Scale(auto=True)},
-            axes=(up.Axis(), up.Axis(size=48)),
+            axes=(up.Axis(space=40), up.Axis(size=52, space=18)),
             legend=up.Legend(show=True),
         )
 
