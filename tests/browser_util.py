@@ -6,8 +6,9 @@
   output captured to a log file (shown when it fails to come up).
 - ``FakeViserClient``: a minimal websocket client that speaks viser's wire protocol
   (msgpack, subprotocol ``viser-v<version>``), so server tests can send what a browser
-  sends (transform-control drags, GUI edits) and then drop the connection, without
-  a browser.
+  sends (camera pose, transform-control drags, GUI edits, button clicks, file uploads),
+  read what the server sends a tab (notifications, file downloads, GUI value pushes),
+  and then drop the connection, without a browser.
 - ``launch_chromium``: Debian's chromium via playwright with the flags from DESIGN.md;
   a missing binary is a test FAILURE with a clear message, never a skip.
 - ``canvas_screenshot`` / ``pixel_variance``: how "the 3D canvas is not blank" is

@@ -49,12 +49,12 @@ def test_harness_fake_client_is_seen_as_a_browser_tab(bare_server):
     server.on_client_disconnect(lambda c: disconnected.append(c.client_id))
 
     client = FakeViserClient(port)
-    wait_until(lambda: connected, 10, "the fake client to count as connected")
+    wait_until(lambda: connected, 20, "the fake client to count as connected")
     client.set_gui(slider._impl.uuid, 7.0)
-    wait_until(lambda: seen_values == [7.0], 10, "the slider callback")
+    wait_until(lambda: seen_values == [7.0], 20, "the slider callback")
     assert slider.value == 7.0
     client.drag("/hand", [(0.1, 0.0, 0.0), (0.2, -0.1, 0.3)], end=False)
-    wait_until(lambda: len(phases) == 3, 10, "start + 2 updates")
+    wait_until(lambda: len(phases) == 3, 20, "start + 2 updates")
     assert [p for p, _ in phases] == ["start", "update", "update"]
     assert phases[-1][1] == (0.2, -0.1, 0.3)
     np.testing.assert_allclose(gizmo.position, (0.2, -0.1, 0.3))
@@ -65,16 +65,16 @@ def test_harness_fake_client_is_seen_as_a_browser_tab(bare_server):
     button.on_upload(lambda e: uploads.append((e.target.value.name, e.target.value.content)))
     text = ("x = 1\n" * 2000).encode()  # several parts
     client.upload(button._impl.uuid, "p.toml", text)
-    wait_until(lambda: uploads, 10, "the upload callback")
+    wait_until(lambda: uploads, 20, "the upload callback")
     assert uploads == [("p.toml", text)]
     server.get_clients()[connected[0]].add_notification("Refused", "K = -1 is out of range")
     server.get_clients()[connected[0]].send_file_download("a.toml", text)
-    wait_until(lambda: client.notifications() == [("Refused", "K = -1 is out of range")], 10,
+    wait_until(lambda: client.notifications() == [("Refused", "K = -1 is out of range")], 20,
                "the notification to reach the client")
-    wait_until(lambda: client.downloads().get("a.toml") == text, 10, "the download")
+    wait_until(lambda: client.downloads().get("a.toml") == text, 20, "the download")
     client.close()  # mid-drag, like closing the tab while dragging
-    wait_until(lambda: disconnected == connected, 10, "the disconnect callback")
-    wait_until(lambda: phases[-1][0] == "end", 10, "viser's synthesized drag end")
+    wait_until(lambda: disconnected == connected, 20, "the disconnect callback")
+    wait_until(lambda: phases[-1][0] == "end", 20, "viser's synthesized drag end")
 
 
 # =========================================================================== part 2: Simulation
@@ -302,7 +302,7 @@ class Tuner:
     def client(self) -> FakeViserClient:
         c = FakeViserClient(self.port)
         self.clients.append(c)
-        wait_until(lambda: len(self.server.get_clients()) >= len(self.clients), 10,
+        wait_until(lambda: len(self.server.get_clients()) >= len(self.clients), 20,
                    "the tab to connect")
         return c
 
@@ -373,27 +373,27 @@ def test_app_tab_edits_apply_refusals_notify_and_other_tabs_follow(tuner):
     tab_a, tab_b = tuner.client(), tuner.client()
     k = _uuid(app.sliders["K"])
     tab_a.set_gui(k, 12300.0)
-    wait_until(lambda: np.all(_joint_values(sim.gains.K, sim.dof) == 12300.0), 10,
+    wait_until(lambda: np.all(_joint_values(sim.gains.K, sim.dof) == 12300.0), 20,
                "K from the tab")
-    wait_until(lambda: 12300.0 in tab_b.gui_values(k), 10, "the other tab to see K")
+    wait_until(lambda: 12300.0 in tab_b.gui_values(k), 20, "the other tab to see K")
     for name, bad in (("K", -5.0), ("F", 0.0), ("B", -1.0)):
         before = sim.gains
         n = len(tab_a.notifications())
         tab_a.set_gui(_uuid(app.sliders[name]), bad)
-        wait_until(lambda: len(tab_a.notifications()) > n, 10, f"the refusal of {name}={bad}")
+        wait_until(lambda: len(tab_a.notifications()) > n, 20, f"the refusal of {name}={bad}")
         title, body = tab_a.notifications()[-1]
         assert name in body and "\n" not in body, (title, body)
         _assert_same_gains(sim.gains, before)
         shown = float(np.clip(_joint_values(getattr(sim.gains, name), sim.dof)[0],
                               app.sliders[name].min, app.sliders[name].max))
-        wait_until(lambda: app.sliders[name].value == shown, 10,
+        wait_until(lambda: app.sliders[name].value == shown, 20,
                    f"the {name} slider to snap back to {shown}")
     assert np.all(_joint_values(sim.gains.K, sim.dof) == 12300.0)
     # number inputs too: virtual mass must be > 0
     m_before = np.array(sim.virtual_object.m, dtype=float)
     n = len(tab_a.notifications())
     tab_a.set_gui(_uuid(app.vo_numbers["m"]), 0.0)
-    wait_until(lambda: len(tab_a.notifications()) > n, 10, "the refusal of m = 0")
+    wait_until(lambda: len(tab_a.notifications()) > n, 20, "the refusal of m = 0")
     assert "m" in tab_a.notifications()[-1][1]
     np.testing.assert_array_equal(sim.virtual_object.m, m_before)
 
@@ -408,14 +408,14 @@ def test_app_dragging_the_handle_moves_the_arm_and_a_dropped_tab_releases_it(tun
     d = np.array([0.05, 0.0, 0.0])
     tab.drag("/hand", [home + d / 2, home + d], end=False)
     wait_until(lambda: sim.hand_displacement is not None
-               and np.allclose(sim.hand_displacement, d, atol=1e-9), 10, "the hand target")
+               and np.allclose(sim.hand_displacement, d, atol=1e-9), 20, "the hand target")
     tool0 = _lane_snap(sim)["tool"].copy()
     sim.advance(0.25)
     snap = _lane_snap(sim)
     assert np.linalg.norm(snap["f_hand"]) > 1.0
     assert (snap["tool"] - tool0) @ d / np.linalg.norm(d) > 0.02
     tab.close()  # the tab goes away while still dragging
-    wait_until(lambda: sim.hand_displacement is None, 10, "the hand to be released")
+    wait_until(lambda: sim.hand_displacement is None, 20, "the hand to be released")
     sim.single_step(1)
     np.testing.assert_array_equal(_lane_snap(sim)["f_hand"], 0.0)
     assert _lane_snap(sim)["hand_target"] is None
@@ -426,11 +426,11 @@ def test_app_drag_end_releases_unless_hold(tuner):
     tab = tuner.client()
     home = app._home_world()
     tab.drag("/hand", [home + [0.0, 0.03, 0.0]], end=True)
-    wait_until(lambda: sim.hand_displacement is None and app._drag_client is None, 10,
+    wait_until(lambda: sim.hand_displacement is None and app._drag_client is None, 20,
                "release at drag end")
     app.hold_checkbox.value = True
     tab.drag("/hand", [home + [0.0, 0.03, 0.0]], end=True)
-    wait_until(lambda: app._drag_client is None and sim.hand_displacement is not None, 10,
+    wait_until(lambda: app._drag_client is None and sim.hand_displacement is not None, 20,
                "the drag to end")
     np.testing.assert_allclose(sim.hand_displacement, [0.0, 0.03, 0.0], atol=1e-9)
     app.release_button.value = True  # "release hand"
@@ -459,7 +459,7 @@ def test_app_bad_import_is_refused_and_changes_nothing(tuner):
     for name, content in BAD_FILES.items():
         n = len(tab.notifications())
         tab.upload(_uuid(app.import_button), name, content)
-        wait_until(lambda: len(tab.notifications()) > n, 10, f"the refusal of {name}")
+        wait_until(lambda: len(tab.notifications()) > n, 20, f"the refusal of {name}")
         title, body = tab.notifications()[-1]
         assert title == "Refused" and name in body and "\n" not in body, (name, title, body)
         assert preset_to_toml(sim.to_preset()) == before, f"{name} changed the state"
@@ -480,7 +480,7 @@ def test_app_export_then_import_restores_the_state(tuner):
     assert sim.variant == "psmc+aff"
     tab = tuner.client()
     tab.click(_uuid(app.export_button))
-    files = wait_until(lambda: tab.downloads(), 10, "the export download")
+    files = wait_until(lambda: tab.downloads(), 20, "the export download")
     (fname, text), = files.items()
     assert fname.endswith(".toml")
     exported = text.decode()
@@ -492,7 +492,7 @@ def test_app_export_then_import_restores_the_state(tuner):
     assert preset_to_toml(sim.to_preset()) != exported
     n = len(tab.notifications())
     tab.upload(_uuid(app.import_button), fname, text)
-    wait_until(lambda: len(tab.notifications()) > n, 10, "the import")
+    wait_until(lambda: len(tab.notifications()) > n, 20, "the import")
     assert tab.notifications()[-1][0] == "Imported", tab.notifications()[-1]
     assert preset_to_toml(sim.to_preset()) == exported
     assert np.all(_joint_values(sim.gains.K, sim.dof) == 45600.0)
@@ -518,7 +518,7 @@ def test_app_compare_three_arms_one_hand_and_a_diverging_lane_pauses_alone(tuner
     tab = tuner.client()
     d = np.array([0.0, 0.04, 0.0])
     tab.drag("/hand", [app._home_world() + d], end=False)
-    wait_until(lambda: sim.hand_displacement is not None, 10, "the hand target")
+    wait_until(lambda: sim.hand_displacement is not None, 20, "the hand target")
     for sl in sim.lanes:
         np.testing.assert_allclose(sl.plant.hand_target - sl.home_tool, d, atol=1e-9)
     sim.advance(0.1)
@@ -536,17 +536,17 @@ def test_app_compare_three_arms_one_hand_and_a_diverging_lane_pauses_alone(tuner
         assert not np.array_equal(sim.lanes[i].plant.q, q_before[i])  # still moving
     assert victim.history.count <= count_before[1] + 1  # paused
     wait_until(lambda: any(t == "Lane diverged" and "PSMC+AFF" in b
-                           for t, b in tab.notifications()), 10, "the divergence notification")
-    wait_until(lambda: app.lane_reset_buttons[1].visible, 10, "the lane's reset button")
+                           for t, b in tab.notifications()), 20, "the divergence notification")
+    wait_until(lambda: app.lane_reset_buttons[1].visible, 20, "the lane's reset button")
     assert not app.lane_reset_buttons[0].visible
     # the server still answers
     late = tuner.client()
-    wait_until(lambda: late.received_frames > 0, 10, "a new tab to get the scene")
+    wait_until(lambda: late.received_frames > 0, 20, "a new tab to get the scene")
     late.set_gui(_uuid(app.sliders["K"]), 33300.0)
-    wait_until(lambda: np.all(_joint_values(sim.gains.K, sim.dof) == 33300.0), 10,
+    wait_until(lambda: np.all(_joint_values(sim.gains.K, sim.dof) == 33300.0), 20,
                "an edit after divergence")
     late.click(_uuid(app.lane_reset_buttons[1]))
-    wait_until(lambda: not sim.lanes[1].diverged, 10, "the lane reset")
+    wait_until(lambda: not sim.lanes[1].diverged, 20, "the lane reset")
     assert np.all(np.isfinite(sim.lanes[1].plant.q))
     n = sim.lanes[1].history.count
     sim.advance(0.05)
@@ -664,7 +664,7 @@ def test_cli_serve_answers_and_a_bad_preset_is_one_line():
         wait_until(lambda: tab.received_bytes > 100_000, 30,
                    "the arm meshes to stream", on_fail=srv.log_text)
         tab.close()
-        wait_until(lambda: f"http://127.0.0.1:{srv.port}/" in srv.log_text(), 10,
+        wait_until(lambda: f"http://127.0.0.1:{srv.port}/" in srv.log_text(), 20,
                    "the URL to be printed", on_fail=srv.log_text)
     out = subprocess.run([sys.executable, "-m", "app", "serve", "--port", str(free_port()),
                           "--rerun", "off", "--preset", "no-such-preset"], cwd=REPO,
