@@ -109,6 +109,17 @@ def sim():
     s.stop()
 
 
+@pytest.fixture(scope="module")
+def shared_sim():
+    """One Simulation for the refusal tests: a refused value changes nothing, so they can
+    share it (a wrongly accepted one fails its own test first)."""
+    from app.server.sim import Simulation
+
+    s = Simulation()
+    yield s
+    s.stop()
+
+
 def test_sim_default_is_one_ur5_lane_at_rest(sim):
     """Default: one PSMC2+AFF lane, 6 servo coordinates; with nobody touching the arm
     (gravity compensated, no hand) it stays exactly where it started."""
@@ -189,7 +200,8 @@ def test_sim_gain_change_applies_from_the_next_step(sim):
     (dict(K=-1.0), "K"), (dict(F=0.0), "F"), (dict(B=float("nan")), "B"),
     (dict(Q=1.0), "Q"), (dict(joint=6, K=1.0), "joint"), (dict(L="abc"), "L"),
 ])
-def test_sim_refuses_bad_gains_and_changes_nothing(sim, kwargs, field):
+def test_sim_refuses_bad_gains_and_changes_nothing(shared_sim, kwargs, field):
+    sim = shared_sim
     before = sim.gains
     with pytest.raises(ValueError) as info:
         sim.set_gains(**kwargs)
@@ -199,9 +211,10 @@ def test_sim_refuses_bad_gains_and_changes_nothing(sim, kwargs, field):
     _assert_same_gains(sim.lanes[0].lane.servo.gains, before)
 
 
-def test_sim_refuses_bad_panel_values_and_changes_nothing(sim):
+def test_sim_refuses_bad_panel_values_and_changes_nothing(shared_sim):
     """Virtual object, hand, speed, hand displacement, scenario, environment, mode and
     variant: each refusal is a one-line ValueError naming the field; state unchanged."""
+    sim = shared_sim
     vo, hand, env, speed = sim.virtual_object, sim.hand, sim.environment, sim.speed
     scenario, variant = sim.scenario, sim.variant
     cases = [
