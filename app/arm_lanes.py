@@ -17,6 +17,7 @@ import numpy as np
 
 from app.loop import DivergedError, Lane, StepSample, Trace
 from controllers import LABELS, SPID, Admittance, Gains, make_controller, psmc2_coefficients
+from plants import arm_kernel as _kernel
 from plants.arm import Arm, ArmParams
 from plants.hand import HandParams, SpringHand
 from plants.sensor import ForceSensor, SensorParams
@@ -47,9 +48,13 @@ class JointSpaceKernel:
         self.dof = int(servo.dof)
         self._eg = None
         self._adm_params = (None, None)
-        self.H = np.zeros((3, 4, self.dof))
-        self._flat = self.H.reshape(12, self.dof)
-        self.vd = np.zeros(self.dof)
+        # numba layout (plants.arm_kernel.control_into): coefficients CP, state CS
+        self.CP = np.zeros((_kernel.N_CP, self.dof))
+        self.CP[42] = self.dt
+        self.CS = np.zeros((_kernel.N_CS, self.dof))
+        self.H = self.CS[:12].reshape(3, 4, self.dof)  # views of CS
+        self._flat = self.CS[:12]
+        self.vd = self.CS[12]
         self._views = None
         self.load()
 
@@ -85,6 +90,9 @@ class JointSpaceKernel:
         self._gamma = gamma
         self._F, self._mF = F.copy(), -F
         self._F_sat = F * (1 - 1e-12)
+        CP = self.CP
+        CP[:36] = self._C.reshape(36, d)
+        CP[36], CP[37], CP[38], CP[41] = gamma, self._F, self._mF, self._F_sat
         self._eg = g
 
     def _admittance_coefficients(self) -> None:
@@ -93,6 +101,7 @@ class JointSpaceKernel:
         b = np.broadcast_to(np.asarray(adm.b, float), (self.dof,))
         den = m + b * self.dt
         self._ca, self._cb = m / den, self.dt / den
+        self.CP[39], self.CP[40] = self._ca, self._cb
         self._adm_params = (adm.m, adm.b)
 
     # -- state -------------------------------------------------------------------------
@@ -130,8 +139,8 @@ class JointSpaceKernel:
         s, adm = self.servo, self.adm
         return self._views is None or s.pd1 is not self._views[0] or adm.v_d is not self._views[1]
 
-    def step(self, p: np.ndarray, f: np.ndarray, f_d=0.0) -> np.ndarray:
-        """(40) then (36)/(7): return ``τ(k)``; ``p_d``, ``sigma`` are left in attributes."""
+    def sync(self) -> None:
+        """Pick up new gains, virtual-object parameters or a directly stepped/reset servo."""
         if self._eg is not self.servo.effective_gains:
             self._coefficients()
         adm = self.adm
@@ -139,6 +148,25 @@ class JointSpaceKernel:
             self._admittance_coefficients()
         if self._stale():
             self.load()
+
+    def step(self, p: np.ndarray, f: np.ndarray, f_d=0.0) -> np.ndarray:
+        """(40) then (36)/(7): return ``τ(k)``; ``p_d``, ``sigma`` are left in attributes."""
+        self.sync()
+        if _kernel.AVAILABLE:
+            out = np.empty((7, self.dof))
+            sat = np.empty(self.dof, np.bool_)
+            _kernel.control_into(self.CP, self.CS, np.ascontiguousarray(p, dtype=np.float64),
+                                 np.ascontiguousarray(f, dtype=np.float64),
+                                 _as_row(f_d, self.dof), out, sat)
+            self.p_d, self.sigma, self.tau_star = out[1], out[5], out[6]
+            s = self.servo
+            s.sigma, s.tau_star = out[5], out[6]
+            return out[2]
+        return self.step_numpy(p, f, f_d)
+
+    def step_numpy(self, p: np.ndarray, f: np.ndarray, f_d=0.0) -> np.ndarray:
+        """:meth:`step` in numpy (the reference path; used when numba is missing)."""
+        self.sync()
         H = self.H
         H[:, 1:] = H[:, :-1]  # lag shift: k-1 -> k-2 ...
         vd = self.vd
@@ -150,7 +178,7 @@ class JointSpaceKernel:
         tau = np.minimum(np.maximum(R[0], self._mF), self._F)  # (36d)
         np.multiply(self._gamma, tau, out=H[0, 0])
         H[0, 0] += R[2]  # (36e)
-        self.p_d = H[1, 0]
+        self.p_d = H[1, 0].copy()
         self.sigma = R[1]
         self.tau_star = R[0]
         s = self.servo
@@ -158,25 +186,66 @@ class JointSpaceKernel:
         return tau
 
 
+def _as_row(f_d, dof: int) -> np.ndarray:
+    """``f_d`` (scalar or array) as a contiguous float64 ``(dof,)`` array (no copy if it is)."""
+    a = np.ascontiguousarray(f_d, dtype=np.float64)
+    if a.shape != (dof,):
+        a = np.ascontiguousarray(np.broadcast_to(a, (dof,)))
+    return a
+
+
 class ArmLane(Lane):
-    """A :class:`app.loop.Lane` whose step runs :class:`JointSpaceKernel` (same signals)."""
+    """A :class:`app.loop.Lane` whose step runs :class:`JointSpaceKernel` (same signals).
+
+    With the numba backend of :class:`~plants.arm.Arm` (and one substep) the whole sample
+    is one compiled call (:func:`plants.arm_kernel.lane_step`: admittance, servo, limits,
+    friction, integration) between pinocchio's ``crba`` + ``nonLinearEffects`` and the
+    arm's observation (``computeFrameJacobian`` + :func:`plants.arm_kernel.observe_into`).
+    A servo or admittance object swapped in live (``lane.servo = ...``) is picked up at
+    the next step, as are new gains and virtual-object parameters.
+    """
 
     def reset(self) -> None:
         super().reset()
         self.kernel = JointSpaceKernel(self.servo, self.admittance)
         self._zero = np.zeros(self.plant.dof)
+        arm = self.plant
+        self._fused = bool(getattr(arm, "_nb", False)) and getattr(arm, "_n_sub", 0) == 1
+        self._out = None
 
     def step(self, t: float) -> StepSample:
         """Steps 1-4 of :mod:`app.loop` with the fused kernel."""
         arm = self.plant
-        p = arm.position()
-        f = arm._f_joint
-        f_d = self.f_d(t)
-        tau = self.kernel.step(p, f, f_d)
-        arm.step(tau)
         k = self.kernel
-        if not isinstance(f_d, np.ndarray):
-            f_d = np.broadcast_to(np.asarray(f_d, float), p.shape)
+        if k.servo is not self.servo or k.adm is not self.admittance:
+            self.kernel = k = JointSpaceKernel(self.servo, self.admittance)
+        f_d = self.f_d(t)
+        if self._fused:
+            k.sync()
+            dof = k.dof
+            fd = _as_row(f_d, dof)
+            M, nle = arm._dynamics_terms()
+            X = arm._X
+            Xn = np.empty_like(X)
+            out = np.empty((7, dof))
+            sat = np.empty(dof, np.bool_)
+            status = _kernel.lane_step(k.CP, k.CS, fd, out, sat, arm._PP, arm._act, X, Xn,
+                                       M, nle, arm._JF)
+            arm._X, arm._status = Xn, status
+            arm._observe(True)
+            k.p_d, k.sigma, k.tau_star = out[1], out[5], out[6]
+            s = self.servo
+            s.sigma, s.tau_star = out[5], out[6]
+            sample = StepSample(out[0], out[1], out[2], out[3], out[4], out[5], sat)
+            self.last, self._out = sample, out
+            if not status & 1:
+                self.diverged = True
+            return sample
+        p = arm.position()
+        f = arm.measured_force()
+        tau = k.step(p, f, f_d)
+        arm.step(tau)
+        f_d = _as_row(f_d, p.shape[0])
         sample = StepSample(p=p, p_d=k.p_d.copy(), tau=tau, f=f, f_d=f_d, sigma=k.sigma,
                             saturated=np.abs(tau) >= k._F_sat)
         self.last = sample
@@ -260,27 +329,33 @@ def run_arm(lanes: Sequence[Lane], duration: float, dt: float = DT, hand_motion=
     targets = None
     if hand_motion is not None:
         targets = np.array([hand_motion.target(t) for t in times.tolist()], float).reshape(n, -1)
-    kernels = [getattr(lane, "kernel", None) for lane in lanes]
+    fast = [isinstance(lane, ArmLane) for lane in lanes]
+    obs = [np.zeros((n, 6, 3)) if f else None for f in fast]  # Arm._O rows before the step
+    rec = [np.zeros((n, 7, lane.plant.dof)) if f else None for f, lane in zip(fast, lanes)]
     for k in steps:
         t = k * dt
         target = targets[k] if targets is not None else None
-        for lane, buf, kernel in zip(lanes, bufs, kernels):
+        for lane, buf, is_arm_lane, ob, rc in zip(lanes, bufs, fast, obs, rec):
             arm = lane.plant
             if target is not None:
                 arm.hand_target = target
+            if is_arm_lane:
+                ob[k] = arm._O
+                s = lane.step(t)
+                if lane._out is not None:
+                    rc[k] = lane._out
+                else:
+                    rc[k, :6] = s.p, s.p_d, s.tau, s.f, s.f_d, s.sigma
+                continue
             p = arm.position()
             f = arm.measured_force()
             f_d = lane.f_d(t)
             buf["x"][k] = arm.x
             buf["xdot"][k] = arm.xdot
             buf["f_sensor"][k] = arm.f_sensor
-            if kernel is not None:
-                tau = kernel.step(p, f, f_d)
-                p_d, sigma = kernel.p_d, kernel.sigma
-            else:
-                p_d = lane.admittance.step(f, f_d)
-                tau = lane.servo.step(p_d, p)
-                sigma = lane.servo.sigma
+            p_d = lane.admittance.step(f, f_d)
+            tau = lane.servo.step(p_d, p)
+            sigma = lane.servo.sigma
             arm.step(tau)
             buf["p"][k], buf["p_d"][k], buf["tau"][k] = p, p_d, tau
             buf["f"][k], buf["f_d"][k], buf["sigma"][k] = f, f_d, sigma
@@ -291,6 +366,11 @@ def run_arm(lanes: Sequence[Lane], duration: float, dt: float = DT, hand_motion=
                 if not lane.plant.is_finite():
                     lane.diverged = True
                     raise DivergedError(f"lane {lane.name!r} diverged by t = {t:.3f} s")
+    for buf, ob, rc in zip(bufs, obs, rec):
+        if ob is not None:
+            buf["x"][:], buf["xdot"][:], buf["f_sensor"][:] = ob[:, 0], ob[:, 1], ob[:, 5]
+            for i, name in enumerate(("p", "p_d", "tau", "f", "f_d", "sigma")):
+                buf[name][:] = rc[:, i]
     if targets is not None:
         for buf in bufs:
             buf["x_h"][:] = targets

@@ -56,6 +56,8 @@ import numpy as np
 import pinocchio as pin
 from scipy.linalg.lapack import dposv as _dposv
 
+from plants import arm_kernel as _kernel
+
 Vector = Union[float, Sequence[float]]
 
 GRAVITY_MODES = ("compensated", "zero", "uncompensated")
@@ -338,8 +340,21 @@ def _polish(W, u, c, stuck, sign, Wu_inv, cache):
 
 _ZERO3 = np.zeros(3)
 _ZERO3.setflags(write=False)
-_ZERO_N = np.zeros(64)
-_ZERO_N.setflags(write=False)
+_UNSET = object()
+
+#: Implementations of the per-sample arithmetic: the numba kernels of plants.arm_kernel,
+#: or the numpy reference path (used when numba is not importable).
+BACKENDS = ("numba", "numpy")
+DEFAULT_BACKEND = "numba" if _kernel.AVAILABLE else "numpy"
+#: Seconds the first Arm spent compiling / loading the kernels (None: not yet).
+WARM_UP_SECONDS: float | None = None
+
+
+def _warm_up() -> None:
+    """Compile (or load from numba's on-disk cache) the kernels once per process."""
+    global WARM_UP_SECONDS
+    if WARM_UP_SECONDS is None:
+        WARM_UP_SECONDS = _kernel.warm_up()
 
 
 def _sensor_reader(sensor):
@@ -368,6 +383,18 @@ class Arm:
             ``HandParams()``. The hand acts while :attr:`hand_target` is not None.
         sensor: ``plants.sensor.ForceSensor`` (noise / low-pass on the 3-D force), or None
             (ideal).
+        backend: ``"numba"`` (the compiled kernels of :mod:`plants.arm_kernel`, the default
+            when numba imports) or ``"numpy"`` (the reference path, always available).
+
+    Per sample the numba path calls pinocchio three times: ``crba`` and
+    ``nonLinearEffects`` on the dynamics model (gravity free unless "uncompensated";
+    ``nonLinearEffects`` is skipped while the gravity-free arm is at rest, where it is 0)
+    and one ``computeFrameJacobian(..., LOCAL_WORLD_ALIGNED)``, which also updates
+    ``data.oMf`` of the tool frame (so no ``updateFramePlacement``). State and outputs live
+    in a few small arrays (:mod:`plants.arm_kernel` describes them); the attributes ``q``,
+    ``v``, ``lam``, ``J``, ``x``, ``xdot``, ``f_hand``, ``f_env``, ``f_true``, ``f_sensor`` are
+    views of them, and each step writes fresh arrays, so a reference taken before a step
+    keeps its values.
     """
 
     def __init__(
@@ -377,6 +404,7 @@ class Arm:
         environment=None,
         hand=None,
         sensor=None,
+        backend: str | None = None,
     ) -> None:
         self.params = params = params if params is not None else ArmParams()
         self.dt = _check_scalar("dt", dt, 0.0, strict=True)
@@ -447,8 +475,78 @@ class Arm:
         self.hand = hand
         self._sensor = sensor
         self._read = _sensor_reader(sensor)
+        if backend is None:
+            backend = DEFAULT_BACKEND
+        if backend not in BACKENDS:
+            raise ArmParamError(f"backend = {backend!r}; allowed: {', '.join(BACKENDS)}")
+        if backend == "numba" and not _kernel.AVAILABLE:
+            raise ArmParamError("backend = 'numba' needs the numba package (pip install numba)")
+        self.backend = backend
+        self._nb = backend == "numba"
+        self._act = np.ascontiguousarray(self.active, dtype=np.int64)
+        self._PP = PP = np.zeros((6, max(nv, 8)))
+        PP[0, : self.dof] = self._c
+        PP[1, :nv] = self._hD
+        PP[2, :nv], PP[3, :nv] = self.lower, self.upper
+        PP[5, :5] = (self._h, params.limit_stiffness, params.limit_damping,
+                     float(self._check_limits), float(self._frictionless))
+        self._gravity_free = params.gravity != "uncompensated"
+        self._zero_nv = np.zeros(nv)
+        self._no_target = np.zeros(3)
+        self._EP = np.zeros(24)
+        self._ep_key = (_UNSET, _UNSET)
+        self._oMf_tool = self.data.oMf[self.tool_frame_id]  # live reference into data
+        self._X = np.zeros((4, nv))
         self.hand_target: np.ndarray | None = None
+        if self._nb:
+            _warm_up()
         self.reset()
+
+    # -- state as views of the state array ---------------------------------------------------
+    @property
+    def q(self) -> np.ndarray:
+        """Configuration [rad], (nv,)."""
+        return self._X[0]
+
+    @q.setter
+    def q(self, value) -> None:
+        X = self._X.copy()
+        X[0] = value
+        self._X, self._status = X, None
+
+    @property
+    def v(self) -> np.ndarray:
+        """Joint velocities [rad/s], (nv,)."""
+        return self._X[1]
+
+    @v.setter
+    def v(self, value) -> None:
+        X = self._X.copy()
+        X[1] = value
+        self._X, self._status = X, None
+
+    @property
+    def lam(self) -> np.ndarray:
+        """Coulomb friction impulse of the last step [N·m·s] on the moving joints, (dof,)."""
+        return self._X[2, : self.dof]
+
+    @lam.setter
+    def lam(self, value) -> None:
+        self._X[2, : self.dof] = value
+
+    @property
+    def J(self) -> np.ndarray:
+        """Translational tool Jacobian (world aligned) at the current state, (3, nv)."""
+        return self._J6[:3]
+
+    x = property(lambda self: self._O[0], doc="Tool point [m], (3,).")
+    xdot = property(lambda self: self._O[1], doc="Tool point velocity [m/s], (3,).")
+    f_hand = property(lambda self: self._O[2], doc="Force robot -> hand [N], (3,).")
+    f_env = property(lambda self: self._O[3], doc="Force robot -> environment [N], (3,).")
+    f_true = property(lambda self: self._O[4], doc="f_hand + f_env [N], (3,).")
+    f_sensor = property(lambda self: self._O[5], doc="Sensor reading of f_true [N], (3,).")
+    _f_joint = property(lambda self: self._JF[1, : self.dof],
+                        doc="Jᵀ f_sensor on the moving joints [N·m] (what the servo reads).")
 
     # -- set-up ----------------------------------------------------------------------------
     def reset(self, q0=None, v0=None) -> None:
@@ -466,29 +564,92 @@ class Arm:
             held = np.ones(self.nv, bool)
             held[self.active] = False
             v[held] = 0.0
-        self.q = q
-        self.v = v
+        X = np.zeros((4, self.nv))
+        X[0], X[1] = q, v
+        self._X = X
+        self._status = None
         self._tau_full = np.zeros(self.nv)
         self._remember_active_set(v[self.active])
-        self.lam = np.zeros(self.dof)
+        self._O = np.zeros((6, 3))
+        self._JF = np.zeros((2, self.nv))
         if self._sensor is not None:
             self._sensor.reset(np.zeros(3))  # 3-D mode, steady state at 0 (no contact at rest)
         self._observe(sample=True)
 
+    def set_hand(self, stiffness: float, damping: float, max_force: float) -> None:
+        """Change the hand's spring-damper live (validated ``HandParams``); next sample on."""
+        from plants.hand import HandParams
+
+        self.hand.params = HandParams(stiffness, damping, max_force)
+
     # -- observation -------------------------------------------------------------------------
+    def _interaction_params(self) -> np.ndarray:
+        """``EP`` of :mod:`plants.arm_kernel` from the environment and hand (cached by identity)."""
+        env, hp = self.environment, self.hand.params
+        if self._ep_key[0] is env and self._ep_key[1] is hp:
+            return self._EP
+        EP = np.zeros(24)
+        cls = type(env).__name__
+        if env is None or cls == "NoContact":
+            pass
+        elif cls == "PlaneWall" and env.law in ("linear", "rubber"):
+            EP[0], EP[1], EP[2], EP[3] = 1.0, env.law == "rubber", env.stiffness, env.damping
+            EP[4:7], EP[7:10] = env.point, env.normal
+        elif cls == "Pole" and env.law in ("linear", "rubber"):
+            EP[0], EP[1], EP[2], EP[3] = 2.0, env.law == "rubber", env.stiffness, env.damping
+            EP[10:12] = env.center
+            EP[12] = env.radius + env.tool_radius
+            EP[13], EP[14] = env.z_min, env.z_max
+        else:
+            EP[0] = 3.0  # any other environment: its force(x, v) is called from Python
+        EP[20:23] = hp.stiffness, hp.damping, hp.max_force
+        self._EP, self._ep_key = EP, (env, hp)
+        return EP
+
     def _observe(self, sample: bool) -> None:
         """Kinematics and interaction forces at the current state (sensor read if sample)."""
+        if not self._nb:
+            return self._observe_numpy(sample)
+        X = self._X
+        J6 = pin.computeFrameJacobian(self.model, self.data, X[0], self.tool_frame_id,
+                                      pin.LOCAL_WORLD_ALIGNED)
+        xw = self._oMf_tool.translation  # updated by computeFrameJacobian
+        EP = self._interaction_params()
+        OB = np.empty((6, 3))
+        JF = np.empty((2, self.nv))
+        ideal = sample and self._read is None
+        if not sample:
+            OB[5] = self._O[5]
+            JF[1] = self._JF[1]
+        if EP[0] == 3.0:
+            EP[16:19] = self.environment.force(xw, J6[:3] @ X[1])
+        tgt = self.hand_target
+        if tgt is None:
+            _kernel.observe_into(J6, xw, X[1], self._no_target, False, EP, self._act, OB, JF, ideal)
+        else:
+            tgt = np.ascontiguousarray(tgt, dtype=np.float64)
+            if tgt.shape != (3,):
+                raise ArmParamError(f"hand_target must be 3 numbers [m], got shape {tgt.shape}")
+            _kernel.observe_into(J6, xw, X[1], tgt, True, EP, self._act, OB, JF, ideal)
+        if sample and self._read is not None:
+            OB[5] = self._read(OB[4].copy())
+            JF[1, : self.dof] = (J6[:3].T @ OB[5])[self.active]
+        self._J6, self._O, self._JF = J6, OB, JF
+
+    def _observe_numpy(self, sample: bool) -> None:
+        """:meth:`_observe` in numpy (the reference path)."""
         m, d, fid = self.model, self.data, self.tool_frame_id
-        self.J = J = pin.computeFrameJacobian(m, d, self.q, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
-        self.x = x = pin.updateFramePlacement(m, d, fid).translation.copy()
-        self.xdot = xdot = J @ self.v
-        f = None
+        self._J6 = J6 = pin.computeFrameJacobian(m, d, self.q, fid, pin.LOCAL_WORLD_ALIGNED)
+        J = J6[:3]
+        OB = np.zeros((6, 3))
+        JF = np.zeros((2, self.nv))
+        OB[0] = x = self._oMf_tool.translation
+        OB[1] = xdot = J @ self.v
         if self.hand_target is not None:
             # Same law as SpringHand.force_on_robot, in plain floats (3 components).
             hp = self.hand.params
             k, dmp = hp.stiffness, hp.damping
-            tx, ty, tz = self.hand_target.tolist() if isinstance(self.hand_target, np.ndarray) \
-                else (float(c) for c in self.hand_target)
+            tx, ty, tz = (float(c) for c in np.asarray(self.hand_target, float).reshape(3))
             px, py, pz = x.tolist()
             vx, vy, vz = xdot.tolist()
             hx = k * (tx - px) - dmp * vx
@@ -498,29 +659,21 @@ class Arm:
             if norm > hp.max_force:
                 sc = hp.max_force / norm
                 hx, hy, hz = hx * sc, hy * sc, hz * sc
-            self.f_hand = f = np.array((-hx, -hy, -hz))
-        else:
-            self.f_hand = _ZERO3
+            OB[2] = (-hx, -hy, -hz)
         if self.environment is not None:
-            self.f_env = np.asarray(self.environment.force(x, xdot), float)
-            f = self.f_env if f is None else f + self.f_env
-        else:
-            self.f_env = _ZERO3
-        if f is None:
-            self.f_true = _ZERO3
-            self._JTf = None
-        else:
-            self.f_true = f
-            self._JTf = J.T @ f
+            OB[3] = self.environment.force(x, xdot)
+        OB[4] = OB[2] + OB[3]
+        JF[0] = J.T @ OB[4]
         if sample:
             if self._read is not None:
-                self.f_sensor = np.asarray(self._read(self.f_true), float)
-                self._f_joint = (J.T @ self.f_sensor)[self.active]
+                OB[5] = self._read(OB[4].copy())
+                JF[1, : self.dof] = (J.T @ OB[5])[self.active]
             else:
-                self.f_sensor = self.f_true
-                self._f_joint = _ZERO_N[: self.nv] if self._JTf is None else self._JTf
-                if not self._all_active:
-                    self._f_joint = self._f_joint[self.active]
+                OB[5] = OB[4]
+                JF[1, : self.dof] = JF[0, self.active]
+        else:
+            OB[5], JF[1] = self._O[5], self._JF[1]
+        self._O, self._JF = OB, JF
 
     # -- the Plant protocol ------------------------------------------------------------------
     def position(self) -> np.ndarray:
@@ -534,20 +687,40 @@ class Arm:
     def step(self, tau) -> None:
         """Apply the servo torque ``τ`` (``(dof,)``, [N·m]) over one sample."""
         if self._all_active:
-            self._tau_full = np.asarray(tau, float)
+            tau_full = np.asarray(tau, dtype=np.float64)
+            if tau_full.shape != (self.nv,):
+                raise ArmParamError(f"tau must have {self.nv} entries, got {tau_full.shape}")
         else:
-            self._tau_full[self.active] = tau
+            tau_full = self._tau_full = self._tau_full.copy()
+            tau_full[self.active] = tau
+        substep = self._substep_numba if self._nb else self._substep
         for i in range(self._n_sub):
             if i:
                 self._observe(sample=False)
-            self._substep(self._tau_full)
+            substep(tau_full)
         self._observe(sample=True)
+
+    def _dynamics_terms(self):
+        """``M(q)`` (with armature + h D) and ``n(q, v)`` of the dynamics model: 2 pinocchio
+        calls, 1 while the gravity-free arm is at rest (``n = 0`` there, exactly)."""
+        X = self._X
+        M = pin.crba(self._dyn, self._dd, X[0])
+        if self._gravity_free and self._status is not None and self._status & 2:
+            return M, self._zero_nv
+        return M, pin.nonLinearEffects(self._dyn, self._dd, X[0], X[1])
+
+    def _substep_numba(self, tau: np.ndarray) -> None:
+        M, nle = self._dynamics_terms()
+        X = self._X
+        Xn = np.empty_like(X)
+        tau = np.ascontiguousarray(tau, dtype=np.float64)
+        self._status = _kernel.dynamics_into(self._PP, self._act, X, Xn, M, nle, tau, self._JF[0])
+        self._X = Xn
 
     def _substep(self, tau: np.ndarray) -> None:
         h, q, v, dyn, dd = self._h, self.q, self.v, self._dyn, self._dd
         tau_net = tau - pin.nonLinearEffects(dyn, dd, q, v)
-        if self._JTf is not None:
-            tau_net -= self._JTf  # force on the robot is −f
+        tau_net -= self._JF[0]  # force on the robot is −f
         if self._check_limits:
             dist = np.abs(q - self._mid)
             if (dist > self._half).any():
@@ -565,7 +738,7 @@ class Arm:
                         W, u, self._c, stuck, np.sign(v),
                         h * tau_net if stuck.all() else None)
                     self._remember_active_set(v_new)  # (a warm success keeps the set)
-            self.v = v_new
+            v_full = v_new
         else:
             a = self.active
             A = pin.crba(dyn, dd, q)[np.ix_(a, a)]
@@ -576,18 +749,21 @@ class Arm:
             u = va + W @ (h * ta - self._hD[a] * va)
             v_new, self.lam = solve_friction(
                 W, u, self._c, stuck, np.sign(va), h * ta if stuck.all() else None, A)
-            self.v = np.zeros(self.nv)
-            self.v[a] = v_new
-        self.q = q + h * self.v
+            v_full = np.zeros(self.nv)
+            v_full[a] = v_new
+        X = self._X.copy()
+        X[1] = v_full
+        X[0] = q + h * v_full
+        self._X, self._status = X, None
 
     def _remember_active_set(self, v_new: np.ndarray) -> None:
         """Keep the stuck/sliding pattern of this step as the next step's first guess."""
         stuck = v_new == 0.0
         self._sign = np.sign(v_new)
+        self._X[3, : self.dof] = self._sign  # the numba path's copy of the same memory
         self._stuck_mask = stuck
         self._stuck_idx = np.flatnonzero(stuck)
         self._n_stuck = int(self._stuck_idx.size)
-
     def _warm_friction(self, W: np.ndarray, u: np.ndarray):
         """:func:`_polish` for last step's active set, inlined (the usual case); None if the
         set changed, then :func:`solve_friction` pivots from it."""
@@ -631,6 +807,8 @@ class Arm:
 
     def is_finite(self) -> bool:
         """False once q or v is non-finite or runs away (|v| > 1e3 rad/s)."""
+        if self._status is not None:  # the numba kernel's check of this step
+            return bool(self._status & 1)
         vv = float(self.v @ self.v)  # NaN fails the comparison too
         return vv < 1e6 and math.isfinite(float(self.q @ self.q))
 

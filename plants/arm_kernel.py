@@ -1,0 +1,603 @@
+"""numba kernels of the arm's per-sample arithmetic (the fast path of :mod:`plants.arm`).
+
+Everything per joint that one closed-loop arm sample needs, apart from pinocchio's
+``crba``, ``nonLinearEffects`` and ``computeFrameJacobian``, compiled with
+``numba.njit(cache=True)``:
+
+* :func:`control_into` - the virtual object (40) and the servo (36) (PSMC2 family) or (7)
+  (SPID) for all joints, on the coefficient rows that :class:`app.arm_lanes.JointSpaceKernel`
+  builds from ``servo.effective_gains`` and the admittance's ``m, b``;
+* :func:`dynamics_into` - soft limits, the implicit viscous + exact coupled Coulomb friction
+  (:func:`plants.arm.solve_friction`, ported loop for loop) and the semi-implicit Euler step;
+* :func:`observe_into` - tool velocity ``J v``, the capped hand spring-damper, the wall / pole
+  penalty contact (:mod:`plants.task_env`, same laws), the ideal sensor and ``Jᵀ f``;
+* :func:`lane_step` - :func:`control_into` then :func:`dynamics_into` in one call.
+
+The laws are those of the modules named above (the numpy path of :mod:`plants.arm` and
+:class:`app.arm_lanes.JointSpaceKernel` are the reference; tests compare both paths).
+If numba cannot be imported, :data:`AVAILABLE` is False and :mod:`plants.arm` keeps its
+numpy path. ``PSMC_TUNER_NUMBA=0`` in the environment disables the kernels too.
+
+Array layouts (float64, C order; ``nv`` joints, ``n`` = dof moving joints):
+
+``PP`` (6, max(nv, 8)) plant parameters: row 0 ``h F_c`` (first n), 1 ``h D``, 2 lower and
+3 upper position limits [rad], 4 unused, 5 scalars ``h, k_lim, d_lim, check_limits,
+frictionless``.
+``X`` (4, nv) plant state: q, v, λ (first n), the remembered sign pattern of the moving joints
+(first n; 0 = stuck).
+``EP`` (24,) interaction: 0 kind (0 none, 1 wall, 2 pole, 3 force given in 16:19),
+1 law (0 linear, 1 rubber), 2 stiffness, 3 damping, 4:7 wall point, 7:10 wall normal,
+10:12 pole centre, 12 pole radius + tool radius, 13 z_min, 14 z_max, 16:19 given f_env,
+20 hand stiffness, 21 hand damping, 22 hand max force.
+``OB`` (6, 3): x, ẋ, f_hand, f_env, f_true, f_sensor. ``JF`` (2, nv): ``Jᵀ f_true``, and
+``(Jᵀ f_sensor)`` of the moving joints (first n).
+``CP`` (43, n) servo + admittance coefficients, ``CS`` (13, n) their state (see
+:class:`app.arm_lanes.JointSpaceKernel`).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+
+import numpy as np
+
+try:
+    if os.environ.get("PSMC_TUNER_NUMBA", "1") == "0":
+        raise ImportError("disabled by PSMC_TUNER_NUMBA=0")
+    from numba import njit
+
+    AVAILABLE = True
+except ImportError:  # pragma: no cover - exercised only without numba
+    AVAILABLE = False
+
+    def njit(*args, **kwargs):  # type: ignore[no-redef]
+        """Stand-in: the functions stay plain Python (never called by plants.arm)."""
+        if args and callable(args[0]):
+            return args[0]
+        return lambda f: f
+
+
+RUBBER_C3, RUBBER_EXPONENT, RUBBER_C1 = 7.02e7, 3.28, 600.0
+MAX_PIVOTS, MAX_SWEEPS = 8, 500
+N_CP = 43  # rows of CP: 36 coefficients, gamma, F, -F, c_a, c_b, F_sat, T
+N_CS = 13  # rows of CS: 12 history rows H[group, lag], v_d
+
+
+# ---------------------------------------------------------------------------------------
+# small dense linear algebra (n <= a dozen)
+# ---------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def _cholesky_inverse(A, W):
+    """``W = A⁻¹`` for SPD ``A`` (n, n) by Cholesky; returns False if A is not SPD."""
+    n = A.shape[0]
+    L = np.zeros((n, n))
+    for j in range(n):
+        s = A[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > 0.0:
+            return False
+        d = math.sqrt(s)
+        L[j, j] = d
+        for i in range(j + 1, n):
+            s = A[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            L[i, j] = s / d
+    # inverse of L (lower), then W = L⁻ᵀ L⁻¹
+    Li = np.zeros((n, n))
+    for j in range(n):
+        Li[j, j] = 1.0 / L[j, j]
+        for i in range(j + 1, n):
+            s = 0.0
+            for k in range(j, i):
+                s -= L[i, k] * Li[k, j]
+            Li[i, j] = s / L[i, i]
+    for i in range(n):
+        for j in range(i + 1):
+            s = 0.0
+            for k in range(i, n):
+                s += Li[k, i] * Li[k, j]
+            W[i, j] = s
+            W[j, i] = s
+    return True
+
+
+@njit(cache=True)
+def _solve_small(A, b, x):
+    """``x = A⁻¹ b``: Cholesky, or Gaussian elimination with pivoting if A is not SPD."""
+    n = A.shape[0]
+    L = np.zeros((n, n))
+    spd = True
+    for j in range(n):
+        s = A[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > 0.0:
+            spd = False
+            break
+        d = math.sqrt(s)
+        L[j, j] = d
+        for i in range(j + 1, n):
+            s = A[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            L[i, j] = s / d
+    if spd:
+        y = np.empty(n)
+        for i in range(n):
+            s = b[i]
+            for k in range(i):
+                s -= L[i, k] * y[k]
+            y[i] = s / L[i, i]
+        for i in range(n - 1, -1, -1):
+            s = y[i]
+            for k in range(i + 1, n):
+                s -= L[k, i] * x[k]
+            x[i] = s / L[i, i]
+        return
+    G = A.copy()
+    r = b.copy()
+    for j in range(n):
+        p = j
+        for i in range(j + 1, n):
+            if abs(G[i, j]) > abs(G[p, j]):
+                p = i
+        if p != j:
+            for k in range(n):
+                G[j, k], G[p, k] = G[p, k], G[j, k]
+            r[j], r[p] = r[p], r[j]
+        for i in range(j + 1, n):
+            m = G[i, j] / G[j, j]
+            for k in range(j, n):
+                G[i, k] -= m * G[j, k]
+            r[i] -= m * r[j]
+    for i in range(n - 1, -1, -1):
+        s = r[i]
+        for k in range(i + 1, n):
+            s -= G[i, k] * x[k]
+        x[i] = s / G[i, i]
+
+
+# ---------------------------------------------------------------------------------------
+# exact implicit Coulomb friction (plants.arm.solve_friction, ported)
+# ---------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def _polish(W, A, u, c, stuck, sign, has_wu, wu, v, lam):
+    """One active-set guess: solve for λ_S, set v; return (ok, flip_stuck, flip_slide)."""
+    n = u.shape[0]
+    n_stuck = 0
+    for i in range(n):
+        lam[i] = c[i] * sign[i]
+        if stuck[i]:
+            n_stuck += 1
+    if n_stuck == 0:
+        for i in range(n):
+            s = u[i]
+            for j in range(n):
+                s -= W[i, j] * lam[j]
+            v[i] = s
+    elif n_stuck == n:
+        for i in range(n):
+            if has_wu:
+                lam[i] = wu[i]
+            else:  # W⁻¹ u = A u
+                s = 0.0
+                for j in range(n):
+                    s += A[i, j] * u[j]
+                lam[i] = s
+            v[i] = 0.0
+    else:
+        r = np.empty(n)
+        for i in range(n):
+            s = u[i]
+            for j in range(n):
+                s -= W[i, j] * lam[j]
+            r[i] = s
+        S = np.empty(n_stuck, np.int64)
+        k = 0
+        for i in range(n):
+            if stuck[i]:
+                S[k] = i
+                k += 1
+        if n_stuck == 1:
+            i = S[0]
+            lam_i = r[i] / W[i, i]
+            for j in range(n):
+                v[j] = r[j] - W[j, i] * lam_i
+            lam[i] = lam_i
+        else:
+            WS = np.empty((n_stuck, n_stuck))
+            rS = np.empty(n_stuck)
+            for a in range(n_stuck):
+                rS[a] = r[S[a]]
+                for b in range(n_stuck):
+                    WS[a, b] = W[S[a], S[b]]
+            lS = np.empty(n_stuck)
+            _solve_small(WS, rS, lS)
+            for j in range(n):
+                s = r[j]
+                for a in range(n_stuck):
+                    s -= W[j, S[a]] * lS[a]
+                v[j] = s
+            for a in range(n_stuck):
+                lam[S[a]] = lS[a]
+        for a in range(n_stuck):
+            v[S[a]] = 0.0
+    flip_stuck = np.zeros(n, np.bool_)
+    flip_slide = np.zeros(n, np.bool_)
+    ok = True
+    for i in range(n):
+        if not (sign[i] * v[i] > 0.0 or stuck[i]):
+            flip_stuck[i] = True
+            ok = False
+        if not abs(lam[i]) <= c[i]:
+            flip_slide[i] = True
+            ok = False
+    return ok, flip_stuck, flip_slide
+
+
+@njit(cache=True)
+def solve_friction(W, A, u, c, stuck0, sign0, has_wu, wu, v, lam):
+    """:func:`plants.arm.solve_friction` (block principal pivoting, then projected
+    Gauss-Seidel polished the same way) writing ``v`` and ``λ``; ``A = W⁻¹``."""
+    n = u.shape[0]
+    if has_wu:
+        rest = True
+        for i in range(n):
+            if not abs(wu[i]) <= c[i]:
+                rest = False
+        if rest:
+            for i in range(n):
+                v[i] = 0.0
+                lam[i] = wu[i]
+            return
+    stuck = stuck0.copy()
+    sign = sign0.copy()
+    any_stuck = False
+    all_sign = True
+    for i in range(n):
+        any_stuck = any_stuck or stuck[i]
+        all_sign = all_sign and sign[i] != 0.0
+    if not any_stuck and not all_sign:
+        for i in range(n):
+            if sign[i] == 0.0:
+                sign[i] = np.sign(u[i])
+            stuck[i] = sign[i] == 0.0
+    for _ in range(MAX_PIVOTS):
+        ok, flip_stuck, flip_slide = _polish(W, A, u, c, stuck, sign, has_wu, wu, v, lam)
+        if ok:
+            return
+        for i in range(n):
+            stuck[i] = (stuck[i] and not flip_slide[i]) or flip_stuck[i]
+            if stuck[i]:
+                sign[i] = 0.0
+            elif flip_slide[i]:
+                sign[i] = np.sign(lam[i])
+    # projected Gauss-Seidel on λ, then polish its active set
+    pl = np.zeros(n)
+    pv = u.copy()
+    v2 = np.empty(n)
+    l2 = np.empty(n)
+    for sweep in range(MAX_SWEEPS):
+        for i in range(n):
+            new = min(max(pl[i] + pv[i] / W[i, i], -c[i]), c[i])
+            d = new - pl[i]
+            if d != 0.0:
+                for j in range(n):
+                    pv[j] -= W[j, i] * d
+                pl[i] = new
+        if sweep % 5 == 4:
+            for i in range(n):
+                stuck[i] = abs(pl[i]) < c[i] * (1.0 - 1e-12)
+                sign[i] = 0.0 if stuck[i] else np.sign(pl[i])
+            ok, _, _ = _polish(W, A, u, c, stuck, sign, has_wu, wu, v2, l2)
+            if ok:
+                for i in range(n):
+                    v[i] = v2[i]
+                    lam[i] = l2[i]
+                return
+    for i in range(n):
+        v[i] = pv[i]
+        lam[i] = pl[i]
+
+
+@njit(cache=True)
+def _warm(W, u, c, sign, v, lam):
+    """Last step's active set (``sign == 0``: stuck) if it still holds; else False."""
+    n = u.shape[0]
+    n_stuck = 0
+    for i in range(n):
+        if sign[i] == 0.0:
+            n_stuck += 1
+    if n_stuck == n:
+        return False
+    stuck = np.empty(n, np.bool_)
+    for i in range(n):
+        stuck[i] = sign[i] == 0.0
+    ok, _, _ = _polish(W, W, u, c, stuck, sign, False, u, v, lam)
+    return ok
+
+
+# ---------------------------------------------------------------------------------------
+# dynamics: one (sub)step
+# ---------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def dynamics_into(PP, act, X, Xn, M, nle, tau, JTf):
+    """One semi-implicit step of :mod:`plants.arm` from state ``X`` into ``Xn``.
+
+    ``M`` is pinocchio's CRBA of the dynamics model (armature + h D on the diagonal),
+    ``nle`` its ``C(q, v) v (+ g)``, ``tau`` the full servo torque (nv,), ``JTf`` ``Jᵀ f``.
+    Returns a status: bit 0 the state is finite and below the runaway bound, bit 1 every
+    joint is at rest after the step.
+    """
+    nv = X.shape[1]
+    n = act.shape[0]
+    h = PP[5, 0]
+    klim, dlim = PP[5, 1], PP[5, 2]
+    check_limits = PP[5, 3] != 0.0
+    frictionless = PP[5, 4] != 0.0
+    tau_net = np.empty(nv)
+    for i in range(nv):
+        t = tau[i] - nle[i]
+        t -= JTf[i]
+        if check_limits:
+            q, vi = X[0, i], X[1, i]
+            if q > PP[3, i]:
+                t += -klim * (q - PP[3, i]) - dlim * vi
+            elif q < PP[2, i]:
+                t += klim * (PP[2, i] - q) - dlim * vi
+        tau_net[i] = t
+    A = np.empty((n, n))
+    for a in range(n):
+        for b in range(n):
+            A[a, b] = M[act[a], act[b]]
+    W = np.empty((n, n))
+    if not _cholesky_inverse(A, W):
+        W = np.linalg.inv(A)
+    va = np.empty(n)
+    rhs = np.empty(n)
+    for a in range(n):
+        i = act[a]
+        va[a] = X[1, i]
+        rhs[a] = h * tau_net[i] - PP[1, i] * X[1, i]
+    u = np.empty(n)
+    for a in range(n):
+        s = 0.0
+        for b in range(n):
+            s += W[a, b] * rhs[b]
+        u[a] = va[a] + s
+    v_new = np.empty(n)
+    lam = np.empty(n)
+    for a in range(n):
+        lam[a] = X[2, a]
+        Xn[3, a] = X[3, a]
+    c = PP[0, :n].copy()
+    if frictionless:
+        for a in range(n):
+            v_new[a] = u[a]
+    elif not _warm(W, u, c, X[3, :n].copy(), v_new, lam):
+        stuck = np.empty(n, np.bool_)
+        sign = np.empty(n)
+        all_stuck = True
+        for a in range(n):
+            stuck[a] = va[a] == 0.0
+            sign[a] = np.sign(va[a])
+            all_stuck = all_stuck and stuck[a]
+        wu = np.empty(n)
+        for a in range(n):
+            wu[a] = h * tau_net[act[a]]
+        solve_friction(W, A, u, c, stuck, sign, all_stuck, wu, v_new, lam)
+        for a in range(n):
+            Xn[3, a] = np.sign(v_new[a])
+    for i in range(nv):
+        Xn[1, i] = 0.0
+    for a in range(n):
+        Xn[1, act[a]] = v_new[a]
+        Xn[2, a] = lam[a]
+    for a in range(n, nv):
+        Xn[2, a] = X[2, a]
+        Xn[3, a] = X[3, a]
+    vv = 0.0
+    qq = 0.0
+    rest = True
+    for i in range(nv):
+        Xn[0, i] = X[0, i] + h * Xn[1, i]
+        vv += Xn[1, i] * Xn[1, i]
+        qq += Xn[0, i] * Xn[0, i]
+        rest = rest and Xn[1, i] == 0.0
+    status = 1 if (vv < 1e6 and math.isfinite(qq)) else 0
+    if rest:
+        status |= 2
+    return status
+
+
+# ---------------------------------------------------------------------------------------
+# interaction: hand, environment, sensor, Jᵀ f
+# ---------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def _phi(law, k, depth):
+    if law == 1.0:
+        return RUBBER_C3 * depth**RUBBER_EXPONENT + RUBBER_C1 * depth
+    return k * depth
+
+
+@njit(cache=True)
+def observe_into(J, xw, v, target, has_target, EP, act, OB, JF, ideal):
+    """Tool velocity, hand and contact forces, ideal sensor, ``Jᵀ f`` (rows of ``OB``, ``JF``).
+
+    ``J`` is the world-aligned frame Jacobian (6, nv) (rows 0-2 used), ``xw`` the tool
+    point. With ``ideal`` False the sensor rows are left for the caller.
+    """
+    nv = v.shape[0]
+    for r in range(3):
+        OB[0, r] = xw[r]
+        s = 0.0
+        for i in range(nv):
+            s += J[r, i] * v[i]
+        OB[1, r] = s
+    # hand: force on the robot h = cap(K (x_h - x) - D xdot); f_hand = -h
+    if has_target:
+        k, dmp, fmax = EP[20], EP[21], EP[22]
+        hx = k * (target[0] - OB[0, 0]) - dmp * OB[1, 0]
+        hy = k * (target[1] - OB[0, 1]) - dmp * OB[1, 1]
+        hz = k * (target[2] - OB[0, 2]) - dmp * OB[1, 2]
+        norm = math.sqrt(hx * hx + hy * hy + hz * hz)
+        if norm > fmax:
+            sc = fmax / norm
+            hx, hy, hz = hx * sc, hy * sc, hz * sc
+        OB[2, 0], OB[2, 1], OB[2, 2] = -hx, -hy, -hz
+    else:
+        OB[2, 0], OB[2, 1], OB[2, 2] = 0.0, 0.0, 0.0
+    # environment (plants.task_env): f_env robot -> environment
+    kind = EP[0]
+    OB[3, 0], OB[3, 1], OB[3, 2] = 0.0, 0.0, 0.0
+    if kind == 1.0:  # PlaneWall
+        nx, ny, nz = EP[7], EP[8], EP[9]
+        delta = -(nx * (OB[0, 0] - EP[4]) + ny * (OB[0, 1] - EP[5]) + nz * (OB[0, 2] - EP[6]))
+        if delta > 0.0:
+            vn = nx * OB[1, 0] + ny * OB[1, 1] + nz * OB[1, 2]
+            push = _phi(EP[1], EP[2], delta) - EP[3] * vn
+            if push > 0.0:
+                OB[3, 0], OB[3, 1], OB[3, 2] = -push * nx, -push * ny, -push * nz
+    elif kind == 2.0:  # Pole
+        z = OB[0, 2]
+        if z >= EP[13] and z <= EP[14]:
+            dx, dy = OB[0, 0] - EP[10], OB[0, 1] - EP[11]
+            r = math.hypot(dx, dy)
+            delta = EP[12] - r
+            if delta > 0.0:
+                if r > 0.0:
+                    nx, ny = dx / r, dy / r
+                else:
+                    nx, ny = 1.0, 0.0
+                approach = -(nx * OB[1, 0] + ny * OB[1, 1])
+                push = _phi(EP[1], EP[2], delta) + EP[3] * approach
+                if push > 0.0:
+                    OB[3, 0], OB[3, 1] = -push * nx, -push * ny
+    elif kind == 3.0:
+        OB[3, 0], OB[3, 1], OB[3, 2] = EP[16], EP[17], EP[18]
+    for r in range(3):
+        OB[4, r] = OB[2, r] + OB[3, r]
+    for i in range(nv):
+        s = 0.0
+        for r in range(3):
+            s += J[r, i] * OB[4, r]
+        JF[0, i] = s
+    if ideal:
+        for r in range(3):
+            OB[5, r] = OB[4, r]
+        for a in range(act.shape[0]):
+            JF[1, a] = JF[0, act[a]]
+
+
+# ---------------------------------------------------------------------------------------
+# the joint-space admittance (40) + servo (36)/(7)
+# ---------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def control_into(CP, CS, p, f, f_d, out, sat):
+    """(40) then (36)/(7) for every joint; ``out`` rows: p, p_d, τ, f, f_d, σ, τ*.
+
+    ``CS[g*4 + lag]`` is the history ``H[group, lag]`` (groups: a or SPID's integral, p_d,
+    e), ``CS[12]`` the virtual object's velocity ``v_d``; ``CP[o*12 + g*4 + lag]`` the
+    coefficient of that history entry in output ``o`` (τ*, σ, a(k) without its τ term), then
+    ``CP[36]`` γ, 37 F, 38 -F, 39 c_a, 40 c_b, 41 F(1 - 1e-12), 42 T.
+    """
+    n = p.shape[0]
+    for j in range(n):
+        for g in range(3):
+            for lag in range(3, 0, -1):
+                CS[g * 4 + lag, j] = CS[g * 4 + lag - 1, j]
+        vd = CP[39, j] * CS[12, j]
+        vd -= CP[40, j] * (f[j] - f_d[j])  # (40a)
+        CS[12, j] = vd
+        CS[4, j] = CS[5, j] + CP[42, j] * vd  # (40b): p_d(k)
+        CS[8, j] = CS[4, j] - p[j]  # e(k)
+        r0 = 0.0
+        r1 = 0.0
+        r2 = 0.0
+        for i in range(12):
+            x = CS[i, j]
+            r0 += CP[i, j] * x
+            r1 += CP[12 + i, j] * x
+            r2 += CP[24 + i, j] * x
+        tau = min(max(r0, CP[38, j]), CP[37, j])  # (36d)
+        CS[0, j] = CP[36, j] * tau + r2  # (36e)
+        out[0, j] = p[j]
+        out[1, j] = CS[4, j]
+        out[2, j] = tau
+        out[3, j] = f[j]
+        out[4, j] = f_d[j]
+        out[5, j] = r1
+        out[6, j] = r0
+        sat[j] = abs(tau) >= CP[41, j]
+
+
+@njit(cache=True)
+def lane_step(CP, CS, f_d, out, sat, PP, act, X, Xn, M, nle, JF):
+    """One lane sample: :func:`control_into` on ``p = q[act]``, ``f = JF[1]``, then
+    :func:`dynamics_into` with the servo torque on the moving joints. Returns its status."""
+    n = act.shape[0]
+    nv = X.shape[1]
+    p = np.empty(n)
+    for a in range(n):
+        p[a] = X[0, act[a]]
+    control_into(CP, CS, p, JF[1, :n], f_d, out, sat)
+    tau = np.zeros(nv)
+    for a in range(n):
+        tau[act[a]] = out[2, a]
+    return dynamics_into(PP, act, X, Xn, M, nle, tau, JF[0])
+
+
+def warm_up() -> float:
+    """Compile (or load from numba's cache) every kernel on tiny inputs; seconds taken."""
+    t0 = time.perf_counter()
+    if not AVAILABLE:
+        return 0.0
+    nv = 2
+    PP = np.zeros((6, 8))
+    PP[0, :nv] = 1e-3
+    PP[2, :nv], PP[3, :nv] = -1.0, 1.0
+    PP[5, 0] = 1e-3
+    act = np.arange(nv)
+    X = np.zeros((4, nv))
+    Xn = np.empty_like(X)
+    M = np.eye(nv)
+    JF = np.zeros((2, nv))
+    CP = np.zeros((N_CP, nv))
+    CS = np.zeros((N_CS, nv))
+    out = np.empty((7, nv))
+    sat = np.empty(nv, np.bool_)
+    lane_step(CP, CS, np.zeros(nv), out, sat, PP, act, X, Xn, M, np.zeros(nv), JF)
+    dynamics_into(PP, act, X, Xn, M, np.zeros(nv), np.zeros(nv), JF[0])
+    EP = np.zeros(24)
+    OB = np.empty((6, 3))
+    observe_into(np.zeros((6, nv)), np.zeros(3), np.zeros(nv), np.zeros(3), False, EP, act, OB,
+                 JF, True)
+    W, A = np.eye(3), np.eye(3)
+    solve_friction(W, A, np.ones(3), np.full(3, 0.1), np.zeros(3, np.bool_), np.ones(3),
+                   False, np.zeros(3), np.empty(3), np.empty(3))
+    return time.perf_counter() - t0
+
+
+__all__ = [
+    "AVAILABLE",
+    "control_into",
+    "dynamics_into",
+    "lane_step",
+    "observe_into",
+    "solve_friction",
+    "warm_up",
+]
