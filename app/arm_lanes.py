@@ -41,8 +41,11 @@ class JointSpaceKernel:
     this state. If someone steps or resets them directly, the kernel reloads from them.
     """
 
-    def __init__(self, servo, admittance) -> None:
+    def __init__(self, servo, admittance, backend: str | None = None) -> None:
         self.servo, self.adm = servo, admittance
+        if backend is None:
+            backend = "numba" if _kernel.AVAILABLE else "numpy"
+        self.backend = backend  # "numba": plants.arm_kernel.control_into; "numpy": step_numpy
         self.spid = isinstance(servo, SPID)
         self.dt = float(servo.dt)
         self.dof = int(servo.dof)
@@ -152,7 +155,7 @@ class JointSpaceKernel:
     def step(self, p: np.ndarray, f: np.ndarray, f_d=0.0) -> np.ndarray:
         """(40) then (36)/(7): return ``τ(k)``; ``p_d``, ``sigma`` are left in attributes."""
         self.sync()
-        if _kernel.AVAILABLE:
+        if self.backend == "numba":
             out = np.empty((7, self.dof))
             sat = np.empty(self.dof, np.bool_)
             _kernel.control_into(self.CP, self.CS, np.ascontiguousarray(p, dtype=np.float64),
@@ -207,9 +210,10 @@ class ArmLane(Lane):
 
     def reset(self) -> None:
         super().reset()
-        self.kernel = JointSpaceKernel(self.servo, self.admittance)
-        self._zero = np.zeros(self.plant.dof)
         arm = self.plant
+        self._backend = getattr(arm, "backend", None)
+        self.kernel = JointSpaceKernel(self.servo, self.admittance, self._backend)
+        self._zero = np.zeros(arm.dof)
         self._fused = bool(getattr(arm, "_nb", False)) and getattr(arm, "_n_sub", 0) == 1
         self._out = None
 
@@ -218,7 +222,7 @@ class ArmLane(Lane):
         arm = self.plant
         k = self.kernel
         if k.servo is not self.servo or k.adm is not self.admittance:
-            self.kernel = k = JointSpaceKernel(self.servo, self.admittance)
+            self.kernel = k = JointSpaceKernel(self.servo, self.admittance, self._backend)
         f_d = self.f_d(t)
         if self._fused:
             k.sync()
@@ -258,7 +262,7 @@ def make_arm_lane(variant: str, gains: Gains, virtual_object: tuple, *,
                   arm_params: ArmParams | None = None, environment=None,
                   hand: HandParams | None = None, sensor: SensorParams | None = None,
                   f_d: Callable[[float], object] | None = None, name: str | None = None,
-                  dt: float = DT) -> Lane:
+                  dt: float = DT, backend: str | None = None) -> Lane:
     """One arm lane: a fresh :class:`~plants.arm.Arm` at rest, servo ``variant``, virtual object.
 
     Args:
@@ -271,10 +275,12 @@ def make_arm_lane(variant: str, gains: Gains, virtual_object: tuple, *,
         sensor: force-sensor parameters (default ideal).
         f_d: desired joint torque schedule ``f_d(t)`` (default 0, as in Exp. IV).
         name: lane name (default the paper's label of ``variant``).
+        backend: ``"numba"`` | ``"numpy"`` for the arm and the kernel (default: numba if
+            it imports); both compute the same laws.
     """
     arm = Arm(arm_params or ArmParams(), dt=dt, environment=environment,
               hand=SpringHand(hand or HandParams()),
-              sensor=ForceSensor(sensor, dt) if sensor is not None else None)
+              sensor=ForceSensor(sensor, dt) if sensor is not None else None, backend=backend)
     dof = arm.dof
     m, b = virtual_object
     zero = np.zeros(dof)

@@ -1,0 +1,228 @@
+"""The numba kernels of plants.arm_kernel against the numpy reference path and the modular
+servo / admittance objects: same traces (≤ 1e-9 relative) through saturation, stick-slip
+friction, contact, soft limits, live parameter changes and a servo swapped in live."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.optimize import minimize
+
+from app.arm_lanes import make_arm_lane, run_arm
+from app.loop import Lane
+from app.loop import run as loop_run
+from controllers import Gains, make_controller
+from plants import arm_kernel
+from plants.arm import Arm, ArmParams
+from plants.arm import solve_friction as solve_friction_numpy
+from plants.hand import HandParams
+from plants.sensor import SensorParams
+from plants.task_env import PlaneWall, Pole
+
+pytestmark = pytest.mark.skipif(not arm_kernel.AVAILABLE, reason="numba is not installed")
+
+GAINS = Gains(K=np.full(6, 5000.0), B=np.full(6, 50.0), L=np.full(6, 1000.0), M=1.0,
+              H=0.2, J=0.01, F=np.array([5.0, 5.0, 3.0, 2.0, 2.0, 2.0]))
+SIGNALS = ("p", "p_d", "tau", "f", "sigma")
+EXTRA = ("x", "xdot", "f_sensor")
+
+
+class Drag:
+    """The hand drags the tool point along a line (then the torques saturate)."""
+
+    def __init__(self, x0, velocity=(0.0, 0.1, 0.05)):
+        self.x0, self.vel = np.asarray(x0, float), np.asarray(velocity, float)
+
+    def target(self, t):
+        return self.x0 + self.vel * t
+
+
+def close(a, b, name, rel=1e-9):
+    """|a − b| ≤ rel · max|b| (relative to the signal's range) and the same shape."""
+    a, b = np.asarray(a), np.asarray(b)
+    assert a.shape == b.shape, name
+    scale = max(np.abs(b).max(), 1e-300)
+    err = np.abs(a - b).max() / scale
+    assert err <= rel, f"{name}: relative difference {err:.3g} > {rel:g}"
+
+
+def both_backends(variant="psmc2+aff", duration=0.4, motion_velocity=(0.0, 0.1, 0.05), **kw):
+    traces = {}
+    for backend in ("numba", "numpy"):
+        lane = make_arm_lane(variant, GAINS, (0.5, 0.5), backend=backend, **kw)
+        assert lane.plant.backend == backend
+        motion = Drag(lane.plant.tool_position(), motion_velocity)
+        traces[backend] = run_arm([lane], duration, hand_motion=motion)[0]
+    return traces["numba"], traces["numpy"]
+
+
+@pytest.mark.parametrize("variant", ["psmc2+aff", "psmc+aff", "spid+aff"])
+def test_numba_equals_numpy_through_saturation(variant):
+    a, b = both_backends(variant)
+    assert a.saturated.any() and (~a.saturated).any()
+    np.testing.assert_array_equal(a.saturated, b.saturated)
+    for name in SIGNALS:
+        close(getattr(a, name), getattr(b, name), name)
+    for name in EXTRA:
+        close(a.extra[name], b.extra[name], name)
+
+
+def test_numba_equals_numpy_with_wall_pole_rubber_sensor_and_base_joint():
+    x0 = Arm().tool_position()
+    wall = PlaneWall(point=tuple(x0 + [0.0, 0.03, 0.0]), normal=(0.0, -1.0, 0.0),
+                     stiffness=5e3, damping=20.0)
+    a, b = both_backends(environment=wall)
+    assert np.abs(a.extra["f_sensor"]).max() > 5.0
+    for name in SIGNALS:
+        close(getattr(a, name), getattr(b, name), name)
+    close(a.extra["f_sensor"], b.extra["f_sensor"], "f_sensor (wall)")
+    pole = Pole(center=(x0[0], x0[1] + 0.05), radius=0.02, tool_radius=0.01, law="rubber")
+    a, b = both_backends(environment=pole, sensor=SensorParams(noise_std=0.3, cutoff_hz=50.0))
+    for name in SIGNALS:
+        close(getattr(a, name), getattr(b, name), name)
+    close(a.extra["f_sensor"], b.extra["f_sensor"], "f_sensor (pole, noisy sensor)")
+    gains1 = Gains(K=2000.0, B=40.0, L=500.0, M=2.0, H=0.2, J=0.01, F=4.0)
+    out = {}
+    for backend in ("numba", "numpy"):
+        lane = make_arm_lane("psmc2+aff", gains1, (1.0, 1.0), backend=backend,
+                             arm_params=ArmParams(mode="base_joint", gravity="uncompensated"))
+        out[backend] = run_arm([lane], 0.5, hand_motion=Drag(lane.plant.tool_position()))[0]
+        assert np.array_equal(lane.plant.q[1:], lane.plant.q0[1:])
+    for name in SIGNALS:
+        close(getattr(out["numba"], name), getattr(out["numpy"], name), name + " (base joint)")
+
+
+def test_numba_equals_numpy_for_the_bare_plant():
+    """Arm.step alone: friction stick-slip with coupling, soft limit, gravity, substeps."""
+    for params, v0 in [
+        (ArmParams(gravity="zero"), [1.0, -0.8, -0.6, 2.0, -2.0, 3.0]),
+        (ArmParams(coulomb=(2.0, 60.0, 1.0, 1.0, 1.0, 1.0), gravity="uncompensated"), None),
+        (ArmParams(gravity="zero", coulomb=0.0, substeps=3), [0.0, 0.0, 3.0, 0.0, 0.0, 0.0]),
+    ]:
+        arms = [Arm(params, backend=b) for b in ("numba", "numpy")]
+        tau = np.array([12.0, 0.0, 6.0, 0.0, 0.0, 0.0])
+        for arm in arms:
+            arm.reset(v0=v0)
+        for k in range(400):
+            for arm in arms:
+                arm.step(tau if k < 200 else -tau)
+            close(arms[0].v, arms[1].v, f"v at step {k}", rel=1e-9)
+        close(arms[0].q, arms[1].q, "q")
+        close(arms[0].lam, arms[1].lam, "lam", rel=1e-8)
+        assert np.array_equal(arms[0].v == 0.0, arms[1].v == 0.0)  # the same joints stick
+
+
+def test_stuck_joints_stay_exactly_still_in_the_kernel():
+    arm = Arm(ArmParams(coulomb=(2.0, 60.0, 1.0, 1.0, 1.0, 1.0), gravity="zero"),
+              backend="numba")
+    q2 = arm.q[1]
+    for _ in range(500):
+        arm.step(np.array([12.0, 0.0, 6.0, 0.0, 0.0, 0.0]))
+    assert arm.q[1] == q2 and arm.v[1] == 0.0 and arm.v[0] > 0.5
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+@pytest.mark.parametrize("variant", ["psmc2+aff", "psmc", "spid+aff"])
+def test_kernel_equals_the_modular_servo_and_admittance(backend, variant):
+    """ArmLane (numba: one compiled call per sample) gives the traces of app.loop.run on a
+    plain Lane (controllers' servo.step and Admittance.step on the same kind of arm)."""
+    fused = make_arm_lane(variant, GAINS, (0.5, 0.5), backend=backend)
+    ref = make_arm_lane(variant, GAINS, (0.5, 0.5), backend=backend)
+    plain = Lane(ref.name, ref.servo, ref.admittance, ref.plant, ref.f_d)
+    motion = Drag(fused.plant.tool_position())
+    a = run_arm([fused], 0.4, hand_motion=motion)[0]
+
+    def before(t, k):
+        plain.plant.hand_target = motion.target(t)
+
+    b = loop_run([plain], 0.4, 1e-3, before_step=before)[0]
+    for name in SIGNALS:
+        close(getattr(a, name), getattr(b, name), name, rel=1e-8)
+    assert a.saturated.any() and (~a.saturated).any()
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_live_changes_take_effect_next_step(backend):
+    """Gains, virtual object, hand parameters, environment and the servo object itself,
+    changed between samples, act from the next sample exactly as on the modular lane."""
+    fused = make_arm_lane("psmc2+aff", GAINS, (0.5, 0.5), backend=backend)
+    ref = make_arm_lane("psmc2+aff", GAINS, (0.5, 0.5), backend=backend)
+    plain = Lane(ref.name, ref.servo, ref.admittance, ref.plant, ref.f_d)
+    for lane in (fused, plain):
+        lane.reset()
+        lane.plant.hand_target = lane.plant.tool_position() + np.array([0.0, 0.05, 0.0])
+    x0 = fused.plant.tool_position()
+    taus, f_env = [], []
+    for k in range(400):
+        for lane in (fused, plain):
+            if k == 100:
+                lane.servo.gains = GAINS.replace(F=np.full(6, 1.0), K=np.full(6, 8000.0))
+                lane.admittance.set_params(np.full(6, 0.2), 2.0)
+            if k == 150:
+                lane.plant.set_hand(3000.0, 10.0, 40.0)
+            if k == 200:
+                lane.plant.environment = PlaneWall(point=tuple(x0 + [0.0, 0.02, 0.0]),
+                                                   normal=(0.0, -1.0, 0.0), stiffness=4e3)
+            if k == 250:  # what Simulation.set_variant does
+                servo = make_controller("spid+aff", lane.servo.gains, 1e-3, 6)
+                servo.reset(lane.admittance.p_d.copy(), lane.plant.position())
+                lane.servo = servo
+        sa, sb = fused.step(k * 1e-3), plain.step(k * 1e-3)
+        close(sa.tau, sb.tau, f"tau at {k}", rel=1e-8)
+        close(sa.p_d, sb.p_d, f"p_d at {k}", rel=1e-8)
+        taus.append(sa.tau)
+        f_env.append(np.linalg.norm(fused.plant.f_env))
+    taus = np.array(taus)
+    assert np.abs(taus[100:]).max() <= 1.0  # the new bound holds from the next sample
+    assert np.abs(taus[99]).max() > 1.0
+    assert np.linalg.norm(fused.plant.f_hand) <= 40.0 + 1e-9
+    assert max(f_env[:200]) == 0.0 and max(f_env[200:]) > 1.0  # the wall swapped in is felt
+    assert type(fused.kernel.servo).__name__ == "SPID"
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_kernel_friction_solver_matches_numpy_and_the_qp(seed):
+    """Random SPD W, cold start: the compiled solver gives the numpy solver's λ, and both
+    solve the dual box QP (scipy reference)."""
+    rng = np.random.default_rng(100 + seed)
+    n = 6
+    G = rng.normal(size=(n, n))
+    W = G @ G.T + 0.2 * np.eye(n)
+    u = rng.normal(size=n)
+    c = np.abs(rng.normal(size=n)) * rng.choice([0.1, 1.0, 3.0])
+    v_ref, lam_ref = solve_friction_numpy(W, u, c)
+    v, lam = np.empty(n), np.empty(n)
+    arm_kernel.solve_friction(W, np.linalg.inv(W), u, c, np.zeros(n, bool), np.sign(u), False,
+                              np.zeros(n), v, lam)
+    np.testing.assert_allclose(lam, lam_ref, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(v, u - W @ lam, atol=1e-12)
+    np.testing.assert_array_equal(v == 0.0, v_ref == 0.0)
+    res = minimize(lambda x: 0.5 * x @ W @ x - x @ u, np.zeros(n), jac=lambda x: W @ x - u,
+                   bounds=list(zip(-c, c)), method="L-BFGS-B",
+                   options={"ftol": 1e-15, "gtol": 1e-12, "maxiter": 10000})
+    np.testing.assert_allclose(lam, res.x, atol=1e-5)
+
+
+def test_state_attributes_are_fresh_each_step_and_faults_are_seen():
+    arm = Arm(hand=None)
+    arm.hand_target = arm.tool_position() + np.array([0.0, 0.05, 0.0])
+    q, f = arm.q, arm.f_sensor
+    q_copy, f_copy = q.copy(), f.copy()
+    for _ in range(20):
+        arm.step(np.zeros(6))
+    assert np.array_equal(q, q_copy) and np.array_equal(f, f_copy)  # old references intact
+    assert not np.array_equal(arm.q, q_copy)
+    assert arm.is_finite()
+    arm.v = np.full(6, np.inf)  # fault injection, as the server's tests do
+    assert not arm.is_finite()
+    with pytest.raises(ValueError, match="hand_target"):
+        arm.hand_target = np.zeros(2)
+        arm.step(np.zeros(6))
+
+
+def test_hand_params_validated_by_set_hand():
+    arm = Arm()
+    with pytest.raises(ValueError, match="stiffness"):
+        arm.set_hand(-1.0, 1.0, 10.0)
+    arm.set_hand(10.0, 1.0, 5.0)
+    assert arm.hand.params == HandParams(10.0, 1.0, 5.0)
