@@ -114,7 +114,7 @@ class TunerApp(PanelMixin):
     def _place_camera(self, clients=None) -> None:
         n = len(self.sim.lanes)
         if n > 1:
-            pos, look = (2.7, -2.6, 1.8), (0.3, 0.0, 0.15)
+            pos, look = (3.5, -0.7, 1.85), (0.15, 0.0, 0.2)
         else:
             pos, look = (-0.45, -1.5, 1.0), (0.38, 0.02, 0.18)
         self.server.initial_camera.position = pos

@@ -184,23 +184,25 @@ class PanelMixin:
         # Live signals in their own window (bottom left, movable), so plots stay in view
         # while the controls are edited.
         self.live_panel = gui.add_panel()
-        with self.live_panel.add_tab("Plots (last 5 s)"):
+        with self.live_panel.add_tab("Live signals"):
             self.plot_joint = gui.add_dropdown("plot joint", ("1",), initial_value="1")
             self.plots = {}
             for sig, title in (
-                ("tau", "τ: servo output"),
+                ("tau", "τ: servo output (last 5 s)"),
                 ("f", "f: measured force"),
                 ("p", "p: joint position"),
             ):
                 self.plots[sig] = self._add_plot(title)
-        with self.live_panel.add_tab("Readouts"):
             self.readout = gui.add_markdown("")
             self.lane_reset_buttons = []
             for i in range(3):
                 b = gui.add_button(f"reset lane {i + 1}", color="red", visible=False)
                 self._on(b, functools.partial(self._on_reset_lane, i))
                 self.lane_reset_buttons.append(b)
-        self.live_panel.float(x=12, y=-12, width=440, height=560)
+        # docked, the 3D view is the space between the two panels (nothing drawn under them)
+        self.live_panel.dock_left()
+        self.live_panel.set_width(420)
+        gui.main_panel.dock_right()
         self.rerun_link = gui.add_markdown(self._rerun_text())
         self.sync_panel()
 

@@ -58,7 +58,7 @@ class SimConfig:
 
     speed: float = 1.0
     history_seconds: float = 10.0
-    lane_spacing: float = 1.4
+    lane_spacing: float = 1.25
     block_steps: int = 10
     rerun_block_seconds: float = 0.1
 
