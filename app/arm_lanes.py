@@ -216,6 +216,7 @@ class ArmLane(Lane):
         self._zero = np.zeros(arm.dof)
         self._fused = bool(getattr(arm, "_nb", False)) and getattr(arm, "_n_sub", 0) == 1
         self._out = None
+        self._fd_key = self._fd = None
 
     def step(self, t: float) -> StepSample:
         """Steps 1-4 of :mod:`app.loop` with the fused kernel."""
@@ -225,9 +226,14 @@ class ArmLane(Lane):
             self.kernel = k = JointSpaceKernel(self.servo, self.admittance, self._backend)
         f_d = self.f_d(t)
         if self._fused:
-            k.sync()
+            s = self.servo
+            if (k._eg is not s.effective_gains or k._stale()
+                    or k._adm_params[0] is not k.adm.m or k._adm_params[1] is not k.adm.b):
+                k.sync()
             dof = k.dof
-            fd = _as_row(f_d, dof)
+            if f_d is not self._fd_key:  # the default schedule returns the same array
+                self._fd_key, self._fd = f_d, _as_row(f_d, dof)
+            fd = self._fd
             M, nle = arm._dynamics_terms()
             X = arm._X
             Xn = np.empty_like(X)
@@ -238,7 +244,6 @@ class ArmLane(Lane):
             arm._X, arm._status = Xn, status
             arm._observe(True)
             k.p_d, k.sigma, k.tau_star = out[1], out[5], out[6]
-            s = self.servo
             s.sigma, s.tau_star = out[5], out[6]
             sample = StepSample(out[0], out[1], out[2], out[3], out[4], out[5], sat)
             self.last, self._out = sample, out

@@ -1,19 +1,31 @@
 """Arm section of ``psmc-tuner bench`` (issue 3 §6), registered with :func:`app.bench.register`.
 
-Rows, in one run (CPU time of the bench thread, best of interleaved rounds):
+Rows, in one run (CPU time of the bench thread, best of interleaved rounds; the machine is
+shared, so wall time would mostly measure the other processes):
 
 * one bare ``pinocchio.aba`` call on the UR5;
-* one full closed-loop arm step (PSMC2+AFF servo + admittance + dynamics + friction +
-  hand + sensor) in the middle of Experiment IV's circle, where torques saturate, and its
-  ratio to aba (target ≤ 8×);
-* the same step through the generic :class:`app.loop.Lane` (``controllers`` servo and
-  admittance objects), for comparison with :class:`app.arm_lanes.ArmLane`'s fused kernel;
+* one full closed-loop arm step (PSMC2+AFF servo + admittance + dynamics + implicit
+  coupled Coulomb friction + hand + sensor) in the middle of Experiment IV's circle, where
+  torques saturate, and its ratio to aba (target ≤ 8×); then its breakdown: the three
+  pinocchio calls of a step (``crba``, ``nonLinearEffects``, ``computeFrameJacobian`` and
+  the tool placement it updates), the two numba kernels (``lane_step``, ``observe_into``,
+  dispatch included) and the rest, the Python glue (the difference);
+* the same step on the numpy reference backend and through the generic
+  :class:`app.loop.Lane` (``controllers`` servo and admittance objects), for comparison;
 * the real-time factor of three lanes (PSMC2+AFF, PSMC+AFF, SPID+AFF) stepped together by
-  :func:`app.arm_lanes.run_arm` with recording (target ≥ 10×).
+  :func:`app.arm_lanes.run_arm` with recording (target ≥ 10×);
+* the numba compile time in a fresh process: cold (empty cache; full runs only) and warm
+  (from numba's on-disk cache), CPU seconds of :func:`plants.arm_kernel.warm_up`, and the
+  process's time to import :mod:`plants.arm` and build the first :class:`~plants.arm.Arm`.
 """
 
 from __future__ import annotations
 
+import json
+import os
+import subprocess
+import sys
+import tempfile
 import time
 import warnings
 
@@ -25,25 +37,71 @@ ABA_RATIO_MAX = 8.0
 REALTIME_MIN = 10.0
 SECTION = "arm (UR5, issue 3 §6)"
 
+_COMPILE_PROBE = """
+import json, time
+w0, c0 = time.perf_counter(), time.process_time()
+from plants import arm_kernel
+w1, c1 = time.perf_counter(), time.process_time()
+arm_kernel.warm_up()
+w2, c2 = time.perf_counter(), time.process_time()
+from plants.arm import Arm
+Arm()
+w3, c3 = time.perf_counter(), time.process_time()
+print(json.dumps({"compile_cpu": c2 - c1, "compile_wall": w2 - w1, "first_arm_cpu": c3 - c0,
+                  "first_arm_wall": w3 - w0, "available": arm_kernel.AVAILABLE}))
+"""
 
-def _exp4_lanes(variants):
+
+def _exp4_lanes(variants, backend=None):
     from app.experiments.exp4 import exp4_setup
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # Table I's J > H²/4
         setup = exp4_setup()
-        return setup, setup.lanes(variants)
+        lanes = setup.lanes(variants)
+    if backend is not None:
+        from app.arm_lanes import ArmLane
+        from plants.arm import Arm
+
+        out = []
+        for ln in lanes:
+            a = ln.plant
+            arm = Arm(a.params, dt=a.dt, environment=a.environment, hand=a.hand,
+                      sensor=a._sensor, backend=backend)
+            out.append(ArmLane(ln.name, ln.servo, ln.admittance, arm, ln.f_d))
+        lanes = out
+    return setup, lanes
+
+
+def compile_times(cold: bool) -> dict:
+    """Run :data:`_COMPILE_PROBE` in fresh processes: with ``cold``, first with a private,
+    empty numba cache directory, then from the cache it left; else once, from the project's
+    cache (warm)."""
+    out = {}
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    with tempfile.TemporaryDirectory(prefix="psmc-numba-") as cache:
+        # warm only: the project's own cache (filled by this process's first Arm)
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache) if cold else dict(os.environ)
+        for name in ["cold", "warm"] if cold else ["warm"]:
+            res = subprocess.run([sys.executable, "-c", _COMPILE_PROBE], cwd=root, env=env,
+                                 capture_output=True, text=True, timeout=600)
+            if res.returncode != 0:
+                raise RuntimeError(res.stderr.strip().splitlines()[-1])
+            out[name] = json.loads(res.stdout.strip().splitlines()[-1])
+    return out
 
 
 @register
 def arm_section(ctx: BenchContext) -> list[Row]:
-    """aba, the closed-loop arm step (fused and generic), 3-lane real-time factor."""
+    """aba, the closed-loop arm step and its breakdown, 3-lane real-time factor, compile."""
     import pinocchio as pin
 
-    from app.arm_lanes import run_arm
+    from app.arm_lanes import _as_row, run_arm
     from app.loop import Lane
+    from plants import arm_kernel
 
     setup, (lane, generic) = _exp4_lanes(("psmc2+aff", "psmc2+aff"))
+    _, (lane_np,) = _exp4_lanes(("psmc2+aff",), backend="numpy")
     circle = setup.circle
     arm = lane.plant
     model, data = arm.model, arm.model.createData()
@@ -54,16 +112,22 @@ def arm_section(ctx: BenchContext) -> list[Row]:
             pin.aba(model, data, q, v, zero)
 
     warm = max(10, int(2500 * min(1.0, ctx.scale)))  # into the circle: torques saturate
-    for ln in (lane, generic):
+    for ln in (lane, generic, lane_np):
         ln.reset()
         for k in range(warm):
             ln.plant.hand_target = circle.target(k * 1e-3)
             ln.step(k * 1e-3)
     target = circle.target(warm * 1e-3)
-    lane.plant.hand_target = generic.plant.hand_target = target
+    for ln in (lane, generic, lane_np):
+        ln.plant.hand_target = target
     t_now = warm * 1e-3
 
     def fused(n, lane=lane):
+        step = lane.step
+        for _ in range(n):
+            step(t_now)
+
+    def numpy_backend(n, lane=lane_np):
         step = lane.step
         for _ in range(n):
             step(t_now)
@@ -76,8 +140,48 @@ def arm_section(ctx: BenchContext) -> list[Row]:
         for _ in range(n):
             step(t_now)
 
+    # the breakdown, on a copy of the fused lane's state (the lane itself is not disturbed)
+    dyn, dd, fid = arm._dyn, arm._dd, arm.tool_frame_id
+    X = arm._X.copy()
+    q0, v0 = X[0].copy(), X[1].copy()
+    oMf = data.oMf[fid]
+    lwa = pin.LOCAL_WORLD_ALIGNED
+
+    def pinocchio_calls(n):
+        for _ in range(n):
+            pin.crba(dyn, dd, q0)
+            pin.nonLinearEffects(dyn, dd, q0, v0)
+            pin.computeFrameJacobian(model, data, q0, fid, lwa)
+            oMf.translation  # noqa: B018 - the placement read of Arm._observe
+
+    k = lane.kernel
+    CP, CS = k.CP.copy(), k.CS.copy()
+    fd = _as_row(lane.f_d(t_now), arm.dof)
+    M = pin.crba(dyn, dd, q0)
+    nle = pin.nonLinearEffects(dyn, dd, q0, v0)
+    J6 = pin.computeFrameJacobian(model, data, q0, fid, lwa)
+    xw = oMf.translation
+    PP, act, JF, EP = arm._PP, arm._act, arm._JF.copy(), arm._interaction_params()
+    tgt = np.ascontiguousarray(target, dtype=float)
+
+    def kernels(n):
+        lane_step, observe = arm_kernel.lane_step, arm_kernel.observe_into
+        for _ in range(n):
+            Xn = np.empty_like(X)
+            out = np.empty((7, arm.dof))
+            sat = np.empty(arm.dof, np.bool_)
+            lane_step(CP, CS, fd, out, sat, PP, act, X, Xn, M, nle, JF)
+            OB = np.empty((6, 3))
+            JF2 = np.empty((2, arm.nv))
+            observe(J6, xw, Xn[1], tgt, True, EP, act, OB, JF2, True)
+
     n = ctx.steps(3000)
-    per = ctx.per_step_many({"aba": aba, "fused": fused, "plain": plain}, n)
+    loops = {"aba": aba, "fused": fused, "pin": pinocchio_calls, "kernels": kernels,
+             "numpy": numpy_backend, "plain": plain}
+    if arm.backend != "numba":
+        for name in ("pin", "kernels"):
+            loops.pop(name)
+    per = ctx.per_step_many(loops, n)
     ratio = per["fused"] / per["aba"]
     ctx.figures["arm.aba_s"] = per["aba"]
     ctx.figures["arm.step_s"] = per["fused"]
@@ -91,14 +195,51 @@ def arm_section(ctx: BenchContext) -> list[Row]:
         best = min(best, time.thread_time() - c0)
     rtf = seconds / best
     ctx.figures["arm.realtime_3_lanes"] = rtf
-    return [
-        Row(SECTION, "bare pinocchio.aba", per["aba"] * 1e6, "µs/call"),
-        Row(SECTION, "closed-loop step (fused kernel)", per["fused"] * 1e6, "µs/step",
+
+    def us(s):
+        return s * 1e6
+
+    rows = [
+        Row(SECTION, "bare pinocchio.aba", us(per["aba"]), "µs/call"),
+        Row(SECTION, f"closed-loop step ({arm.backend} kernel)", us(per["fused"]), "µs/step",
             None, f"<= {ABA_RATIO_MAX:g}x aba", "PASS" if ratio <= ABA_RATIO_MAX else "MISS",
             f"{ratio:.1f}x aba"),
-        Row(SECTION, "closed-loop step (app.loop.Lane)", per["plain"] * 1e6, "µs/step",
+    ]
+    if "pin" in per:
+        glue = per["fused"] - per["pin"] - per["kernels"]
+        rows += [
+            Row(SECTION, "  of which: 3 pinocchio calls", us(per["pin"]), "µs/step", None, "",
+                "", f"{per['pin'] / per['aba']:.1f}x aba; crba, nle, frame Jacobian + oMf"),
+            Row(SECTION, "  of which: 2 numba kernels", us(per["kernels"]), "µs/step", None,
+                "", "", "lane_step + observe_into, dispatch included"),
+            Row(SECTION, "  of which: Python glue", us(glue), "µs/step", None, "", "",
+                "the rest: ArmLane.step, Arm._observe, allocations"),
+        ]
+    rows += [
+        Row(SECTION, "closed-loop step (numpy backend)", us(per["numpy"]), "µs/step",
+            None, "", "", f"{per['numpy'] / per['aba']:.1f}x aba (fallback without numba)"),
+        Row(SECTION, "closed-loop step (app.loop.Lane)", us(per["plain"]), "µs/step",
             None, "", "", f"{per['plain'] / per['aba']:.1f}x aba"),
         Row(SECTION, "3 lanes, run_arm, real-time factor", rtf, "x real time", None,
             f">= {REALTIME_MIN:g}x", "PASS" if rtf >= REALTIME_MIN else "MISS",
             f"{seconds:g} s simulated"),
     ]
+    if arm_kernel.AVAILABLE:
+        try:
+            ct = compile_times(cold=not ctx.quick)
+        except (OSError, RuntimeError, subprocess.SubprocessError, ValueError) as exc:
+            rows.append(Row(SECTION, "numba compile", None, "", status="n/a", note=str(exc)))
+        else:
+            if "cold" in ct:
+                c = ct["cold"]
+                ctx.figures["arm.compile_cold_s"] = c["compile_cpu"]
+                rows.append(Row(SECTION, "numba compile, cold (empty cache)", c["compile_cpu"],
+                                "s CPU", None, "", "",
+                                f"{c['compile_wall']:.1f} s wall; import + first Arm "
+                                f"{c['first_arm_cpu']:.1f} s CPU"))
+            c = ct["warm"]
+            ctx.figures["arm.compile_warm_s"] = c["compile_cpu"]
+            rows.append(Row(SECTION, "numba load, warm (from cache)", c["compile_cpu"], "s CPU",
+                            None, "", "", f"{c['compile_wall']:.2f} s wall; import + first Arm "
+                            f"{c['first_arm_cpu']:.1f} s CPU"))
+    return rows

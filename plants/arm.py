@@ -614,7 +614,11 @@ class Arm:
         J6 = pin.computeFrameJacobian(self.model, self.data, X[0], self.tool_frame_id,
                                       pin.LOCAL_WORLD_ALIGNED)
         xw = self._oMf_tool.translation  # updated by computeFrameJacobian
-        EP = self._interaction_params()
+        key = self._ep_key
+        if key[0] is self.environment and key[1] is self.hand.params:
+            EP = self._EP
+        else:
+            EP = self._interaction_params()
         OB = np.empty((6, 3))
         JF = np.empty((2, self.nv))
         ideal = sample and self._read is None
