@@ -229,13 +229,7 @@ class TunerApp(PanelMixin):
             try:
                 snap = self.refresh()
                 for ev in self.sim.drain_events():
-                    color = "red" if ev.kind in ("diverged", "error") else None
-                    self.notify(
-                        "Lane diverged" if ev.kind == "diverged" else "Simulation",
-                        ev.message,
-                        color=color,
-                        auto_close=None if color else 6.0,
-                    )
+                    self._notify_event(ev)
                 if t0 >= next_readout:
                     next_readout = t0 + 1.0 / READOUT_HZ
                     self.update_readouts(snap)
@@ -244,6 +238,12 @@ class TunerApp(PanelMixin):
                 log.error("display loop:\n%s", traceback.format_exc())
                 time.sleep(0.5)
             self._stop.wait(max(0.0, period - (time.perf_counter() - t0)))
+
+    def _notify_event(self, ev) -> None:
+        title = {"diverged": "Lane diverged", "warning": "Note"}.get(ev.kind, "Simulation")
+        color = {"diverged": "red", "error": "red", "warning": "yellow"}.get(ev.kind)
+        sticky = ev.kind in ("diverged", "error")
+        self.notify(title, ev.message, color=color, auto_close=None if sticky else 6.0)
 
     def close(self) -> None:
         """Stop the display thread (the server and the simulation are the caller's)."""

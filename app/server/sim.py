@@ -457,11 +457,13 @@ class Simulation:
                     arr = _per_joint(current, dof)
                     arr[joint] = value
                     changes[name] = arr
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", GainWarning)
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always", GainWarning)
                 gains = self.gains.replace(**changes)
                 for sl in self.lanes:
                     sl.lane.servo.gains = gains
+            if {"H", "J"} & set(values) and caught:  # J > H²/4: said once, when H or J moves
+                self.events.put(SimEvent("warning", str(caught[0].message)))
             self.gains = gains
             return gains
 
@@ -541,15 +543,18 @@ class Simulation:
             raise SimInputError(f"mode {mode!r} is not one of {', '.join(MODES)}")
         if mode == self.mode:
             return
+        shipped = self._mode_preset(mode)
+        if shipped is not None:  # the shipped setup of that mode, same schemes and lanes
+            shipped = dataclasses.replace(
+                shipped, variant=self.variant, compare=tuple(self.compare_variants)
+            )
+            self.apply_preset(shipped, compare=self.compare)
+            return
         preset = dataclasses.replace(self.preset, plant={**self.preset.plant, "mode": mode})
         with self._lock:
             old_gains, old_vo = self.gains, self.virtual_object
             # per-joint arrays do not fit the other mode: keep the first joint's values
-            self.gains = (
-                Gains(**{n: float(np.ravel(getattr(old_gains, n))[0]) for n in GAIN_FIELDS})
-                if mode == "base_joint"
-                else self._expand_gains(old_gains, 6)
-            )
+            self.gains = self._expand_gains(old_gains, 1)
             self.virtual_object = VirtualObject(
                 m=float(np.ravel(old_vo.m)[0]), b=float(np.ravel(old_vo.b)[0])
             )
@@ -559,6 +564,26 @@ class Simulation:
             with self._lock:
                 self.gains, self.virtual_object = old_gains, old_vo
             raise
+
+    #: Shipped presets that set each mode up (gains in that mode's units, environment).
+    MODE_PRESETS = {"joint_space": "default", "base_joint": "arm-base-joint"}
+
+    def _mode_preset(self, mode: str) -> Preset | None:
+        """The shipped preset for ``mode`` if it exists and is for the same robot."""
+        from app.presets import list_presets, load_preset
+
+        name = self.MODE_PRESETS.get(mode)
+        if name not in list_presets():
+            return None
+        p = load_preset(name)
+        same_robot = p.plant.get("robot", "ur5") == self.preset.plant.get("robot", "ur5")
+        if (
+            p.plant.get("kind") != "arm"
+            or p.plant.get("mode", "joint_space") != mode
+            or not same_robot
+        ):
+            return None
+        return p
 
     @staticmethod
     def _expand_gains(g: Gains, dof: int) -> Gains:
