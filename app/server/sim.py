@@ -123,7 +123,7 @@ class History:
         """True if every queued ``p_d`` is finite and within ``±bound``."""
         if not self._pending:
             return True
-        a = np.abs([s.p_d for s in self._pending])
+        a = np.abs(np.stack([s.p_d for s in self._pending]))
         return bool(np.all(a < bound))
 
     def append(self, t: float, sample) -> None:
@@ -134,15 +134,21 @@ class History:
             self.flush()
 
     def flush(self) -> None:
-        """Copy the queued samples into the ring arrays."""
+        """Copy the queued samples into the ring arrays (one stack per signal)."""
         pending = self._pending
         if not pending:
             return
         n = len(pending)
-        idx = np.arange(self._written, self._written + n) % self.capacity
-        self.t[idx] = self._pending_t
+        start = self._written % self.capacity
+        first = min(n, self.capacity - start)  # rows before the ring wraps
+        blocks = {"t": np.asarray(self._pending_t)}
         for name in self.SIGNALS:
-            self.data[name][idx] = [getattr(s, name) for s in pending]
+            blocks[name] = np.stack([getattr(s, name) for s in pending])
+        for name, block in blocks.items():
+            dst = self.t if name == "t" else self.data[name]
+            dst[start : start + first] = block[:first]
+            if first < n:
+                dst[: n - first] = block[first:]
         self._written += n
         self._pending, self._pending_t = [], []
 
