@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from app.server.panel import PanelMixin
+from app.server.panel import PLOT_SIGNALS, PanelMixin
 from app.server.scene import ArmsView, LaneView, add_environment
 from app.server.sim import Simulation
 
@@ -233,7 +233,7 @@ class TunerApp(PanelMixin):
                 if t0 >= next_readout:
                     next_readout = t0 + 1.0 / READOUT_HZ
                     self.update_readouts(snap)
-                    self.update_plots(self.sim.history(5.0))
+                    self.update_plots(self.sim.history(5.0, PLOT_SIGNALS))
             except Exception:  # noqa: BLE001 - drawing trouble must not stop the app
                 log.error("display loop:\n%s", traceback.format_exc())
                 time.sleep(0.5)

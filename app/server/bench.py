@@ -46,6 +46,7 @@ def bench_rows(seconds: float = 3.0, realtime_seconds: float = 2.0) -> list[Benc
 
     from app.rerun_io import LiveStream
     from app.server.app import READOUT_HZ, SCENE_HZ, TunerApp
+    from app.server.panel import PLOT_SIGNALS
     from app.server.sim import Simulation
     from controllers import LABELS
 
@@ -75,7 +76,7 @@ def bench_rows(seconds: float = 3.0, realtime_seconds: float = 2.0) -> list[Benc
             c = time.perf_counter()
             if i % readout_every == 0:
                 app.update_readouts(snap)
-                app.update_plots(sim.history(5.0))
+                app.update_plots(sim.history(5.0, PLOT_SIGNALS))
             d = time.perf_counter()
             t_step += b - a
             t_scene += c - b

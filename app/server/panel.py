@@ -93,6 +93,8 @@ SCENARIOS: dict[str, tuple[str | None, dict]] = {
         ),
     ),
 }
+#: Signals drawn in the in-page plots.
+PLOT_SIGNALS = ("tau", "f", "p")
 LANE_COLORS = ("#1f77b4", "#d62728", "#2ca02c")
 
 

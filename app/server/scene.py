@@ -32,6 +32,8 @@ log = logging.getLogger(__name__)
 FORCE_SCALE = 0.004
 #: Joint motion [rad] below which a redraw of the arm is skipped (≈ 0.1 mm at the tool).
 POSE_TOLERANCE = 2e-4
+#: Motion [m] of the tool, hand target or arrow tip below which the marks are not redrawn.
+MARK_TOLERANCE = 5e-4
 RED = (230, 40, 40)
 GHOST = (90, 170, 255)
 SPRING = (250, 200, 40)
@@ -121,10 +123,13 @@ class ArmsView:
                     visible=ghost,
                 ),
                 "red_on": np.zeros(n, bool),
+                "static": jid == 0,  # fixed to the base: posed once
+                "posed": False,
             }
             self.links.append(link)
         self._last_q: np.ndarray | None = None
         self._last_qd: np.ndarray | None = None
+        self._frame = 0
 
     def _poses(self, qs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Positions (N, G, 3) and quaternions (N, G, 4) of every link of every lane."""
@@ -166,7 +171,8 @@ class ArmsView:
         for k, link in enumerate(self.links):
             red_on = np.array([link["joint_q"] in s for s in sat_q])
             red_changed = not np.array_equal(red_on, link["red_on"])
-            if moved:
+            if moved and not (link["static"] and link["posed"]):
+                link["posed"] = True
                 link["mesh"].batched_positions = pos[:, k]
                 link["mesh"].batched_wxyzs = rot[:, k]
                 if red_on.any() or red_changed:
@@ -177,9 +183,14 @@ class ArmsView:
                 link["red"].batched_scales = red_on.astype(np.float32)
                 link["red"].visible = bool(red_on.any())  # no hidden triangles to draw
                 link["red_on"] = red_on
-        if self._moved(qds, self._last_qd):
+        self._frame += 1
+        # the ghost at half the frame rate: it is a guide, and this halves its messages
+        if (self._frame % 2 == 0 or self._last_qd is None) and self._moved(qds, self._last_qd):
             gpos, grot = self._poses(qds)
+            first = self._last_qd is None
             for k, link in enumerate(self.links):
+                if link["static"] and not first:
+                    continue
                 link["ghost"].batched_positions = gpos[:, k]
                 link["ghost"].batched_wxyzs = grot[:, k]
             self._last_qd = qds
@@ -216,6 +227,7 @@ class LaneView:
             head_length=0.04,
             visible=False,
         )
+        self._last: np.ndarray | None = None
         self.target = scene.add_icosphere(
             f"{self.root}/target", radius=0.02, color=SPRING, visible=False
         )
@@ -226,10 +238,15 @@ class LaneView:
         if target is None or not (np.all(np.isfinite(target)) and np.all(np.isfinite(tool))):
             if self.spring.visible:
                 self.spring.visible = self.arrow.visible = self.target.visible = False
+            self._last = None
             return
+        on_robot = -lane["f_hand"]  # f_hand is robot -> hand
+        key = np.concatenate([tool, target, on_robot * FORCE_SCALE])
+        if self._last is not None and np.max(np.abs(key - self._last)) < MARK_TOLERANCE:
+            return
+        self._last = key
         self.spring.points = np.array([[tool, target]], np.float32)
         self.target.position = tuple(float(x) for x in target)
-        on_robot = -lane["f_hand"]  # f_hand is robot -> hand
         show_arrow = float(np.linalg.norm(on_robot)) > 0.05
         if show_arrow:
             self.arrow.points = np.array([[tool, tool + on_robot * FORCE_SCALE]], np.float32)

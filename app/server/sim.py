@@ -152,18 +152,20 @@ class History:
         self._written += n
         self._pending, self._pending_t = [], []
 
-    def since(self, start: int) -> tuple[np.ndarray, dict[str, np.ndarray], int]:
-        """Samples with absolute index ``>= start`` (clipped to what is kept), and the end index."""
+    def since(self, start: int, signals=None) -> tuple[np.ndarray, dict[str, np.ndarray], int]:
+        """Samples with absolute index ``>= start`` (clipped to what is kept), and the end
+        index; ``signals`` limits which arrays are copied (default all)."""
         self.flush()
         end = self._written
         start = max(start, end - self.capacity)
         idx = np.arange(start, end) % self.capacity
-        return self.t[idx], {s: a[idx] for s, a in self.data.items()}, end
+        names = self.SIGNALS if signals is None else signals
+        return self.t[idx], {s: self.data[s][idx] for s in names}, end
 
-    def last(self, seconds: float, dt: float) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        """The last ``seconds`` of samples, oldest first."""
+    def last(self, seconds: float, dt: float, signals=None):
+        """The last ``seconds`` of samples, oldest first: ``(t, {signal: array})``."""
         n = min(self.count, self.capacity, int(round(seconds / dt)))
-        t, d, _ = self.since(self.count - n)
+        t, d, _ = self.since(self.count - n, signals)
         return t, d
 
 
@@ -987,13 +989,14 @@ class Simulation:
             q_d[self._active_joints(plant)] = p_d[: plant.dof]
         return q_d
 
-    def history(self, seconds: float = 5.0) -> dict[str, dict[str, np.ndarray]]:
-        """Last ``seconds`` per lane: ``{lane: {"t", "p", "p_d", "tau", "f", ...}}``."""
+    def history(self, seconds: float = 5.0, signals=None) -> dict[str, dict[str, np.ndarray]]:
+        """Last ``seconds`` per lane: ``{lane: {"t", "p", "p_d", "tau", "f", ...}}`` (copies;
+        ``signals`` limits the arrays returned, default all of :data:`History.SIGNALS`)."""
         with self._lock:
             out = {}
             for sl in self.lanes:
-                t, d = sl.history.last(seconds, self.dt)
-                out[sl.name] = {"t": t, **{k: v.copy() for k, v in d.items()}}
+                t, d = sl.history.last(seconds, self.dt, signals)
+                out[sl.name] = {"t": t, **d}
             return out
 
     def drain_events(self) -> list[SimEvent]:
