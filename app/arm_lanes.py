@@ -26,14 +26,18 @@ DT = 1e-3
 
 
 class JointSpaceKernel:
-    """Admittance (40) + servo (36)/(7) for all joints of one lane in a dozen numpy calls.
+    """Admittance (40) + servo (36)/(7) for all joints of one lane: one compiled call
+    (:func:`plants.arm_kernel.control_into`, backend ``"numba"``) or a dozen numpy calls
+    (:meth:`step_numpy`, backend ``"numpy"``).
 
     The same laws as :class:`controllers.Admittance` and the lead's servos (same state,
     same coefficients (31)-(34), rounding differs at the 1e-12 level), arranged for speed:
     the state is one array ``H[group, lag, joint]`` with groups ``a`` (the proxy state of
     (36e), or SPID's integral), ``p_d`` and ``e = p_d − p`` at lags 0-3, so that
     ``τ*``, ``σ`` and the new ``a`` are one multiply-and-sum with a coefficient tensor and
-    the history shift is one slice copy.
+    the history shift is one slice copy. ``H`` and ``v_d`` are views of ``CS`` (13, dof), and the
+    coefficients are also laid out in ``CP`` (43, dof), the arrays the numba kernels read
+    (rows in :func:`plants.arm_kernel.control_into`).
 
     The servo and the admittance stay the source of truth for gains and parameters: a new
     ``servo.gains`` or ``admittance.set_params`` is picked up at the next step (identity
@@ -310,7 +314,8 @@ def run_arm(lanes: Sequence[Lane], duration: float, dt: float = DT, hand_motion=
 
     Order at sample k (DESIGN.md): hand target x_h(t_k) set, then for each lane p(k), f(k)
     read, ``p_d(k) = adm.step(f, f_d)``, ``τ(k) = servo.step(p_d, p)``, ``plant.step(τ)``;
-    for an :class:`ArmLane` the last two are its :class:`JointSpaceKernel` (same laws).
+    for an :class:`ArmLane` these are :meth:`ArmLane.step` (its :class:`JointSpaceKernel`,
+    the same laws; with numba one compiled call per sample).
 
     ``Trace.extra`` holds ``x`` (tool point [m]), ``xdot`` [m/s], ``f_sensor`` (3-D force
     robot -> hand and environment [N]) and ``x_h`` (hand target, NaN when no hand), each

@@ -20,6 +20,10 @@ damping implicit)::
   Because joints couple through the mass matrix this is a box-constrained problem; see
   :func:`solve_friction`.
 
+Two implementations of the per-sample arithmetic compute these same laws: the numba
+kernels of :mod:`plants.arm_kernel` (default when numba imports; compiled once, cached on
+disk) and the numpy reference path (``Arm(..., backend="numpy")``, or without numba).
+
 Gravity modes:
 
 * ``"compensated"`` (default): the motor torque is ``τ_servo + g(q)``, the compensation

@@ -361,8 +361,14 @@ def dynamics_into(PP, act, X, Xn, M, nle, tau, JTf):
         for b in range(n):
             A[a, b] = M[act[a], act[b]]
     W = np.empty((n, n))
-    if not _cholesky_inverse(A, W):
-        W = np.linalg.inv(A)
+    if not _cholesky_inverse(A, W):  # not SPD numerically: column by column, with pivoting
+        e = np.zeros(n)
+        col = np.empty(n)
+        for b in range(n):
+            e[:] = 0.0
+            e[b] = 1.0
+            _solve_small(A, e, col)
+            W[:, b] = col
     va = np.empty(n)
     rhs = np.empty(n)
     for a in range(n):
@@ -554,7 +560,8 @@ def lane_step(CP, CS, f_d, out, sat, PP, act, X, Xn, M, nle, JF):
     p = np.empty(n)
     for a in range(n):
         p[a] = X[0, act[a]]
-    control_into(CP, CS, p, JF[1, :n], f_d, out, sat)
+    f = JF[1, :n].copy()  # contiguous: the same compiled control_into as from Python
+    control_into(CP, CS, p, f, f_d, out, sat)
     tau = np.zeros(nv)
     for a in range(n):
         tau[act[a]] = out[2, a]
@@ -562,7 +569,8 @@ def lane_step(CP, CS, f_d, out, sat, PP, act, X, Xn, M, nle, JF):
 
 
 def warm_up() -> float:
-    """Compile (or load from numba's cache) every kernel on tiny inputs; seconds taken."""
+    """Compile (or load from numba's cache) the kernels that :mod:`plants.arm` and
+    :mod:`app.arm_lanes` call, with the argument types they pass; seconds taken."""
     t0 = time.perf_counter()
     if not AVAILABLE:
         return 0.0
@@ -582,13 +590,11 @@ def warm_up() -> float:
     sat = np.empty(nv, np.bool_)
     lane_step(CP, CS, np.zeros(nv), out, sat, PP, act, X, Xn, M, np.zeros(nv), JF)
     dynamics_into(PP, act, X, Xn, M, np.zeros(nv), np.zeros(nv), JF[0])
+    control_into(CP, CS, np.zeros(nv), np.zeros(nv), np.zeros(nv), out, sat)
     EP = np.zeros(24)
     OB = np.empty((6, 3))
     observe_into(np.zeros((6, nv)), np.zeros(3), np.zeros(nv), np.zeros(3), False, EP, act, OB,
                  JF, True)
-    W, A = np.eye(3), np.eye(3)
-    solve_friction(W, A, np.ones(3), np.full(3, 0.1), np.zeros(3, np.bool_), np.ones(3),
-                   False, np.zeros(3), np.empty(3), np.empty(3))
     return time.perf_counter() - t0
 
 
