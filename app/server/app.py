@@ -298,16 +298,23 @@ def resolve_preset(preset=None, robot: str | None = None):
     return p
 
 
-def make_live(rerun: str, preset):
-    """The rerun stream for ``--rerun`` (None when off); a failure to start is reported
-    and the app runs without rerun."""
+def make_live(rerun: str, preset, host: str = "127.0.0.1"):
+    """The rerun stream for ``--rerun`` (None when off), bound to ``host`` like viser; a
+    failure to start is reported and the app runs without rerun."""
     if rerun in (None, "off"):
         return None
+    import socket
+
     from app.rerun_io import LiveStream
     from controllers import LABELS
 
+    kwargs = {}
+    if host not in ("127.0.0.1", "localhost", "::1"):
+        kwargs = dict(
+            host=host, public_host=socket.gethostname() if host in ("0.0.0.0", "::", "") else host
+        )
     try:
-        return LiveStream(rerun, lanes=[LABELS[preset.variant]], dof=1)
+        return LiveStream(rerun, lanes=[LABELS[preset.variant]], dof=1, **kwargs)
     except ValueError:
         raise
     except Exception as exc:  # noqa: BLE001 - the app is useful without rerun
@@ -348,7 +355,7 @@ def serve(
     import viser
 
     p = resolve_preset(preset, robot)
-    live = make_live(rerun, p)
+    live = make_live(rerun, p, host)
     sim = Simulation(p, live=live)
     server = viser.ViserServer(host=host, port=port, verbose=False)
     app = TunerApp(server, sim)
