@@ -226,3 +226,18 @@ def test_hand_params_validated_by_set_hand():
         arm.set_hand(-1.0, 1.0, 10.0)
     arm.set_hand(10.0, 1.0, 5.0)
     assert arm.hand.params == HandParams(10.0, 1.0, 5.0)
+
+
+def test_warm_up_compiles_every_signature_the_arm_uses():
+    """After the first Arm's warm-up, stepping never compiles again: each entry point has the
+    one signature warm_up gave it, whatever path the lane takes (fused, substeps, no hand,
+    noisy sensor, base joint)."""
+    lanes = [make_arm_lane("psmc2+aff", GAINS, (0.5, 0.5)),
+             make_arm_lane("spid+aff", GAINS, (0.5, 0.5), arm_params=ArmParams(substeps=2),
+                           sensor=SensorParams(noise_std=0.1, cutoff_hz=30.0))]
+    run_arm(lanes, 0.05, hand_motion=Drag(lanes[0].plant.tool_position()))
+    base = Arm(ArmParams(mode="base_joint"))
+    base.step(np.array([1.0]))
+    for fn in (arm_kernel.lane_step, arm_kernel.dynamics_into, arm_kernel.observe_into,
+               arm_kernel.control_into):
+        assert len(fn.signatures) == 1, (fn.__name__, fn.signatures)
