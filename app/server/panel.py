@@ -231,6 +231,7 @@ class PanelMixin:
             hint="6-DOF joint-space admittance (Exp. IV) or base "
             "joint only, others locked (Exp. I–III)",
         )
+        self.plant_note = gui.add_markdown("")
         self.joint_dropdown = gui.add_dropdown(
             "joint",
             ("all joints",),
@@ -417,6 +418,7 @@ class PanelMixin:
             self.variant_dropdown.disabled = sim.compare
             mode_label = {v: k for k, v in MODE_LABELS.items()}[sim.mode]
             self.mode_dropdown.value = mode_label
+            self.plant_note.content = self._plant_text()
             for key, value in self._hand_params().items():
                 self.hand_numbers[key].value = float(value)
             env = sim.environment
@@ -438,6 +440,19 @@ class PanelMixin:
             )
         finally:
             self._syncing = False
+
+    def _plant_text(self) -> str:
+        plant = self.sim.preset.plant
+        gravity = plant.get("gravity", "compensated")
+        note = {
+            "compensated": "gravity compensated outside the bound F (|τ| ≤ F holds)",
+            "zero": "no gravity",
+            "uncompensated": "gravity acts on the servo",
+        }
+        return (
+            f"<small>{plant.get('robot', 'ur5')} · preset *{self.sim.preset.name}* · "
+            f"{note.get(gravity, gravity)}</small>"
+        )
 
     @staticmethod
     def _env_position(env: dict) -> np.ndarray | None:
