@@ -290,8 +290,10 @@ def resolve_preset(preset=None, robot: str | None = None):
     if robot:
         from plants.arm import load_robot
 
-        if p.plant.get("kind") != "arm":
-            raise ValueError(f"--robot {robot}: preset {p.name!r} is not an arm preset")
+        if p.plant.get("kind") != "arm":  # a 1-DOF preset: on this robot's base joint
+            from app.server.convert import to_arm_preset
+
+            return to_arm_preset(p, robot)
         model = load_robot(robot)[0]
         dof = model.nv if p.plant.get("mode", "joint_space") != "base_joint" else 1
         p = _resize_per_joint(dataclasses.replace(p, plant={**p.plant, "robot": robot}), dof)
