@@ -204,10 +204,12 @@ def _as_row(f_d, dof: int) -> np.ndarray:
 class ArmLane(Lane):
     """A :class:`app.loop.Lane` whose step runs :class:`JointSpaceKernel` (same signals).
 
-    With the numba backend of :class:`~plants.arm.Arm` (and one substep) the whole sample
-    is one compiled call (:func:`plants.arm_kernel.lane_step`: admittance, servo, limits,
-    friction, integration) between pinocchio's ``crba`` + ``nonLinearEffects`` and the
-    arm's observation (``computeFrameJacobian`` + :func:`plants.arm_kernel.observe_into`).
+    With the numba backend of :class:`~plants.arm.Arm` (one substep, ideal sensor, a
+    revolute chain and a wall / pole / no environment) the whole sample is one compiled
+    call after pinocchio's ``crba`` + ``nonLinearEffects``:
+    :func:`plants.arm_kernel.lane_step_fk` (admittance, servo, limits, friction,
+    integration, tool kinematics, hand, contact, ``Jᵀ f``). Otherwise
+    :func:`plants.arm_kernel.lane_step`, then the arm's own observation.
     A servo or admittance object swapped in live (``lane.servo = ...``) is picked up at
     the next step, as are new gains and virtual-object parameters.
     """
@@ -243,10 +245,24 @@ class ArmLane(Lane):
             Xn = np.empty_like(X)
             out = np.empty((7, dof))
             sat = np.empty(dof, np.bool_)
-            status = _kernel.lane_step(k.CP, k.CS, fd, out, sat, arm._PP, arm._act, X, Xn,
-                                       M, nle, arm._JF)
-            arm._X, arm._status = Xn, status
-            arm._observe(True)
+            key = arm._ep_key
+            EP = (arm._EP if key[0] is arm.environment and key[1] is arm.hand.params
+                  else arm._interaction_params())
+            if arm._KIN is not None and EP[0] != 3.0 and arm._read is None:
+                # the whole sample in one call: control, dynamics, kinematics, forces
+                EP[19] = arm.hand_target is not None
+                tgt = arm._hand_target_array()
+                OB = np.empty((6, 3))
+                JF = np.empty((2, arm.nv))
+                J = np.empty((3, arm.nv))
+                status = _kernel.lane_step_fk(k.CP, k.CS, fd, out, sat, arm._PP, X, Xn, M, nle,
+                                              arm._JF, arm._KIN, arm._FP, tgt, EP, OB, JF, J)
+                arm._X, arm._status, arm._O, arm._JF, arm._J6 = Xn, status, OB, JF, J
+            else:
+                status = _kernel.lane_step(k.CP, k.CS, fd, out, sat, arm._PP, arm._act, X, Xn,
+                                           M, nle, arm._JF)
+                arm._X, arm._status = Xn, status
+                arm._observe(True)
             k.p_d, k.sigma, k.tau_star = out[1], out[5], out[6]
             s.sigma, s.tau_star = out[5], out[6]
             sample = StepSample(out[0], out[1], out[2], out[3], out[4], out[5], sat)

@@ -390,10 +390,13 @@ class Arm:
         backend: ``"numba"`` (the compiled kernels of :mod:`plants.arm_kernel`, the default
             when numba imports) or ``"numpy"`` (the reference path, always available).
 
-    Per sample the numba path calls pinocchio three times: ``crba`` and
-    ``nonLinearEffects`` on the dynamics model (gravity free unless "uncompensated";
-    ``nonLinearEffects`` is skipped while the gravity-free arm is at rest, where it is 0)
-    and one ``computeFrameJacobian(..., LOCAL_WORLD_ALIGNED)``, which also updates
+    Per sample the numba path calls pinocchio twice: ``crba`` and ``nonLinearEffects`` on
+    the dynamics model (gravity free unless "uncompensated"; ``nonLinearEffects`` is
+    skipped while the gravity-free arm is at rest, where it is 0). The tool point and its
+    world-aligned Jacobian come from :func:`plants.arm_kernel.tool_kinematics`, forward
+    kinematics on pinocchio's joint placements (equal to ``computeFrameJacobian(...,
+    LOCAL_WORLD_ALIGNED)`` to rounding; tested), so ``data`` is not updated by stepping.
+    Chains with other joint types use ``computeFrameJacobian``, which also updates
     ``data.oMf`` of the tool frame (so no ``updateFramePlacement``). State and outputs live
     in a few small arrays (:mod:`plants.arm_kernel` describes them); the attributes ``q``,
     ``v``, ``lam``, ``J``, ``x``, ``xdot``, ``f_hand``, ``f_env``, ``f_true``, ``f_sensor`` are
@@ -500,6 +503,9 @@ class Arm:
         self._EP = np.zeros(24)
         self._ep_key = (_UNSET, _UNSET)
         self._oMf_tool = self.data.oMf[self.tool_frame_id]  # live reference into data
+        PP[4, : self.dof] = self.active  # (as floats, for arm_kernel.lane_step_fk)
+        chain = _kernel.kinematic_chain(self.model, self.tool_frame_id) if self._nb else None
+        self._KIN, self._FP = chain if chain is not None else (None, None)
         self._X = np.zeros((4, nv))
         self.hand_target: np.ndarray | None = None
         if self._nb:
@@ -615,9 +621,6 @@ class Arm:
         if not self._nb:
             return self._observe_numpy(sample)
         X = self._X
-        J6 = pin.computeFrameJacobian(self.model, self.data, X[0], self.tool_frame_id,
-                                      pin.LOCAL_WORLD_ALIGNED)
-        xw = self._oMf_tool.translation  # updated by computeFrameJacobian
         key = self._ep_key
         if key[0] is self.environment and key[1] is self.hand.params:
             EP = self._EP
@@ -629,20 +632,34 @@ class Arm:
         if not sample:
             OB[5] = self._O[5]
             JF[1] = self._JF[1]
-        if EP[0] == 3.0:
-            EP[16:19] = self.environment.force(xw, J6[:3] @ X[1])
         tgt = self.hand_target
-        if tgt is None:
-            _kernel.observe_into(J6, xw, X[1], self._no_target, False, EP, self._act, OB, JF, ideal)
+        has = tgt is not None
+        tgt = self._hand_target_array()
+        if self._KIN is not None and EP[0] != 3.0:  # kinematics in the kernel
+            J6 = np.empty((3, self.nv))
+            _kernel.observe_fk(self._KIN, self._FP, X, J6, tgt, has, EP, self._act, OB, JF,
+                               ideal)
         else:
-            tgt = np.ascontiguousarray(tgt, dtype=np.float64)
-            if tgt.shape != (3,):
-                raise ArmParamError(f"hand_target must be 3 numbers [m], got shape {tgt.shape}")
-            _kernel.observe_into(J6, xw, X[1], tgt, True, EP, self._act, OB, JF, ideal)
+            J6 = pin.computeFrameJacobian(self.model, self.data, X[0], self.tool_frame_id,
+                                          pin.LOCAL_WORLD_ALIGNED)
+            xw = self._oMf_tool.translation  # updated by computeFrameJacobian
+            if EP[0] == 3.0:
+                EP[16:19] = self.environment.force(xw, J6[:3] @ X[1])
+            _kernel.observe_into(J6, xw, X[1], tgt, has, EP, self._act, OB, JF, ideal)
         if sample and self._read is not None:
             OB[5] = self._read(OB[4].copy())
             JF[1, : self.dof] = (J6[:3].T @ OB[5])[self.active]
         self._J6, self._O, self._JF = J6, OB, JF
+
+    def _hand_target_array(self) -> np.ndarray:
+        """:attr:`hand_target` as a contiguous (3,) float array (zeros when None)."""
+        tgt = self.hand_target
+        if tgt is None:
+            return self._no_target
+        tgt = np.ascontiguousarray(tgt, dtype=np.float64)
+        if tgt.shape != (3,):
+            raise ArmParamError(f"hand_target must be 3 numbers [m], got shape {tgt.shape}")
+        return tgt
 
     def _observe_numpy(self, sample: bool) -> None:
         """:meth:`_observe` in numpy (the reference path)."""

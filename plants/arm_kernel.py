@@ -508,6 +508,136 @@ def observe_into(J, xw, v, target, has_target, EP, act, OB, JF, ideal):
 
 
 # ---------------------------------------------------------------------------------------
+# kinematics: the tool point and its world-aligned Jacobian (serial revolute chains)
+# ---------------------------------------------------------------------------------------
+
+AXIS_CODES = {"JointModelRX": 0.0, "JointModelRY": 1.0, "JointModelRZ": 2.0}
+
+
+def kinematic_chain(model, frame_id: int):
+    """``KIN`` (n_chain, 18) and ``FP`` (12,) for :func:`tool_kinematics`, or None if a
+    joint on the way to the frame is not a revolute joint about a coordinate axis or a
+    fixed unaligned axis (then :mod:`plants.arm` keeps pinocchio's Jacobian).
+
+    Row c of ``KIN``: parent row (-1: the world), velocity index, axis code (0/1/2: x/y/z,
+    3: unaligned), the joint placement's rotation (9, row major) and translation (3), the
+    unit axis (3). ``FP``: the frame placement in its joint (rotation, translation).
+    """
+    frame = model.frames[frame_id]
+    chain = []
+    j = frame.parentJoint
+    while j > 0:
+        chain.append(j)
+        j = model.parents[j]
+    chain.reverse()
+    KIN = np.zeros((len(chain), 18))
+    for c, j in enumerate(chain):
+        jm = model.joints[j]
+        name = jm.shortname()
+        if name in AXIS_CODES:
+            code = AXIS_CODES[name]
+            axis = np.zeros(3)
+            axis[int(code)] = 1.0
+        elif name == "JointModelRevoluteUnaligned":
+            code, axis = 3.0, np.array(jm.extract().axis, float)
+        else:
+            return None
+        if jm.nv != 1 or jm.nq != 1:
+            return None
+        par = model.parents[j]
+        KIN[c, 0] = chain.index(par) if par > 0 else -1
+        KIN[c, 1], KIN[c, 2] = jm.idx_v, code
+        pl = model.jointPlacements[j]
+        KIN[c, 3:12] = np.asarray(pl.rotation).reshape(9)
+        KIN[c, 12:15] = pl.translation
+        KIN[c, 15:18] = axis
+    FP = np.zeros(12)
+    FP[:9] = np.asarray(frame.placement.rotation).reshape(9)
+    FP[9:] = frame.placement.translation
+    return KIN, FP
+
+
+@njit(cache=True)
+def tool_kinematics(KIN, FP, q, J, x):
+    """Forward kinematics along the chain (pinocchio's order: ``oMi = oMparent · placement ·
+    R(q)``), the tool point ``x = p + R p_f`` and ``J[:, v] = ω × (x − p_joint)`` (3, nv)."""
+    nc = KIN.shape[0]
+    oR = np.empty((nc, 3, 3))
+    op = np.empty((nc, 3))
+    Rq = np.empty((3, 3))
+    Rl = np.empty((3, 3))
+    for c in range(nc):
+        th = q[int(KIN[c, 1])]
+        co, si = math.cos(th), math.sin(th)
+        code = KIN[c, 2]
+        if code == 0.0:
+            Rq[0, 0], Rq[0, 1], Rq[0, 2] = 1.0, 0.0, 0.0
+            Rq[1, 0], Rq[1, 1], Rq[1, 2] = 0.0, co, -si
+            Rq[2, 0], Rq[2, 1], Rq[2, 2] = 0.0, si, co
+        elif code == 1.0:
+            Rq[0, 0], Rq[0, 1], Rq[0, 2] = co, 0.0, si
+            Rq[1, 0], Rq[1, 1], Rq[1, 2] = 0.0, 1.0, 0.0
+            Rq[2, 0], Rq[2, 1], Rq[2, 2] = -si, 0.0, co
+        elif code == 2.0:
+            Rq[0, 0], Rq[0, 1], Rq[0, 2] = co, -si, 0.0
+            Rq[1, 0], Rq[1, 1], Rq[1, 2] = si, co, 0.0
+            Rq[2, 0], Rq[2, 1], Rq[2, 2] = 0.0, 0.0, 1.0
+        else:
+            ax, ay, az = KIN[c, 15], KIN[c, 16], KIN[c, 17]
+            t = 1.0 - co
+            Rq[0, 0] = co + t * ax * ax
+            Rq[0, 1] = t * ax * ay - si * az
+            Rq[0, 2] = t * ax * az + si * ay
+            Rq[1, 0] = t * ax * ay + si * az
+            Rq[1, 1] = co + t * ay * ay
+            Rq[1, 2] = t * ay * az - si * ax
+            Rq[2, 0] = t * ax * az - si * ay
+            Rq[2, 1] = t * ay * az + si * ax
+            Rq[2, 2] = co + t * az * az
+        for a in range(3):  # liMi rotation: placement · R(q)
+            for b in range(3):
+                Rl[a, b] = (KIN[c, 3 + 3 * a] * Rq[0, b] + KIN[c, 4 + 3 * a] * Rq[1, b]
+                            + KIN[c, 5 + 3 * a] * Rq[2, b])
+        par = int(KIN[c, 0])
+        if par < 0:
+            for a in range(3):
+                op[c, a] = KIN[c, 12 + a]
+                for b in range(3):
+                    oR[c, a, b] = Rl[a, b]
+        else:
+            for a in range(3):
+                op[c, a] = op[par, a] + (oR[par, a, 0] * KIN[c, 12] + oR[par, a, 1] * KIN[c, 13]
+                                         + oR[par, a, 2] * KIN[c, 14])
+                for b in range(3):
+                    oR[c, a, b] = (oR[par, a, 0] * Rl[0, b] + oR[par, a, 1] * Rl[1, b]
+                                   + oR[par, a, 2] * Rl[2, b])
+    last = nc - 1
+    for a in range(3):
+        x[a] = op[last, a] + oR[last, a, 0] * FP[9] + oR[last, a, 1] * FP[10] \
+            + oR[last, a, 2] * FP[11]
+    for i in range(J.shape[1]):
+        for a in range(3):
+            J[a, i] = 0.0
+    for c in range(nc):
+        w0 = oR[c, 0, 0] * KIN[c, 15] + oR[c, 0, 1] * KIN[c, 16] + oR[c, 0, 2] * KIN[c, 17]
+        w1 = oR[c, 1, 0] * KIN[c, 15] + oR[c, 1, 1] * KIN[c, 16] + oR[c, 1, 2] * KIN[c, 17]
+        w2 = oR[c, 2, 0] * KIN[c, 15] + oR[c, 2, 1] * KIN[c, 16] + oR[c, 2, 2] * KIN[c, 17]
+        d0, d1, d2 = x[0] - op[c, 0], x[1] - op[c, 1], x[2] - op[c, 2]
+        i = int(KIN[c, 1])
+        J[0, i] = w1 * d2 - w2 * d1
+        J[1, i] = w2 * d0 - w0 * d2
+        J[2, i] = w0 * d1 - w1 * d0
+
+
+@njit(cache=True)
+def observe_fk(KIN, FP, X, J, target, has_target, EP, act, OB, JF, ideal):
+    """:func:`tool_kinematics` at ``X``'s q, then :func:`observe_into` (no pinocchio call)."""
+    xw = np.empty(3)
+    tool_kinematics(KIN, FP, X[0], J, xw)
+    observe_into(J, xw, X[1], target, has_target, EP, act, OB, JF, ideal)
+
+
+# ---------------------------------------------------------------------------------------
 # the joint-space admittance (40) + servo (36)/(7)
 # ---------------------------------------------------------------------------------------
 
@@ -568,6 +698,16 @@ def lane_step(CP, CS, f_d, out, sat, PP, act, X, Xn, M, nle, JF):
     return dynamics_into(PP, act, X, Xn, M, nle, tau, JF[0])
 
 
+@njit(cache=True)
+def lane_step_fk(CP, CS, f_d, out, sat, PP, X, Xn, M, nle, JF, KIN, FP, target, EP, OB, JFn, J):
+    """:func:`lane_step`, then :func:`observe_fk` at the new state (ideal sensor; the hand
+    acts while ``EP[19]`` is 1): the whole closed-loop sample in one call."""
+    act = PP[4, : CP.shape[1]].astype(np.int64)
+    status = lane_step(CP, CS, f_d, out, sat, PP, act, X, Xn, M, nle, JF)
+    observe_fk(KIN, FP, Xn, J, target, EP[19] != 0.0, EP, act, OB, JFn, True)
+    return status
+
+
 def warm_up() -> float:
     """Compile (or load from numba's cache) the kernels that :mod:`plants.arm` and
     :mod:`app.arm_lanes` call, with the argument types they pass; seconds taken."""
@@ -591,10 +731,23 @@ def warm_up() -> float:
     lane_step(CP, CS, np.zeros(nv), out, sat, PP, act, X, Xn, M, np.zeros(nv), JF)
     dynamics_into(PP, act, X, Xn, M, np.zeros(nv), np.zeros(nv), JF[0])
     control_into(CP, CS, np.zeros(nv), np.zeros(nv), np.zeros(nv), out, sat)
+    PP[4, :nv] = act
+    KIN = np.zeros((nv, 18))
+    KIN[:, 0] = np.arange(nv) - 1
+    KIN[:, 1] = act
+    KIN[:, 2] = 2.0
+    KIN[:, 3:12] = np.eye(3).reshape(9)
+    KIN[:, 17] = 1.0
+    FP = np.zeros(12)
+    FP[:9] = np.eye(3).reshape(9)
+    J = np.empty((3, nv))
+    lane_step_fk(CP, CS, np.zeros(nv), out, sat, PP, X, Xn, M, np.zeros(nv), JF, KIN, FP,
+                 np.zeros(3), np.zeros(24), np.empty((6, 3)), np.empty((2, nv)), J)
     EP = np.zeros(24)
     OB = np.empty((6, 3))
+    observe_fk(KIN, FP, X, J, np.zeros(3), False, EP, act, OB, JF, True)
     observe_into(np.zeros((6, nv)), np.zeros(3), np.zeros(nv), np.zeros(3), False, EP, act, OB,
-                 JF, True)
+                 JF, True)  # chains with other joints, environments called from Python
     return time.perf_counter() - t0
 
 
@@ -602,8 +755,12 @@ __all__ = [
     "AVAILABLE",
     "control_into",
     "dynamics_into",
+    "kinematic_chain",
     "lane_step",
+    "lane_step_fk",
+    "observe_fk",
     "observe_into",
     "solve_friction",
+    "tool_kinematics",
     "warm_up",
 ]

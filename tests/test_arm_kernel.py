@@ -229,15 +229,37 @@ def test_hand_params_validated_by_set_hand():
 
 
 def test_warm_up_compiles_every_signature_the_arm_uses():
-    """After the first Arm's warm-up, stepping never compiles again: each entry point has the
-    one signature warm_up gave it, whatever path the lane takes (fused, substeps, no hand,
-    noisy sensor, base joint)."""
+    """After warm_up, stepping never compiles again: no entry point gains a signature,
+    whatever path the lane takes (fused, substeps, noisy sensor, base joint, pole)."""
+    fns = (arm_kernel.lane_step_fk, arm_kernel.lane_step, arm_kernel.dynamics_into,
+           arm_kernel.observe_fk, arm_kernel.observe_into, arm_kernel.control_into)
+    arm_kernel.warm_up()
+    before = {fn.__name__: list(fn.signatures) for fn in fns}
+    assert all(before.values())
     lanes = [make_arm_lane("psmc2+aff", GAINS, (0.5, 0.5)),
              make_arm_lane("spid+aff", GAINS, (0.5, 0.5), arm_params=ArmParams(substeps=2),
-                           sensor=SensorParams(noise_std=0.1, cutoff_hz=30.0))]
+                           sensor=SensorParams(noise_std=0.1, cutoff_hz=30.0),
+                           environment=Pole(center=(0.0, 0.0)))]
     run_arm(lanes, 0.05, hand_motion=Drag(lanes[0].plant.tool_position()))
     base = Arm(ArmParams(mode="base_joint"))
     base.step(np.array([1.0]))
-    for fn in (arm_kernel.lane_step, arm_kernel.dynamics_into, arm_kernel.observe_into,
-               arm_kernel.control_into):
-        assert len(fn.signatures) == 1, (fn.__name__, fn.signatures)
+    assert {fn.__name__: list(fn.signatures) for fn in fns} == before
+
+
+@pytest.mark.parametrize("robot", ["ur5", "panda", "ur10"])
+def test_kernel_kinematics_equal_pinocchio(robot):
+    """tool_kinematics (the kernel's forward kinematics) gives pinocchio's frame placement
+    and LOCAL_WORLD_ALIGNED Jacobian at random configurations."""
+    import pinocchio as pin
+
+    arm = Arm(ArmParams(robot=robot))
+    m, d, fid = arm.model, arm.model.createData(), arm.tool_frame_id
+    KIN, FP = arm_kernel.kinematic_chain(m, fid)
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        q = rng.uniform(-3.0, 3.0, m.nq)
+        J_ref = pin.computeFrameJacobian(m, d, q, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
+        J, x = np.empty((3, m.nv)), np.empty(3)
+        arm_kernel.tool_kinematics(KIN, FP, q, J, x)
+        np.testing.assert_allclose(x, d.oMf[fid].translation, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(J, J_ref, rtol=0, atol=1e-14)
