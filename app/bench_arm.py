@@ -6,10 +6,11 @@ shared, so wall time would mostly measure the other processes):
 * one bare ``pinocchio.aba`` call on the UR5;
 * one full closed-loop arm step (PSMC2+AFF servo + admittance + dynamics + implicit
   coupled Coulomb friction + hand + sensor) in the middle of Experiment IV's circle, where
-  torques saturate, and its ratio to aba (target ≤ 8×); then its breakdown: the three
-  pinocchio calls of a step (``crba``, ``nonLinearEffects``, ``computeFrameJacobian`` and
-  the tool placement it updates), the two numba kernels (``lane_step``, ``observe_into``,
-  dispatch included) and the rest, the Python glue (the difference);
+  torques saturate, and its ratio to aba (target ≤ 8×); then its breakdown: the two
+  pinocchio calls of a step (``crba`` and ``nonLinearEffects`` on the dynamics model), the
+  one numba kernel (:func:`plants.arm_kernel.lane_step_fk`: servo, admittance, friction,
+  integration, tool kinematics, hand, contact; dispatch included) and the rest, the Python
+  glue (the difference);
 * the same step on the numpy reference backend and through the generic
   :class:`app.loop.Lane` (``controllers`` servo and admittance objects), for comparison;
 * the real-time factor of three lanes (PSMC2+AFF, PSMC+AFF, SPID+AFF) stepped together by
@@ -141,44 +142,40 @@ def arm_section(ctx: BenchContext) -> list[Row]:
             step(t_now)
 
     # the breakdown, on a copy of the fused lane's state (the lane itself is not disturbed)
-    dyn, dd, fid = arm._dyn, arm._dd, arm.tool_frame_id
+    dyn, dd = arm._dyn, arm._dd
     X = arm._X.copy()
     q0, v0 = X[0].copy(), X[1].copy()
-    oMf = data.oMf[fid]
-    lwa = pin.LOCAL_WORLD_ALIGNED
 
     def pinocchio_calls(n):
         for _ in range(n):
             pin.crba(dyn, dd, q0)
             pin.nonLinearEffects(dyn, dd, q0, v0)
-            pin.computeFrameJacobian(model, data, q0, fid, lwa)
-            oMf.translation  # noqa: B018 - the placement read of Arm._observe
 
     k = lane.kernel
     CP, CS = k.CP.copy(), k.CS.copy()
     fd = _as_row(lane.f_d(t_now), arm.dof)
     M = pin.crba(dyn, dd, q0)
     nle = pin.nonLinearEffects(dyn, dd, q0, v0)
-    J6 = pin.computeFrameJacobian(model, data, q0, fid, lwa)
-    xw = oMf.translation
-    PP, act, JF, EP = arm._PP, arm._act, arm._JF.copy(), arm._interaction_params()
+    PP, JF, EP = arm._PP, arm._JF.copy(), arm._interaction_params().copy()
+    EP[19] = 1.0
     tgt = np.ascontiguousarray(target, dtype=float)
+    KIN, FP = arm._KIN, arm._FP
 
     def kernels(n):
-        lane_step, observe = arm_kernel.lane_step, arm_kernel.observe_into
+        step = arm_kernel.lane_step_fk
         for _ in range(n):
             Xn = np.empty_like(X)
             out = np.empty((7, arm.dof))
             sat = np.empty(arm.dof, np.bool_)
-            lane_step(CP, CS, fd, out, sat, PP, act, X, Xn, M, nle, JF)
             OB = np.empty((6, 3))
             JF2 = np.empty((2, arm.nv))
-            observe(J6, xw, Xn[1], tgt, True, EP, act, OB, JF2, True)
+            J = np.empty((3, arm.nv))
+            step(CP, CS, fd, out, sat, PP, X, Xn, M, nle, JF, KIN, FP, tgt, EP, OB, JF2, J)
 
     n = ctx.steps(3000)
     loops = {"aba": aba, "fused": fused, "pin": pinocchio_calls, "kernels": kernels,
              "numpy": numpy_backend, "plain": plain}
-    if arm.backend != "numba":
+    if arm.backend != "numba" or KIN is None:
         for name in ("pin", "kernels"):
             loops.pop(name)
     per = ctx.per_step_many(loops, n)
@@ -208,12 +205,12 @@ def arm_section(ctx: BenchContext) -> list[Row]:
     if "pin" in per:
         glue = per["fused"] - per["pin"] - per["kernels"]
         rows += [
-            Row(SECTION, "  of which: 3 pinocchio calls", us(per["pin"]), "µs/step", None, "",
-                "", f"{per['pin'] / per['aba']:.1f}x aba; crba, nle, frame Jacobian + oMf"),
-            Row(SECTION, "  of which: 2 numba kernels", us(per["kernels"]), "µs/step", None,
-                "", "", "lane_step + observe_into, dispatch included"),
+            Row(SECTION, "  of which: 2 pinocchio calls", us(per["pin"]), "µs/step", None, "",
+                "", f"{per['pin'] / per['aba']:.1f}x aba; crba + nonLinearEffects"),
+            Row(SECTION, "  of which: 1 numba kernel", us(per["kernels"]), "µs/step", None,
+                "", "", "lane_step_fk, dispatch + 6 output arrays included"),
             Row(SECTION, "  of which: Python glue", us(glue), "µs/step", None, "", "",
-                "the rest: ArmLane.step, Arm._observe, allocations"),
+                "the rest: ArmLane.step's checks, StepSample"),
         ]
     rows += [
         Row(SECTION, "closed-loop step (numpy backend)", us(per["numpy"]), "µs/step",
