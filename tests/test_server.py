@@ -389,7 +389,7 @@ def test_app_tab_edits_apply_refusals_notify_and_other_tabs_follow(tuner):
     wait_until(lambda: np.all(_joint_values(sim.gains.K, sim.dof) == 12300.0), 20,
                "K from the tab")
     wait_until(lambda: 12300.0 in tab_b.gui_values(k), 20, "the other tab to see K")
-    for name, bad in (("K", -5.0), ("F", 0.0), ("B", -1.0)):
+    for name, bad in (("K", -5.0), ("F", 0.0), ("B", -1.0), ("K", 1e9), ("J", 5.0)):
         before = sim.gains
         n = len(tab_a.notifications())
         tab_a.set_gui(_uuid(app.sliders[name]), bad)

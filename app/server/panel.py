@@ -468,6 +468,12 @@ class PanelMixin:
 
     def _on_gain(self, name: str, event) -> None:
         value = float(event.target.value)
+        lo, hi, _ = GAIN_SLIDERS[name]
+        if not lo <= value <= hi:  # typed into the number box: refuse, do not clamp silently
+            raise ValueError(
+                f"{name} = {value:g} is outside the panel's range [{lo:g}, {hi:g}]; not applied "
+                "(a preset file may set larger values)"
+            )
         self.sim.set_gains(joint=self.selected_joint(), **{name: value})
 
     def _on_scale(self, event) -> None:
