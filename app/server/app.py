@@ -357,6 +357,8 @@ def serve(
     import viser
 
     p = resolve_preset(preset, robot)
+    print(f"psmc-tuner: loading {p.name!r} (the very first start also compiles the arm's "
+          "kernels: about 30 s)...", flush=True)
     live = make_live(rerun, p, host)
     sim = Simulation(p, live=live)
     server = viser.ViserServer(host=host, port=port, verbose=False)
