@@ -686,3 +686,12 @@ def test_cli_serve_answers_and_a_bad_preset_is_one_line():
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and "no-such-preset" in lines[0], out.stderr
     assert "Traceback" not in out.stderr
+
+
+def test_missed_samples_count_the_current_run_only(shared_sim):
+    """Samples dropped while an old run could not keep up (e.g. while new lanes were being
+    built for a compare switch) are not charged to the run that a reset starts."""
+    sim = shared_sim
+    sim.missed_steps = 1234
+    sim.reset()
+    assert sim.missed_steps == 0 and sim.t == 0.0

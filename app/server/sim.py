@@ -783,6 +783,9 @@ class Simulation:
         for sl in self.lanes:
             self._reset_lane(sl)
         self._anchor = None
+        # Samples the old run could not keep up with (e.g. while new lanes were being built)
+        # belong to that run; the count shown is for the current one.
+        self.missed_steps = 0
 
     def _reset_lane(self, sl: SimLane) -> None:
         plant = sl.plant
