@@ -28,8 +28,7 @@ def _parser() -> argparse.ArgumentParser:
     s = sub.add_parser("serve", help="start the web app (default)")
     _serve_args(s)
 
-    e = sub.add_parser("experiment", help="run a headless experiment (exp1..exp4)",
-                       add_help=False)
+    e = sub.add_parser("experiment", help="run a headless experiment (exp1..exp4)", add_help=False)
     e.add_argument("name", nargs="?", help=" | ".join(EXPERIMENTS))
     e.add_argument("rest", nargs=argparse.REMAINDER)
 
@@ -51,13 +50,17 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _serve_args(s: argparse.ArgumentParser) -> None:
-    s.add_argument("--host", default="127.0.0.1",
-                   help="address to bind (default 127.0.0.1; use 0.0.0.0 only if you mean it)")
+    s.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="address to bind (default 127.0.0.1; use 0.0.0.0 only if you mean it)",
+    )
     s.add_argument("--port", type=int, default=8080, help="viser port (default 8080)")
-    s.add_argument("--robot", default=None, help="example-robot-data arm: ur5 (default), ur10, panda")
+    s.add_argument(
+        "--robot", default=None, help="example-robot-data arm: ur5 (default), ur10, panda"
+    )
     s.add_argument("--preset", default=None, help="preset name or TOML file (default: 'default')")
-    s.add_argument("--rerun", default="serve",
-                   help="serve (default) | spawn | save:FILE.rrd | off")
+    s.add_argument("--rerun", default="serve", help="serve (default) | spawn | save:FILE.rrd | off")
 
 
 def _preset_cmd(args) -> int:
@@ -115,12 +118,23 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "serve":
             from app.server.app import serve
 
-            return serve(host=args.host, port=args.port, preset=args.preset, robot=args.robot,
-                         rerun=args.rerun) or 0
+            return (
+                serve(
+                    host=args.host,
+                    port=args.port,
+                    preset=args.preset,
+                    robot=args.robot,
+                    rerun=args.rerun,
+                )
+                or 0
+            )
         if args.command == "experiment":
             if args.name not in EXPERIMENTS:
-                print(f"psmc-tuner experiment: choose one of {', '.join(EXPERIMENTS)}"
-                      + (f" (got {args.name!r})" if args.name else ""), file=sys.stderr)
+                print(
+                    f"psmc-tuner experiment: choose one of {', '.join(EXPERIMENTS)}"
+                    + (f" (got {args.name!r})" if args.name else ""),
+                    file=sys.stderr,
+                )
                 return 2
             module = importlib.import_module(f"app.experiments.{args.name}")
             return module.main(args.rest) or 0

@@ -17,10 +17,10 @@ A preset is one TOML file with these tables (all optional except ``[controller]`
     b = 1.0
 
     [plant]                         # kind = "joint1dof" | "arm"; other keys: the plant's parameters
-    [environment]                   # kind = "none" | "wall" | "rubber" (1-DOF), "none" | "wall" | "pole" (arm)
+    [environment]                   # kind: none | wall | rubber (1-DOF), none | wall | pole (arm)
     [hand]                          # spring-damper hand: stiffness, damping, max_force
     [sensor]                        # force sensor: noise_std, cutoff_hz, seed
-    [scenario]                      # kind, duration, f_d schedule, scripted hand motion, start state
+    [scenario]                      # kind, duration, f_d schedule, scripted hand, start state
 
 The keys of ``[plant]``, ``[environment]``, ``[hand]`` and ``[sensor]`` are exactly the
 constructor parameters of the classes in ``plants/`` (``psmc-tuner preset schema`` prints
@@ -79,7 +79,8 @@ class Scenario:
         start_gap: initial distance from the environment surface [m] (Exp. II: 0.01).
         start_force: with ``start_gap = 0``, the robot starts at rest pressing the
             environment with this force [N] (Exp. I's "light initial contact").
-        hand_motion: scripted hand target: "none", "back_and_forth" (Exp. III) or "circle" (Exp. IV).
+        hand_motion: scripted hand target: "none", "back_and_forth" (Exp. III) or "circle"
+            (Exp. IV).
         hand_amplitude: back-and-forth amplitude [m] / circle radius [m].
         hand_frequency: motion frequency [Hz].
         hand_fade_in: the motion's amplitude ramps up over this time [s].
@@ -108,10 +109,15 @@ class Scenario:
             raise ValueError(
                 f"hand_motion = {self.hand_motion!r} is not one of {', '.join(HAND_MOTIONS)}"
             )
-        for name, low, strict in (("duration", 0.0, True), ("f_d_period", 0.0, True),
-                                  ("start_gap", 0.0, False), ("start_force", 0.0, False),
-                                  ("hand_amplitude", 0.0, False),
-                                  ("hand_frequency", 0.0, False), ("hand_fade_in", 0.0, False)):
+        for name, low, strict in (
+            ("duration", 0.0, True),
+            ("f_d_period", 0.0, True),
+            ("start_gap", 0.0, False),
+            ("start_force", 0.0, False),
+            ("hand_amplitude", 0.0, False),
+            ("hand_frequency", 0.0, False),
+            ("hand_fade_in", 0.0, False),
+        ):
             v = getattr(self, name)
             if not math.isfinite(v) or (v <= low if strict else v < low):
                 rng = f"({low:g}, inf)" if strict else f"[{low:g}, inf)"
@@ -178,7 +184,7 @@ def _load_class(spec: tuple[str, str]) -> type:
 
 
 def _signature_fields(cls: type) -> dict[str, Any]:
-    """Constructor parameters of ``cls`` with their defaults (``inspect.Parameter.empty`` if none)."""
+    """Constructor parameters of ``cls`` with their defaults (``Parameter.empty`` if none)."""
     if dataclasses.is_dataclass(cls):
         out = {}
         for f in dataclasses.fields(cls):
@@ -201,11 +207,14 @@ def _signature_fields(cls: type) -> dict[str, Any]:
 
 def _nearest(key: str, valid) -> str:
     match = difflib.get_close_matches(key, list(valid), n=1, cutoff=0.5)
-    return f" (did you mean {match[0]!r}?)" if match else f"; valid keys: {', '.join(sorted(valid))}"
+    return (
+        f" (did you mean {match[0]!r}?)" if match else f"; valid keys: {', '.join(sorted(valid))}"
+    )
 
 
 def _coerce(where: str, value: Any, default: Any) -> Any:
     """Check ``value`` against the type of ``default``; return it normalized."""
+
     def bad(expected: str) -> PresetError:
         return PresetError(f"{where} must be {expected}, got {value!r}")
 
@@ -304,6 +313,7 @@ class Preset:
 
     def to_dict(self) -> dict[str, Any]:
         """The preset as plain TOML-able data (what :func:`preset_to_toml` writes)."""
+
         def plain(v):
             if isinstance(v, np.ndarray):
                 return [float(x) for x in v.ravel()]
@@ -313,15 +323,24 @@ class Preset:
 
         controller = {"variant": self.variant, "compare": list(self.compare)}
         controller.update({k: plain(v) for k, v in self.gains.as_dict().items()})
-        scenario = {f.name: plain(getattr(self.scenario, f.name))
-                    for f in dataclasses.fields(Scenario)}
-        out: dict[str, Any] = {"name": self.name, "description": self.description, "dt": self.dt,
-                               "controller": controller,
-                               "virtual_object": {"m": plain(self.virtual_object.m),
-                                                  "b": plain(self.virtual_object.b)},
-                               "plant": dict(self.plant), "environment": dict(self.environment),
-                               "hand": dict(self.hand), "sensor": dict(self.sensor),
-                               "scenario": scenario}
+        scenario = {
+            f.name: plain(getattr(self.scenario, f.name)) for f in dataclasses.fields(Scenario)
+        }
+        out: dict[str, Any] = {
+            "name": self.name,
+            "description": self.description,
+            "dt": self.dt,
+            "controller": controller,
+            "virtual_object": {
+                "m": plain(self.virtual_object.m),
+                "b": plain(self.virtual_object.b),
+            },
+            "plant": dict(self.plant),
+            "environment": dict(self.environment),
+            "hand": dict(self.hand),
+            "sensor": dict(self.sensor),
+            "scenario": scenario,
+        }
         return out
 
     def __eq__(self, other: object) -> bool:
@@ -330,7 +349,10 @@ class Preset:
     @property
     def dof(self) -> int:
         """Number of servo coordinates: 1 for the 1-DOF robot and the arm's base-joint mode."""
-        if self.plant.get("kind") == "arm" and self.plant.get("mode", "joint_space") != "base_joint":
+        if (
+            self.plant.get("kind") == "arm"
+            and self.plant.get("mode", "joint_space") != "base_joint"
+        ):
             return build_plant(self).dof
         return 1
 
@@ -344,8 +366,18 @@ def _drop_none(d: dict) -> dict:
     return {k: (_drop_none(v) if isinstance(v, dict) else v) for k, v in d.items() if v is not None}
 
 
-TOP_KEYS = ("name", "description", "dt", "controller", "virtual_object", "plant",
-            "environment", "hand", "sensor", "scenario")
+TOP_KEYS = (
+    "name",
+    "description",
+    "dt",
+    "controller",
+    "virtual_object",
+    "plant",
+    "environment",
+    "hand",
+    "sensor",
+    "scenario",
+)
 
 
 def preset_from_dict(data: Mapping[str, Any], source: str = "<preset>") -> Preset:
@@ -390,8 +422,9 @@ def _preset_from_dict(data: Mapping[str, Any]) -> Preset:
 
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            gains = Gains(**{k: (np.asarray(v) if isinstance(v, list) else v)
-                             for k, v in gain_values.items()})
+            gains = Gains(
+                **{k: (np.asarray(v) if isinstance(v, list) else v) for k, v in gain_values.items()}
+            )
     except GainError as exc:
         raise PresetError(f"controller: {exc}") from None
 
@@ -402,9 +435,16 @@ def _preset_from_dict(data: Mapping[str, Any]) -> Preset:
         if key not in ("m", "b"):
             raise PresetError(f"unknown key virtual_object.{key}{_nearest(key, ('m', 'b'))}")
     try:
-        vo = VirtualObject(**{k: (np.asarray(_coerce(f"virtual_object.{k}", v, 1.0))
-                                  if isinstance(v, list) else _coerce(f"virtual_object.{k}", v, 1.0))
-                              for k, v in vo_data.items()})
+        vo = VirtualObject(
+            **{
+                k: (
+                    np.asarray(_coerce(f"virtual_object.{k}", v, 1.0))
+                    if isinstance(v, list)
+                    else _coerce(f"virtual_object.{k}", v, 1.0)
+                )
+                for k, v in vo_data.items()
+            }
+        )
     except GainError as exc:
         raise PresetError(f"virtual_object: {exc}") from None
 
@@ -423,10 +463,13 @@ def _preset_from_dict(data: Mapping[str, Any]) -> Preset:
     env_classes = ENV_KINDS[kind]
     if env_kind not in env_classes:
         raise PresetError(
-            f"environment.kind = {env_kind!r} is not one of {', '.join(env_classes)} for a {kind} plant"
+            f"environment.kind = {env_kind!r} is not one of {', '.join(env_classes)} "
+            f"for a {kind} plant"
         )
-    environment = {"kind": env_kind,
-                   **_check_section("environment", env_data, _load_class(env_classes[env_kind]))}
+    environment = {
+        "kind": env_kind,
+        **_check_section("environment", env_data, _load_class(env_classes[env_kind])),
+    }
 
     hand = _check_section("hand", data.get("hand", {}), _load_class(HAND_CLASS), skip=())
     sensor = _check_section("sensor", data.get("sensor", {}), _load_class(SENSOR_CLASS), skip=())
@@ -445,9 +488,20 @@ def _preset_from_dict(data: Mapping[str, Any]) -> Preset:
     except (ValueError, TypeError) as exc:
         raise PresetError(f"[scenario] {exc}") from None
 
-    preset = Preset(name=name, description=description, dt=float(dt), variant=variant,
-                    compare=tuple(compare), gains=gains, virtual_object=vo, plant=plant,
-                    environment=environment, hand=hand, sensor=sensor, scenario=scenario)
+    preset = Preset(
+        name=name,
+        description=description,
+        dt=float(dt),
+        variant=variant,
+        compare=tuple(compare),
+        gains=gains,
+        virtual_object=vo,
+        plant=plant,
+        environment=environment,
+        hand=hand,
+        sensor=sensor,
+        scenario=scenario,
+    )
     _check_dof(preset)
     return preset
 
@@ -456,8 +510,9 @@ def _check_dof(preset: Preset) -> None:
     """Per-joint lists must have one value per servo coordinate."""
     n = None
     per_joint = {f"controller.{k}": v for k, v in preset.gains.as_dict().items()}
-    per_joint.update({"virtual_object.m": preset.virtual_object.m,
-                      "virtual_object.b": preset.virtual_object.b})
+    per_joint.update(
+        {"virtual_object.m": preset.virtual_object.m, "virtual_object.b": preset.virtual_object.b}
+    )
     lengths = {k: np.size(v) for k, v in per_joint.items() if np.ndim(v) > 0}
     if not lengths:
         return
@@ -495,7 +550,8 @@ def load_preset(name_or_path: str | Path) -> Preset:
         path = PRESET_DIR / f"{name_or_path}.toml"
         if not path.exists():
             raise PresetError(
-                f"no preset named {str(name_or_path)!r}; shipped presets: {', '.join(list_presets())}"
+                f"no preset named {str(name_or_path)!r}; "
+                f"shipped presets: {', '.join(list_presets())}"
             )
     try:
         data = path.read_bytes()
@@ -512,16 +568,22 @@ def preset_to_toml(preset: Preset) -> str:
 def schema_text() -> str:
     """Human-readable listing of every section's keys and defaults (``preset schema``)."""
     lines = ["top level: name, description, dt (0 < dt <= 0.1 s)"]
-    lines.append("[controller] variant (" + "|".join(VARIANTS) + "), compare (list of 1-3 variants), "
-                 + ", ".join(f"{k} {r} {u}" for k, (r, u) in GAIN_FIELDS.items()))
+    lines.append(
+        "[controller] variant ("
+        + "|".join(VARIANTS)
+        + "), compare (list of 1-3 variants), "
+        + ", ".join(f"{k} {r} {u}" for k, (r, u) in GAIN_FIELDS.items())
+    )
     lines.append("[virtual_object] m (0, inf) kg, b [0, inf) N·s/m")
     for kind, spec in PLANT_KINDS.items():
-        lines.append(f"[plant] kind = \"{kind}\": " + _fields_text(spec))
+        lines.append(f'[plant] kind = "{kind}": ' + _fields_text(spec))
         for env, espec in ENV_KINDS[kind].items():
-            lines.append(f"[environment] kind = \"{env}\" ({kind}): " + _fields_text(espec))
+            lines.append(f'[environment] kind = "{env}" ({kind}): ' + _fields_text(espec))
     lines.append("[hand] " + _fields_text(HAND_CLASS))
     lines.append("[sensor] " + _fields_text(SENSOR_CLASS))
-    lines.append("[scenario] " + ", ".join(f"{f.name} = {f.default!r}" for f in dataclasses.fields(Scenario)))
+    lines.append(
+        "[scenario] " + ", ".join(f"{f.name} = {f.default!r}" for f in dataclasses.fields(Scenario))
+    )
     return "\n".join(lines)
 
 
@@ -560,13 +622,23 @@ def build_plant(preset: Preset):
         from plants.hand import SpringHand1D
         from plants.joint1dof import Joint1DOF
 
-        return Joint1DOF(plant_params, environment=environment, sensor=sensor,
-                         hand=SpringHand1D(hand_params), dt=preset.dt)
+        return Joint1DOF(
+            plant_params,
+            environment=environment,
+            sensor=sensor,
+            hand=SpringHand1D(hand_params),
+            dt=preset.dt,
+        )
     from plants.arm import Arm
     from plants.hand import SpringHand
 
-    return Arm(plant_params, dt=preset.dt, environment=environment,
-               hand=SpringHand(hand_params), sensor=sensor)
+    return Arm(
+        plant_params,
+        dt=preset.dt,
+        environment=environment,
+        hand=SpringHand(hand_params),
+        sensor=sensor,
+    )
 
 
 def build_lanes(preset: Preset, variants=None, dt: float | None = None):
@@ -633,15 +705,27 @@ def hand_motion(preset: Preset, plant):
     if preset.plant["kind"] == "joint1dof":
         if sc.hand_motion != "back_and_forth":
             raise PresetError("scenario.hand_motion = 'circle' needs an arm plant")
-        return BackAndForth(sc.hand_amplitude, sc.hand_frequency, sc.hand_fade_in,
-                            center=float(plant.position_scalar()))
+        return BackAndForth(
+            sc.hand_amplitude,
+            sc.hand_frequency,
+            sc.hand_fade_in,
+            center=float(plant.position_scalar()),
+        )
     home = np.asarray(plant.tool_position(), dtype=float).copy()
     if sc.hand_motion == "circle":
         period = 1.0 / sc.hand_frequency if sc.hand_frequency > 0 else 1e9
-        return Circle(center=tuple(home), radius=sc.hand_amplitude, period=period,
-                      normal=sc.hand_normal, fade_in=sc.hand_fade_in)
-    return _Line(home, np.asarray(sc.hand_axis) / np.linalg.norm(sc.hand_axis),
-                 BackAndForth(sc.hand_amplitude, sc.hand_frequency, sc.hand_fade_in))
+        return Circle(
+            center=tuple(home),
+            radius=sc.hand_amplitude,
+            period=period,
+            normal=sc.hand_normal,
+            fade_in=sc.hand_fade_in,
+        )
+    return _Line(
+        home,
+        np.asarray(sc.hand_axis) / np.linalg.norm(sc.hand_axis),
+        BackAndForth(sc.hand_amplitude, sc.hand_frequency, sc.hand_fade_in),
+    )
 
 
 class _Line:

@@ -65,8 +65,6 @@ def make_controller(variant: str, gains: Gains, dt: float = 1e-3, dof: int = 1) 
     return ctrl
 
 
-
-
 __all__ = [
     "Admittance",
     "GAIN_FIELDS",

@@ -53,7 +53,9 @@ class Admittance:
         """Start at ``p_d0`` with velocity ``v_d0`` (at rest by default)."""
         p = np.array(p_d0, dtype=float, ndmin=1)
         if p.ndim > 2 or p.shape[-1] != self.dof:
-            raise ValueError(f"state must have shape ({self.dof},) or (batch, {self.dof}), got {p.shape}")
+            raise ValueError(
+                f"state must have shape ({self.dof},) or (batch, {self.dof}), got {p.shape}"
+            )
         self._shape = p.shape
         self.set_params(self.m, self.b)
         self.p_d = p.copy()

@@ -6,7 +6,7 @@ import abc
 
 import numpy as np
 
-from .gains import Gains, GainError, check_dt
+from .gains import GainError, Gains, check_dt
 
 
 class Servo(abc.ABC):
@@ -39,7 +39,9 @@ class Servo(abc.ABC):
     def gains(self, gains: Gains) -> None:
         if not isinstance(gains, Gains):
             raise GainError(f"gains must be a controllers.Gains, got {type(gains).__name__}")
-        effective = gains.replace(**{n: 0.0 for n in self.forced_zero}) if self.forced_zero else gains
+        effective = (
+            gains.replace(**{n: 0.0 for n in self.forced_zero}) if self.forced_zero else gains
+        )
         if self._shape is not None:
             self._check_broadcast(effective, self._shape)
         self._update_coefficients(effective)  # may refuse: then the old gains stay in force
@@ -64,7 +66,9 @@ class Servo(abc.ABC):
         if p_d0.shape != p0.shape:
             raise ValueError(f"p_d0 shape {p_d0.shape} differs from p0 shape {p0.shape}")
         if p0.ndim > 2 or p0.shape[-1] != self.dof:
-            raise ValueError(f"state must have shape ({self.dof},) or (batch, {self.dof}), got {p0.shape}")
+            raise ValueError(
+                f"state must have shape ({self.dof},) or (batch, {self.dof}), got {p0.shape}"
+            )
         if not (np.all(np.isfinite(p_d0)) and np.all(np.isfinite(p0))):
             raise ValueError("p_d0 and p0 must be finite")
         self._check_broadcast(self.effective_gains, p0.shape)

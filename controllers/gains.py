@@ -7,7 +7,6 @@ for a rotational joint read N as N·m and m as rad (footnote 1 of the paper).
 from __future__ import annotations
 
 import dataclasses
-
 import warnings
 from typing import Union
 
@@ -137,5 +136,3 @@ class Gains:
             return f"{v:g}" if isinstance(v, float) else np.array2string(np.asarray(v))
 
         return "Gains(" + ", ".join(f"{n}={fmt(getattr(self, n))}" for n in GAIN_FIELDS) + ")"
-
-

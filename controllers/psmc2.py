@@ -31,7 +31,9 @@ def psmc2_coefficients(K, B, L, H, J, T):
     C1 = (K * H - B + L * T * (2 * H + T)) / den + J * (B + 2 * K * T + 3 * L * T * T) / (
         T * T * den
     )  # (32)
-    C2 = ((K + L * T) * H - B) / den + J * (2 * B + 3 * K * T + 3 * L * T * T) / (T * T * den)  # (33)
+    C2 = ((K + L * T) * H - B) / den + J * (2 * B + 3 * K * T + 3 * L * T * T) / (
+        T * T * den
+    )  # (33)
     C3 = J * D / (T * T * den)  # (34)
     return Cs, C1, C2, C3, D
 
@@ -66,8 +68,17 @@ class PSMC2(Servo):
             tuple(
                 float(np.asarray(x).reshape(-1)[0])
                 for x in (
-                    self._Cs, self._C1, self._C2, self._C3, self._D, self._M_T2, self._H_T,
-                    self._J_T2, self._E1, self._B, self._F,
+                    self._Cs,
+                    self._C1,
+                    self._C2,
+                    self._C3,
+                    self._D,
+                    self._M_T2,
+                    self._H_T,
+                    self._J_T2,
+                    self._E1,
+                    self._B,
+                    self._F,
                 )
             )
             if gains.is_scalar()
@@ -82,8 +93,15 @@ class PSMC2(Servo):
         self.pd1, self.pd2 = p_d0.copy(), p_d0.copy()
         self.e1, self.e2 = e0.copy(), e0.copy()
         # Plain-float mirror for step_scalar (only meaningful for one scalar lane).
-        self._s = [0.0, 0.0, 0.0, float(p_d0.flat[0]), float(p_d0.flat[0]),
-                   float(e0.flat[0]), float(e0.flat[0])]
+        self._s = [
+            0.0,
+            0.0,
+            0.0,
+            float(p_d0.flat[0]),
+            float(p_d0.flat[0]),
+            float(e0.flat[0]),
+            float(e0.flat[0]),
+        ]
         self.sigma = np.zeros(self._shape)
         self.tau_star = np.zeros(self._shape)
 
@@ -94,7 +112,9 @@ class PSMC2(Servo):
         tau_f = self._M_T2 * (p_d - 2.0 * self.pd1 + self.pd2)  # (36a)
         e1 = self.e1
         sigma = e + self._H_T * (e - e1) + self._J_T2 * (e - 2.0 * e1 + self.e2)  # (36b)
-        tau_star = tau_f + self._Cs * sigma + self._C1 * self.a1 - self._C2 * self.a2 + self._C3 * self.a3  # (36c)
+        tau_star = (
+            tau_f + self._Cs * sigma + self._C1 * self.a1 - self._C2 * self.a2 + self._C3 * self.a3
+        )  # (36c)
         F = self._F
         tau = np.minimum(np.maximum(tau_star, -F), F)  # (36d): F sat(τ*/F)
         a = (self._E1 * self.a1 - self._B * self.a2 + self._T2 * (tau - tau_f)) / self._D  # (36e)

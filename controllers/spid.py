@@ -24,7 +24,10 @@ class SPID(Servo):
         self._L = gains.L
         self._F = gains.F
         self._scalar = (
-            tuple(float(np.asarray(x).reshape(-1)[0]) for x in (self._M_T2, self._B_T, self._K, self._L, self._F))
+            tuple(
+                float(np.asarray(x).reshape(-1)[0])
+                for x in (self._M_T2, self._B_T, self._K, self._L, self._F)
+            )
             if gains.is_scalar()
             else None
         )

@@ -62,20 +62,44 @@ def _base() -> str:
 @pytest.mark.parametrize(
     "edit, message",
     [
-        (lambda s: s.replace("[virtual_object]", "[virtual_objet]"), "did you mean 'virtual_object'"),
+        (
+            lambda s: s.replace("[virtual_object]", "[virtual_objet]"),
+            "did you mean 'virtual_object'",
+        ),
         (lambda s: s.replace("\nK = ", "\nKp = "), "unknown key controller.Kp (did you mean 'K'"),
-        (lambda s: s.replace("\nmass = 10.0", "\nmas = 10.0"), "unknown key plant.mas (did you mean 'mass'"),
-        (lambda s: s.replace("\nF = 20.0", "\nF = 0.0"), "F = 0.0 is out of range; allowed range (0, inf)"),
-        (lambda s: s.replace("\nB = 1000.0", "\nB = -1.0"), "B = -1.0 is out of range; allowed range [0, inf)"),
+        (
+            lambda s: s.replace("\nmass = 10.0", "\nmas = 10.0"),
+            "unknown key plant.mas (did you mean 'mass'",
+        ),
+        (
+            lambda s: s.replace("\nF = 20.0", "\nF = 0.0"),
+            "F = 0.0 is out of range; allowed range (0, inf)",
+        ),
+        (
+            lambda s: s.replace("\nB = 1000.0", "\nB = -1.0"),
+            "B = -1.0 is out of range; allowed range [0, inf)",
+        ),
         (lambda s: s.replace("\nK = 60000.0", '\nK = "high"'), "controller.K must be a number"),
         (lambda s: s.replace("\nm = 1.0", "\nm = 0.0"), "m = 0.0 is out of range"),
-        (lambda s: s.replace('variant = "psmc2+aff"', 'variant = "pid"'), "is not one of psmc2+aff"),
-        (lambda s: s.replace("\nmass = 10.0", "\nmass = -1.0"), "[plant] mass = -1.0 is out of range"),
-        (lambda s: s.replace('kind = "rubber"', 'kind = "pole"'), "environment.kind = 'pole' is not one of"),
+        (
+            lambda s: s.replace('variant = "psmc2+aff"', 'variant = "pid"'),
+            "is not one of psmc2+aff",
+        ),
+        (
+            lambda s: s.replace("\nmass = 10.0", "\nmass = -1.0"),
+            "[plant] mass = -1.0 is out of range",
+        ),
+        (
+            lambda s: s.replace('kind = "rubber"', 'kind = "pole"'),
+            "environment.kind = 'pole' is not one of",
+        ),
         (lambda s: s.replace("\ndt = 0.001", "\ndt = 0.0"), "dt = 0.0 is out of range"),
         (lambda s: s.replace("\nK = 60000.0", "\nK = [1.0, 2.0]"), "controller.K has 2 values"),
         (lambda s: s + "\n[[", "not valid TOML"),
-        (lambda s: s.replace("\nelastic = false", "\nelastic = 1"), "plant.elastic must be true or false"),
+        (
+            lambda s: s.replace("\nelastic = false", "\nelastic = 1"),
+            "plant.elastic must be true or false",
+        ),
     ],
 )
 def test_bad_preset_names_the_field(edit, message):
@@ -104,8 +128,9 @@ def test_per_joint_lists_follow_the_arm():
 
 
 def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "app", *args], capture_output=True, text=True,
-                          timeout=120)
+    return subprocess.run(
+        [sys.executable, "-m", "app", *args], capture_output=True, text=True, timeout=120
+    )
 
 
 def test_cli_preset_check(tmp_path):

@@ -25,8 +25,13 @@ def _assert_same(a, b):
     assert [t.name for t in a] == [t.name for t in b]
     for x, y in zip(a, b):
         for signal in ("p", "p_d", "tau", "f", "f_d"):
-            np.testing.assert_allclose(getattr(x, signal), getattr(y, signal), rtol=1e-9,
-                                       atol=1e-9, err_msg=f"{x.name}.{signal}")
+            np.testing.assert_allclose(
+                getattr(x, signal),
+                getattr(y, signal),
+                rtol=1e-9,
+                atol=1e-9,
+                err_msg=f"{x.name}.{signal}",
+            )
 
 
 @pytest.mark.parametrize("preset, env", [("exp1-pole", "pole"), ("exp1-rubber", "rubber")])
