@@ -236,7 +236,8 @@ class PanelMixin:
             "joint",
             ("all joints",),
             initial_value="all joints",
-            hint="which joint the sliders edit",
+            hint="which joint the sliders edit; 'all joints' sets every joint to the value "
+            "(use 'all joints ×' to scale them instead)",
         )
         self.sliders = {}
         for name, (lo, hi, step) in GAIN_SLIDERS.items():
