@@ -184,25 +184,18 @@ def _load_class(spec: tuple[str, str]) -> type:
 
 
 def _signature_fields(cls: type) -> dict[str, Any]:
-    """Constructor parameters of ``cls`` with their defaults (``Parameter.empty`` if none)."""
-    if dataclasses.is_dataclass(cls):
-        out = {}
-        for f in dataclasses.fields(cls):
-            if not f.init:
-                continue
-            if f.default is not dataclasses.MISSING:
-                out[f.name] = f.default
-            elif f.default_factory is not dataclasses.MISSING:  # type: ignore[misc]
-                out[f.name] = f.default_factory()  # type: ignore[misc]
-            else:
-                out[f.name] = inspect.Parameter.empty
-        return out
-    sig = inspect.signature(cls)
-    return {
-        n: p.default
-        for n, p in sig.parameters.items()
-        if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY) and n not in ("self", "dt")
-    }
+    """Fields of the (dataclass) ``cls`` with their defaults (``Parameter.empty`` if none)."""
+    out = {}
+    for f in dataclasses.fields(cls):
+        if not f.init:
+            continue
+        if f.default is not dataclasses.MISSING:
+            out[f.name] = f.default
+        elif f.default_factory is not dataclasses.MISSING:  # type: ignore[misc]
+            out[f.name] = f.default_factory()  # type: ignore[misc]
+        else:
+            out[f.name] = inspect.Parameter.empty
+    return out
 
 
 def _nearest(key: str, valid) -> str:
@@ -282,13 +275,8 @@ def _check_section(section: str, data: Mapping[str, Any], cls: type, skip=("kind
 
 
 def _instantiate(cls: type, values: Mapping[str, Any]) -> Any:
-    kwargs = {k: (tuple(v) if isinstance(v, list) else v) for k, v in values.items()}
-    return cls(**kwargs) if dataclasses.is_dataclass(cls) else _call_env(cls, kwargs)
-
-
-def _call_env(cls: type, kwargs: dict) -> Any:
-    kw = {k: (np.asarray(v) if isinstance(v, tuple) else v) for k, v in kwargs.items()}
-    return cls(**kw)
+    """``cls(**values)`` with TOML lists passed as tuples (the param classes are frozen)."""
+    return cls(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in values.items()})
 
 
 # --------------------------------------------------------------------------------------
@@ -353,7 +341,9 @@ class Preset:
             self.plant.get("kind") == "arm"
             and self.plant.get("mode", "joint_space") != "base_joint"
         ):
-            return build_plant(self).dof
+            from plants.arm import load_robot  # the joint count only: no Arm, no kernels
+
+            return int(load_robot(self.plant.get("robot", "ur5"))[0].nv)
         return 1
 
     def replace(self, **changes) -> "Preset":
