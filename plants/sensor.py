@@ -167,6 +167,12 @@ class ForceSensor:
         """Reading [N] at this sample for the true force ``f`` [N] (plain floats)."""
         sd = self.params.noise_std
         x = f + sd * self._rng.gauss(0.0, 1.0) if sd > 0.0 else f
+        y = self._filter(x)
+        self.reading = y
+        return y
+
+    def _filter(self, x):
+        """One sample of the low-pass (none, 1st or 2nd order) on a float or an array."""
         c = self._coeffs
         if c is None:
             y = x
@@ -178,7 +184,6 @@ class ForceSensor:
             self._z1 = b1 * x - a1 * y + self._z2
             self._z2 = b2 * x - a2 * y
         self._y = y
-        self.reading = y
         return y
 
     def measure(self, f):
@@ -193,17 +198,7 @@ class ForceSensor:
         sd = self.params.noise_std
         if sd > 0.0:
             x = x + sd * self._nprng.standard_normal(x.shape)
-        c = self._coeffs
-        if c is None:
-            y = x
-        elif len(c) == 1:
-            y = self._y + c[0] * (x - self._y)
-        else:
-            b0, b1, b2, a1, a2 = c
-            y = b0 * x + self._z1
-            self._z1 = b1 * x - a1 * y + self._z2
-            self._z2 = b2 * x - a2 * y
-        self._y = y
+        y = self._filter(x)
         self.reading = y.copy()
         return self.reading
 
