@@ -62,6 +62,8 @@ from scipy.linalg.lapack import dposv as _dposv
 
 from plants import arm_kernel as _kernel
 
+from ._validate import check_number
+
 Vector = Union[float, Sequence[float]]
 
 GRAVITY_MODES = ("compensated", "zero", "uncompensated")
@@ -107,15 +109,7 @@ def _per_joint(
 
 
 def _check_scalar(name: str, value, low: float, strict: bool = False) -> float:
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise ArmParamError(f"{name} must be a number, got {value!r}") from None
-    bad = (x <= low) if strict else (x < low)
-    if not math.isfinite(x) or bad:
-        rng = f"({low:g}, inf)" if strict else f"[{low:g}, inf)"
-        raise ArmParamError(f"{name} = {value!r} is out of range; allowed range {rng}")
-    return x
+    return check_number(name, value, low, strict, ArmParamError)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -17,20 +17,15 @@ import math
 
 import numpy as np
 
+from ._validate import check_number
+
 
 class ContactError(ValueError):
     """An environment parameter is out of its allowed range."""
 
 
 def _check(name: str, value, low: float = 0.0, strict: bool = False) -> float:
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise ContactError(f"{name} must be a number, got {value!r}") from None
-    rng = f"({low:g}, inf)" if strict else f"[{low:g}, inf)"
-    if not math.isfinite(x) or (x <= low if strict else x < low):
-        raise ContactError(f"{name} = {value!r} is out of range; allowed range {rng}")
-    return x
+    return check_number(name, value, low, strict, ContactError)
 
 
 def _check_finite(name: str, value) -> float:

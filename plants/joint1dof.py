@@ -40,6 +40,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ._validate import check_number
 from .contact import NoContact, RubberSheet, Wall
 from .hand import SpringHand1D
 from .sensor import ForceSensor
@@ -50,14 +51,7 @@ class PlantError(ValueError):
 
 
 def _check(name: str, value, low: float = 0.0, strict: bool = False) -> float:
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise PlantError(f"{name} must be a number, got {value!r}") from None
-    rng = f"({low:g}, inf)" if strict else f"[{low:g}, inf)"
-    if not math.isfinite(x) or (x <= low if strict else x < low):
-        raise PlantError(f"{name} = {value!r} is out of range; allowed range {rng}")
-    return x
+    return check_number(name, value, low, strict, PlantError)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -22,6 +22,8 @@ import math
 
 import numpy as np
 
+from ._validate import check_number
+
 LAWS = ("linear", "rubber")
 RUBBER_C3, RUBBER_EXPONENT, RUBBER_C1 = 7.02e7, 3.28, 600.0
 
@@ -31,14 +33,7 @@ class TaskEnvError(ValueError):
 
 
 def _check(name: str, value, low: float = 0.0, strict: bool = False) -> float:
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise TaskEnvError(f"{name} must be a number, got {value!r}") from None
-    rng = f"({low:g}, inf)" if strict else f"[{low:g}, inf)"
-    if not math.isfinite(x) or (x <= low if strict else x < low):
-        raise TaskEnvError(f"{name} = {value!r} is out of range; allowed range {rng}")
-    return x
+    return check_number(name, value, low, strict, TaskEnvError)
 
 
 def _vec3(name: str, value) -> np.ndarray:
