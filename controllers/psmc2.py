@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from .base import Servo
-from .gains import Gains
+from .gains import GainError, Gains
 
 
 def psmc2_coefficients(K, B, L, H, J, T):
@@ -52,11 +52,10 @@ class PSMC2(Servo):
     def _update_coefficients(self, gains: Gains) -> None:
         T = self.dt
         K, B, L, H, J = gains.K, gains.B, gains.L, gains.H, gains.J
-        if np.any(np.asarray(B + K * T + L * T * T) <= 0.0):
-            from .gains import GainError
-
+        coefficients = psmc2_coefficients(K, B, L, H, J, T)
+        if np.any(np.asarray(coefficients[-1]) <= 0.0):  # D, the (36e) denominator
             raise GainError("K, B and L must not all be zero (B + K·T + L·T² must be > 0)")
-        self._Cs, self._C1, self._C2, self._C3, self._D = psmc2_coefficients(K, B, L, H, J, T)
+        self._Cs, self._C1, self._C2, self._C3, self._D = coefficients
         self._M_T2 = gains.M / (T * T)
         self._H_T = H / T
         self._J_T2 = J / (T * T)
