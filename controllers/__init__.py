@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from .admittance import Admittance
-from .base import Servo
+from .base import RETUNE_MODES, Servo
 from .cartesian import CartesianAdmittance, exp3, log3, torque_about_tool
 from .gains import GAIN_FIELDS, GainError, Gains, GainWarning, check_dt
 from .psmc2 import PSMC, PSMC2, PSMC2AFF, PSMCAFF, PSMC2NoAFF, psmc2_coefficients
@@ -37,7 +37,8 @@ LABELS = {
 }
 
 
-def make_controller(variant: str, gains: Gains, dt: float = 1e-3, dof: int = 1) -> Servo:
+def make_controller(variant: str, gains: Gains, dt: float = 1e-3, dof: int = 1,
+                    retune: str = "paper") -> Servo:
     """Build one of the six schemes of Sec. V-A.
 
     Args:
@@ -45,6 +46,8 @@ def make_controller(variant: str, gains: Gains, dt: float = 1e-3, dof: int = 1) 
         gains: the gains; the variant forces M and/or J to 0 as in ERRATA's table.
         dt: sample time T in [s].
         dof: number of joints (last axis of the state).
+        retune: ``"paper"`` or ``"bumpless"``, what a live gain change does
+            (:mod:`controllers.retune`).
 
     Raises:
         ValueError: unknown variant (the message names the valid ones) or bad gains.
@@ -56,6 +59,7 @@ def make_controller(variant: str, gains: Gains, dt: float = 1e-3, dof: int = 1) 
             f"unknown variant {variant!r}; valid variants are: {', '.join(VARIANTS)}"
         ) from None
     ctrl = cls(gains, dt, dof)
+    ctrl.set_retune(retune)
     ctrl.variant = variant  # type: ignore[attr-defined]
     # Start at rest in the state shape the gains imply: (dof,), or (batch, dof) when the
     # gains are per batch row, so a batch of parameter sets can step at once.
@@ -80,6 +84,7 @@ __all__ = [
     "PSMC2AFF",
     "PSMC2NoAFF",
     "PSMCAFF",
+    "RETUNE_MODES",
     "SPID",
     "SPIDNoAFF",
     "Servo",

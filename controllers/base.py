@@ -8,6 +8,9 @@ import numpy as np
 
 from .gains import GainError, Gains, check_dt
 
+#: ``[controller] retune``: the paper's law, or the bumpless retune of controllers.retune.
+RETUNE_MODES = ("paper", "bumpless")
+
 
 class Servo(abc.ABC):
     """A discrete-time position servo: ``tau(k) = step(p_d(k), p(k))``, ``|tau| <= F``.
@@ -18,6 +21,11 @@ class Servo(abc.ABC):
 
     #: Gains fields this scheme forces to zero (ERRATA's table).
     forced_zero: tuple[str, ...] = ()
+
+    #: What a live gain change does to the state (:data:`RETUNE_MODES`): ``"paper"`` keeps
+    #: it (τ jumps); ``"bumpless"`` shifts the integral state at the next step so that τ
+    #: there is what the old gains would have output (:mod:`controllers.retune`).
+    retune: str = "paper"
 
     def __init__(self, gains: Gains, dt: float, dof: int = 1) -> None:
         if not isinstance(gains, Gains):
@@ -44,9 +52,27 @@ class Servo(abc.ABC):
         )
         if self._shape is not None:
             self._check_broadcast(effective, self._shape)
+        bumpless = (self.retune == "bumpless" and self._shape is not None
+                    and getattr(self, "_bumpless_old", None) is None
+                    and hasattr(self, "effective_gains"))
+        old = self._coefficient_set() if bumpless else None
         self._update_coefficients(effective)  # may refuse: then the old gains stay in force
         self._gains = gains
         self.effective_gains = effective
+        if old is not None:  # the next step matches τ to these (controllers.retune)
+            self._bumpless_old = old
+
+    def set_retune(self, mode: str) -> None:
+        """``"paper"`` (default) or ``"bumpless"``: what the next gain changes do."""
+        if mode not in RETUNE_MODES:
+            raise GainError(f"retune = {mode!r}; allowed: {', '.join(RETUNE_MODES)}")
+        self.retune = mode
+        if mode == "paper":
+            self._bumpless_old = None
+
+    def _coefficient_set(self) -> dict:
+        """The coefficients in force (what a bumpless retune compares the new ones with)."""
+        return {}
 
     def _check_broadcast(self, gains: Gains, shape: tuple[int, ...]) -> None:
         for name, value in gains.as_dict().items():

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import retune as _retune
 from .base import Servo
 from .gains import GainError, Gains
 
@@ -46,8 +47,49 @@ class PSMC2(Servo):
     therefore jumps by about ``ΔK·∇a/T + ΔL·a`` at the change (``∇a/T`` ≈ the tracking error,
     ``a`` ≈ the integral of the error), then the proxy re-settles on the new sliding surface
     with the new H and J. τ never leaves [-F, F] and no NaN can arise, because the (36e)
-    denominator ``B + KT + LT²`` is kept positive by validation.
+    denominator ``B + KT + LT²`` is kept positive by validation. With
+    ``retune = "bumpless"`` the next step shifts the proxy history instead, so that τ is
+    continuous at the change (:mod:`controllers.retune`).
     """
+
+    _bumpless_old = None
+
+    def _coefficient_set(self) -> dict:
+        return {"tau_star": (self._M_T2, self._H_T, self._J_T2, self._Cs, self._C1, self._C2,
+                             self._C3),
+                "F": self._F, "scalar": self._scalar}
+
+    def _tau_star(self, c, p_d, e):
+        """(36a)-(36c) with the coefficients ``c`` on the current state (the step's order)."""
+        M_T2, H_T, J_T2, Cs, C1, C2, C3 = c
+        tau_f = M_T2 * (p_d - 2.0 * self.pd1 + self.pd2)
+        e1 = self.e1
+        sigma = e + H_T * (e - e1) + J_T2 * (e - 2.0 * e1 + self.e2)
+        return tau_f + Cs * sigma + C1 * self.a1 - C2 * self.a2 + C3 * self.a3
+
+    def _bumpless(self, old: dict, p_d, e) -> None:
+        """Shift ``a(k-1..k-3)`` so that this step's τ is the old gains' (controllers.retune)."""
+        new = self._coefficient_set()
+        goal = _retune.target(self._tau_star(old["tau_star"], p_d, e), old["F"], self._F)
+        per_unit = self._C1 - self._C2 + self._C3
+        delta = _retune.shift(goal, self._tau_star(new["tau_star"], p_d, e), per_unit,
+                              self.effective_gains.L)
+        self.a1, self.a2, self.a3 = self.a1 + delta, self.a2 + delta, self.a3 + delta
+
+    def _bumpless_scalar(self, old: dict, p_d: float, e: float) -> None:
+        a1, a2, a3, pd1, pd2, e1, e2 = self._s
+
+        def tau_star(c):
+            Cs, C1, C2, C3, D, M_T2, H_T, J_T2 = c[:8]
+            tau_f = M_T2 * (p_d - 2.0 * pd1 + pd2)
+            sigma = e + H_T * (e - e1) + J_T2 * (e - 2.0 * e1 + e2)
+            return tau_f + Cs * sigma + C1 * a1 - C2 * a2 + C3 * a3
+
+        new = self._scalar
+        goal = _retune.target_scalar(tau_star(old["scalar"]), old["scalar"][10], new[10])
+        delta = _retune.shift_scalar(goal, tau_star(new), new[1] - new[2] + new[3],
+                                     self._scalar_gain("L"))
+        self._s[0:3] = [a1 + delta, a2 + delta, a3 + delta]
 
     def _update_coefficients(self, gains: Gains) -> None:
         T = self.dt
@@ -103,11 +145,15 @@ class PSMC2(Servo):
         ]
         self.sigma = np.zeros(self._shape)
         self.tau_star = np.zeros(self._shape)
+        self._bumpless_old = None
 
     def step(self, p_d, p) -> np.ndarray:
         """(36a)-(36e): return τ(k) for p_d(k), p(k); also sets ``sigma`` and ``tau_star``."""
         p_d = np.array(p_d, dtype=float)  # a copy: kept as history, caller may reuse its buffer
         e = p_d - p
+        if self._bumpless_old is not None:
+            old, self._bumpless_old = self._bumpless_old, None
+            self._bumpless(old, p_d, e)
         tau_f = self._M_T2 * (p_d - 2.0 * self.pd1 + self.pd2)  # (36a)
         e1 = self.e1
         sigma = e + self._H_T * (e - e1) + self._J_T2 * (e - 2.0 * e1 + self.e2)  # (36b)
@@ -126,8 +172,11 @@ class PSMC2(Servo):
     def step_scalar(self, p_d: float, p: float) -> float:
         """(36) in plain Python floats; same law and state as :meth:`step` for one lane."""
         Cs, C1, C2, C3, D, M_T2, H_T, J_T2, E1, B, F = self._scalar  # type: ignore[misc]
-        a1, a2, a3, pd1, pd2, e1, e2 = self._s
         e = p_d - p
+        if self._bumpless_old is not None:
+            old, self._bumpless_old = self._bumpless_old, None
+            self._bumpless_scalar(old, p_d, e)
+        a1, a2, a3, pd1, pd2, e1, e2 = self._s
         tau_f = M_T2 * (p_d - 2.0 * pd1 + pd2)
         sigma = e + H_T * (e - e1) + J_T2 * (e - 2.0 * e1 + e2)
         tau_star = tau_f + Cs * sigma + C1 * a1 - C2 * a2 + C3 * a3
