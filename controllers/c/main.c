@@ -1,6 +1,6 @@
 /* Closes the loop of psmc2.h on a unit mass (1 kg, no friction) under PSMC2+AFF: the
  * virtual object (m = b = 1) pushes with f_d = 2 N against a wall at p = 0.01 m (1e4 N/m),
- * for 1 s at 1 kHz; prints t, p, p_d, tau every 100 ms.
+ * for 3 s at 1 kHz; prints t, p, p_d, tau every 0.3 s.
  *   cc -std=c99 -O2 -ffp-contract=off -Wall -Wextra -Werror -pedantic main.c -o demo -lm */
 #include <stdio.h>
 #include "psmc2.h"
@@ -20,11 +20,11 @@ int main(void)
         return 1;
     psmc2_reset(&servo, &zero, &zero);
     psmc2_adm_reset(&adm, &zero);
-    for (k = 0; k <= 1000; ++k) {
+    for (k = 0; k <= 3000; ++k) {
         f = p > 0.01 ? 1e4 * (p - 0.01) : 0.0; /* force from the robot on the wall */
         psmc2_adm_step(&adm, &f, &f_d, &p_d);
         psmc2_step(&servo, &p_d, &p, &tau);
-        if (k % 100 == 0) printf("t=%.1f p=%.5f p_d=%.5f tau=%+.4f\n", k * T, p, p_d, tau);
+        if (k % 300 == 0) printf("t=%.1f p=%.7f p_d=%.7f tau=%+.4f\n", k * T, p, p_d, tau);
         v += T * (tau - f); /* unit mass, semi-implicit Euler */
         p += T * v;
     }
