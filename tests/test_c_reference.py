@@ -14,7 +14,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from controllers import VARIANTS, Admittance, GainError, Gains, cref, make_controller
+from app import c_reference as cref
+from controllers import VARIANTS, Admittance, GainError, Gains, make_controller
 
 TOL = 1e-12
 

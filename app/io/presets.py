@@ -9,6 +9,7 @@ A preset is one TOML file with these tables (all optional except ``[controller]`
     [controller]                    # variant and the gains of (36) / (7)
     variant = "psmc2+aff"           # one of controllers.VARIANTS
     compare = ["psmc2+aff", "psmc+aff", "spid+aff"]   # lanes for side-by-side runs
+    retune = "paper"                # live gain change: "paper" (τ jumps) | "bumpless"
     K = 60000.0                     # scalar, or one value per joint: [30000.0, 100000.0, ...]
     B = 1000.0 ; L = 90000.0 ; M = 10.0 ; H = 0.4 ; J = 0.04 ; F = 20.0
 
@@ -48,7 +49,7 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from controllers import GAIN_FIELDS, VARIANTS, GainError, Gains
+from controllers import GAIN_FIELDS, RETUNE_MODES, VARIANTS, GainError, Gains
 from presets import PRESET_DIR
 
 try:  # Python 3.11+
@@ -355,6 +356,7 @@ class Preset:
     dt: float = 1e-3
     variant: str = "psmc2+aff"
     compare: tuple[str, ...] = ("psmc2+aff", "psmc+aff", "spid+aff")
+    retune: str = "paper"  # controllers.RETUNE_MODES: what a live gain change does
     gains: Gains = dataclasses.field(default_factory=Gains)
     virtual_object: VirtualObject = dataclasses.field(default_factory=VirtualObject)
     plant: dict = dataclasses.field(default_factory=lambda: {"kind": "joint1dof"})
@@ -373,7 +375,8 @@ class Preset:
                 return [plain(x) for x in v]
             return v
 
-        controller = {"variant": self.variant, "compare": list(self.compare)}
+        controller = {"variant": self.variant, "compare": list(self.compare),
+                      "retune": self.retune}
         controller.update({k: plain(v) for k, v in self.gains.as_dict().items()})
         scenario = {
             f.name: plain(getattr(self.scenario, f.name)) for f in dataclasses.fields(Scenario)
@@ -486,12 +489,16 @@ def _preset_from_dict(data: Mapping[str, Any]) -> Preset:
         raise PresetError(f"dt = {dt!r} is out of range; allowed range (0, 0.1] s")
 
     ctrl = dict(data["controller"])
-    valid = ("variant", "compare") + tuple(GAIN_FIELDS)
+    valid = ("variant", "compare", "retune") + tuple(GAIN_FIELDS)
     for key in ctrl:
         if key not in valid:
             raise PresetError(f"unknown key controller.{_shown(key)}{_nearest(key, valid)}")
     variant = ctrl.pop("variant", "psmc2+aff")
     compare = ctrl.pop("compare", ["psmc2+aff", "psmc+aff", "spid+aff"])
+    retune = ctrl.pop("retune", "paper")
+    if retune not in RETUNE_MODES:
+        raise PresetError(f"controller.retune = {retune!r} is not one of "
+                          f"{', '.join(RETUNE_MODES)}")
     for v in [variant, *(compare if isinstance(compare, list) else [compare])]:
         if not isinstance(v, str) or v not in VARIANTS:
             raise PresetError(f"controller variant {v!r} is not one of {', '.join(VARIANTS)}")
@@ -581,6 +588,7 @@ def _preset_from_dict(data: Mapping[str, Any]) -> Preset:
         dt=float(dt),
         variant=variant,
         compare=tuple(compare),
+        retune=retune,
         gains=gains,
         virtual_object=vo,
         plant=plant,
@@ -663,7 +671,7 @@ def schema_text() -> str:
     lines.append(
         "[controller] variant ("
         + "|".join(VARIANTS)
-        + "), compare (list of 1-3 variants), "
+        + "), compare (list of 1-3 variants), retune (" + "|".join(RETUNE_MODES) + "), "
         + ", ".join(f"{k} {r} {u}" for k, (r, u) in GAIN_FIELDS.items())
     )
     lines.append(
@@ -816,7 +824,7 @@ def build_lanes(preset: Preset, variants=None, dt: float | None = None):
         plant = build_plant(preset)
         place_at_start(preset, plant)
         dof = plant.dof
-        servo = make_controller(variant, preset.gains, preset.dt, dof)
+        servo = make_controller(variant, preset.gains, preset.dt, dof, retune=preset.retune)
         if preset.virtual_object.space == "task":
             lanes.append(_task_lane(preset, variant, servo, plant))
             continue

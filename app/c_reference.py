@@ -16,9 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .gains import GAIN_FIELDS, GainError
+import controllers
+from controllers import GAIN_FIELDS, GainError
 
-C_DIR = Path(__file__).resolve().parent / "c"
+C_DIR = Path(controllers.__file__).resolve().parent / "c"  # shipped as package data
 HEADER = C_DIR / "psmc2.h"
 CFLAGS = ("-O2", "-std=c99", "-ffp-contract=off", "-Wall", "-Wextra", "-Werror", "-fPIC")
 
