@@ -70,8 +70,10 @@ size_t x_preset_n(void) { return PSMC2_PRESET_N; }
 double x_preset_dt(void) { return PSMC2_PRESET_DT; }
 int x_preset_variant(void) { return PSMC2_PRESET_VARIANT; }
 int x_preset_retune(void) { return PSMC2_PRESET_RETUNE; }
-const psmc2_gains *x_preset_gains(void) { return psmc2_preset_gains; }
-const psmc2_vo_params *x_preset_vo(void) { return psmc2_preset_vo; }
+static const psmc2_gains x_gains_[PSMC2_PRESET_N] = PSMC2_PRESET_GAINS;
+static const psmc2_vo_params x_vo_[PSMC2_PRESET_N] = PSMC2_PRESET_VO;
+const psmc2_gains *x_preset_gains(void) { return x_gains_; }
+const psmc2_vo_params *x_preset_vo(void) { return x_vo_; }
 #endif
 """
 

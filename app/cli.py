@@ -6,7 +6,7 @@ Subcommands:
                       task: Exp. IV's circle with a task-space virtual object
     bench             print the performance figures
     map               a stability map over two parameters (map.png, map.json)
-    preset ...        list, show, check, convert presets
+    preset ...        list, show, check, convert, export presets
     warm              compile the numba kernels into numba's cache (done by .ci/setup)
 """
 
@@ -53,6 +53,12 @@ def _parser() -> argparse.ArgumentParser:
     cv = psub.add_parser("convert", help="normalize a preset and write it to OUT")
     cv.add_argument("file")
     cv.add_argument("out")
+    ex = psub.add_parser("export", help="write a preset as toml, json, a ros2_control-style "
+                         "yaml parameter file or a C header for controllers/c/psmc2.h")
+    ex.add_argument("file")
+    ex.add_argument("out")
+    ex.add_argument("--format", default=None, help="toml | json | yaml | c (default: from "
+                    "OUT's suffix, .toml .json .yaml .h)")
     psub.add_parser("schema", help="list every section's keys and defaults")
     sub.add_parser("warm", help="compile the numba kernels into numba's cache (done by setup)")
     return p
@@ -111,6 +117,16 @@ def _preset_cmd(args) -> int:
     except PresetError as exc:
         print(str(exc), file=sys.stderr)
         return 2
+    if cmd == "export":
+        from app.io.export import export_format, write_export
+
+        try:
+            out = write_export(preset, export_format(args.format, args.out), args.out)
+        except PresetError as exc:
+            print(str(exc), file=sys.stderr)
+            return 2
+        print(f"wrote {out}")
+        return 0
     text = preset_to_toml(preset)
     if cmd == "show":
         print(text, end="")

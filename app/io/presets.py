@@ -644,7 +644,8 @@ def list_presets() -> list[str]:
 
 
 def load_preset(name_or_path: str | Path) -> Preset:
-    """Load a shipped preset by name, or a TOML file by path."""
+    """Load a shipped preset by name, or a file by path: TOML, or an export in JSON or YAML
+    (:mod:`app.io.export`, by the suffix ``.json``, ``.yaml``, ``.yml``)."""
     path = Path(name_or_path)
     if not path.suffix and not path.exists():
         path = PRESET_DIR / f"{name_or_path}.toml"
@@ -657,6 +658,10 @@ def load_preset(name_or_path: str | Path) -> Preset:
         data = path.read_bytes()
     except OSError as exc:
         raise PresetError(f"cannot read {path}: {exc.strerror or exc}") from None
+    if path.suffix.lower() in (".json", ".yaml", ".yml"):  # exports (app.io.export)
+        from app.io.export import READERS
+
+        return READERS[path.suffix.lower()](data, source=str(path))
     return parse_preset(data, source=str(path))
 
 
