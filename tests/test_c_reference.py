@@ -266,3 +266,15 @@ def test_check_zero_pid_and_bad_dt(lib):
     ref.reset([0.0], [0.0])
     assert ref.step([1e-3], [0.0])[0] == before[0]
     assert c.step([2e-3], [0.0])[0] == ref.step([2e-3], [0.0])[0]
+
+
+def test_bench_section_reports_the_c_next_to_the_python():
+    from app.bench import c_step
+    from app.bench.runner import BenchContext
+
+    ctx = BenchContext(quick=True, repeats=1, scale=0.01)
+    rows = c_step.c_reference_section(ctx)
+    names = [r.name for r in rows]
+    assert names[0] == "C psmc2_step, 6 joints" and "Python step() on (6,) arrays" in names
+    assert all(r.value is not None and r.value > 0 and r.unit == "ns/joint-smp" for r in rows)
+    assert ctx.figures["c_step_ns_per_joint"] == rows[0].value
