@@ -92,3 +92,52 @@ def test_retune_mode_is_validated_and_read_from_presets():
     assert parse_preset(preset_to_toml(pr)) == pr
     with pytest.raises(PresetError, match="controller.retune"):
         parse_preset(text.replace('retune = "paper"', 'retune = "smooth"'))
+
+
+@pytest.mark.filterwarnings("ignore::controllers.GainWarning")
+def test_arm_lanes_apply_the_bumpless_rule_in_the_fused_kernel_too():
+    """Exp. IV's circle on the UR5 (the app's lanes, compiled kernel): three identical lanes,
+    one retuned bumpless, one retuned paper-style, one not at all; at the switch the
+    bumpless lane's τ equals the untouched lane's, the paper lane's jumps."""
+    from app.io.presets import scenario_driver
+
+    pr = load_preset("exp4")
+    lanes = [build_lanes(pr, variants=["psmc2+aff"])[0] for _ in range(3)]
+    for lane in lanes:
+        lane.reset()
+    drive = scenario_driver(pr, lanes)
+    lanes[0].servo.set_retune("bumpless")
+    g = lanes[0].servo.gains
+    new = g.replace(K=2 * np.asarray(g.K), L=0.5 * np.asarray(g.L))
+    F = np.asarray(g.F)
+    k_s = 2600
+    for k in range(k_s + 30):
+        t = k * pr.dt
+        drive(t, k)
+        if k == k_s:
+            lanes[0].servo.gains = new
+            lanes[1].servo.gains = new
+        taus = [np.array(lane.step(t).tau, dtype=float) for lane in lanes]
+        if k < k_s:
+            assert np.array_equal(taus[0], taus[2])
+        if k == k_s:
+            assert np.all(np.abs(taus[0] - taus[2]) <= 0.01 * F), (taus[0], taus[2])
+            assert np.max(np.abs(taus[1] - taus[2]) / F) > 0.05
+    assert getattr(lanes[0].servo, "_bumpless_old", None) is None
+    assert not np.array_equal(taus[0], taus[2])  # it runs the new gains afterwards
+
+
+def test_simulation_switch_and_export():
+    from app.server.sim import SimInputError, Simulation
+
+    sim = Simulation(load_preset("exp1-pole"))
+    assert sim.retune == "paper"
+    sim.set_retune("bumpless")
+    assert all(sl.lane.servo.retune == "bumpless" for sl in sim.lanes)
+    assert sim.to_preset().retune == "bumpless"
+    sim.set_variant("psmc+aff")
+    assert sim.lanes[0].lane.servo.retune == "bumpless"
+    with pytest.raises(SimInputError, match="retune 'on' is not one of paper, bumpless"):
+        sim.set_retune("on")
+    sim.set_retune("paper")
+    assert sim.lanes[0].lane.servo.retune == "paper" and sim.to_preset().retune == "paper"

@@ -350,6 +350,10 @@ class ArmLane(Lane):
 
     def step(self, t: float) -> StepSample:
         """Steps 1-4 of :mod:`app.run.loop` with the fused kernel."""
+        if getattr(self.servo, "_bumpless_old", None) is not None:
+            # the first sample after a gain change with retune = "bumpless": the servo's
+            # own step applies the rule (controllers.retune); the kernel reloads after it
+            return Lane.step(self, t)
         k = self.kernel
         s, adm = self.servo, self.admittance
         if k.servo is not s or k.adm is not adm:

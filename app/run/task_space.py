@@ -220,7 +220,8 @@ class TaskSpaceLane(ArmLane):
         key = arm._ep_key
         EP = (arm._EP if key[0] is arm.environment and key[1] is arm.hand.params
               else arm._interaction_params())
-        if self._fused and EP[0] != 3.0 and arm._read is None:
+        if (self._fused and EP[0] != 3.0 and arm._read is None
+                and getattr(self.servo, "_bumpless_old", None) is None):  # see ArmLane.step
             return self._step_fused(arm, wd, EP)
         return self._step_reference(arm, wd)
 

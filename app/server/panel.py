@@ -275,6 +275,13 @@ class PanelMixin:
         self.revert_button = gui.add_button(
             "revert to preset", hint="gains and virtual object back to the loaded preset's"
         )
+        self.retune_checkbox = gui.add_checkbox(
+            "bumpless retune", self.sim.retune == "bumpless",
+            hint="on a gain change, shift the servo's integral state so that τ goes on from "
+            "what the old gains would have output (controllers/retune.py); off: the paper's "
+            "law, τ jumps by about ΔK·∇a/T + ΔL·a")
+        self._on(self.retune_checkbox, lambda e: self.sim.set_retune(
+            "bumpless" if self.retune_checkbox.value is True else "paper"))
         with gui.add_folder("Virtual object (6)"):
             self.vo_numbers = {
                 "m": gui.add_number("m", 1.0, step=0.01, hint="virtual mass [kg or kg·m²], > 0"),
@@ -384,7 +391,13 @@ class PanelMixin:
             "preset", names, initial_value=loaded if loaded in names else names[0]
         )
         self.load_button = gui.add_button("load preset")
-        self.export_button = gui.add_button("export (TOML)")
+        from app.io.export import FORMATS
+
+        self.export_format = gui.add_dropdown(
+            "export format", FORMATS, initial_value="toml",
+            hint="toml: this tool's preset; json: the same data; yaml: a ros2_control-style "
+            "parameter file (--params-file); c: a header for controllers/c/psmc2.h")
+        self.export_button = gui.add_button("export")
         self.import_button = gui.add_upload_button(
             "import (TOML)", mime_type=".toml,text/plain,*/*"
         )
@@ -473,6 +486,7 @@ class PanelMixin:
                 self.preset_dropdown.value = sim.preset.name
             self.variant_dropdown.value = LABELS[sim.variant]
             self.compare_checkbox.value = sim.compare
+            self.retune_checkbox.value = sim.retune == "bumpless"
             for d, v in zip(self.compare_dropdowns, sim.compare_variants):
                 d.value = LABELS[v]
                 d.visible = sim.compare
@@ -697,11 +711,12 @@ class PanelMixin:
         self.sync_panel()
 
     def _on_export(self, event) -> None:
-        from app.io.presets import preset_to_toml
+        from app.io.export import SUFFIXES, export_format, export_text
 
+        fmt = export_format(str(self.export_format.value), "")  # refuses an unknown format
         preset = self.sim.to_preset()
-        text = preset_to_toml(preset)
-        name = f"{preset.name or 'preset'}.toml".replace(" ", "_")
+        text = export_text(preset, fmt)
+        name = f"{preset.name or 'preset'}{SUFFIXES[fmt]}".replace(" ", "_")
         self.last_export = text
         client = getattr(event, "client", None)
         target = client if client is not None else self.server

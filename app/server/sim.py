@@ -33,6 +33,7 @@ from app.server.realtime import (  # noqa: F401 - RUNAWAY_POSITION: part of this
 from controllers import (
     GAIN_FIELDS,
     LABELS,
+    RETUNE_MODES,
     VARIANTS,
     GainError,
     Gains,
@@ -518,11 +519,26 @@ class Simulation(RealTime):
             sl = self.lanes[0]
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", GainWarning)
-                servo = make_controller(variant, self.gains, self.dt, sl.plant.dof)
+                servo = make_controller(variant, self.gains, self.dt, sl.plant.dof,
+                                        retune=self.preset.retune)
             servo.reset(self._lane_p_d(sl.lane).copy(), sl.plant.position())
             sl.lane.servo = servo
             sl.variant, sl.name = variant, LABELS[variant]
             sl.lane.name = sl.name
+
+    @property
+    def retune(self) -> str:
+        """What a live gain change does: ``"paper"`` (τ jumps) or ``"bumpless"``."""
+        return self.preset.retune
+
+    def set_retune(self, mode: str) -> None:
+        """Switch the bumpless retune (controllers.retune) on or off for every lane."""
+        if mode not in RETUNE_MODES:
+            raise SimInputError(f"retune {mode!r} is not one of {', '.join(RETUNE_MODES)}")
+        with self._lock:
+            self.preset = dataclasses.replace(self.preset, retune=mode)
+            for sl in self.lanes:
+                sl.lane.servo.set_retune(mode)
 
     def set_compare(self, on: bool, variants: Sequence[str] | None = None) -> None:
         """Run three lanes side by side (``variants``, default PSMC2+AFF, PSMC+AFF, SPID+AFF)."""
