@@ -839,3 +839,48 @@ def test_rerun_that_stops_while_serving_says_why_in_the_panel():
         assert "the gRPC server is gone" in tuner.app.rerun_link.content
     finally:
         tuner.close()
+
+
+def test_app_export_formats_and_the_bumpless_checkbox(tuner):
+    """The Export's format choice downloads that format (it loads back to the same state);
+    the bumpless-retune checkbox switches every lane's servo and is exported."""
+    from app.io.export import parse_json, parse_yaml
+    from app.io.presets import preset_to_toml
+
+    sim, app = tuner.sim, tuner.app
+    app.retune_checkbox.value = True
+    assert sim.retune == "bumpless" and sim.lanes[0].lane.servo.retune == "bumpless"
+    tab = tuner.client()
+    for fmt, suffix, reader in (("yaml", ".yaml", parse_yaml), ("json", ".json", parse_json)):
+        app.export_format.value = fmt
+        tab.click(_uuid(app.export_button))
+        files = wait_until(lambda: {k: v for k, v in tab.downloads().items()
+                                    if k.endswith(suffix)}, 20, f"the {fmt} download")
+        (fname, text), = files.items()
+        back = reader(text)
+        assert back.retune == "bumpless"
+        assert preset_to_toml(back) == preset_to_toml(sim.to_preset())
+    app.export_format.value = "c"
+    tab.click(_uuid(app.export_button))
+    files = wait_until(lambda: {k: v for k, v in tab.downloads().items() if k.endswith(".h")},
+                       20, "the C download")
+    (_, text), = files.items()
+    assert b"PSMC2_PRESET_RETUNE PSMC2_RETUNE_BUMPLESS" in text
+    app.retune_checkbox.value = False
+    assert sim.retune == "paper"
+
+
+def test_app_imports_a_yaml_export(tuner):
+    from app.io.export import export_text
+    from app.io.presets import load_preset
+
+    sim, app = tuner.sim, tuner.app
+    text = export_text(load_preset("exp4"), "yaml")
+    tab = tuner.client()
+    n = len(tab.notifications())
+    tab.upload(_uuid(app.import_button), "exp4.yaml", text.encode())
+    wait_until(lambda: len(tab.notifications()) > n, 20, "the import")
+    assert tab.notifications()[-1][0] == "Imported", tab.notifications()[-1]
+    assert sim.preset.name == "exp4"
+    assert sim.to_preset().gains == load_preset("exp4").gains
+    assert np.array_equal(sim.to_preset().virtual_object.m, load_preset("exp4").virtual_object.m)

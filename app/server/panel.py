@@ -399,7 +399,7 @@ class PanelMixin:
             "parameter file (--params-file); c: a header for controllers/c/psmc2.h")
         self.export_button = gui.add_button("export")
         self.import_button = gui.add_upload_button(
-            "import (TOML)", mime_type=".toml,text/plain,*/*"
+            "import (TOML, YAML, JSON)", mime_type=".toml,.yaml,.yml,.json,text/plain,*/*"
         )
         self._on(self.load_button, self._on_load_preset)
         self._on(self.export_button, self._on_export)
@@ -723,10 +723,13 @@ class PanelMixin:
         target.send_file_download(name, text.encode("utf-8"), save_immediately=True)
 
     def _on_import(self, event) -> None:
+        from app.io.export import READERS
         from app.io.presets import parse_preset
 
         upload = self.import_button.value
-        preset = parse_preset(upload.content, source=upload.name or "<upload>")  # raises first
+        name = str(upload.name or "<upload>")
+        reader = READERS.get(name[name.rfind("."):].lower() if "." in name else "", parse_preset)
+        preset = reader(upload.content, source=name)  # raises first
         self.sim.apply_preset(preset)
         self.sync_panel()
         self.notify(
