@@ -10,6 +10,13 @@ The continuous law is the differential-algebraic equation (26):
 where :math:`\\sigma = e + H\\dot e + J\\ddot e`, :math:`e = p_d - p`, and :math:`a` is the
 proxy state (the proxy sits at :math:`p_s = p + \\dot a`). Its backward-Euler solution is
 (36a)-(36e) with the coefficients (31)-(34). With M = J = 0 it is PSMC (Kikuuwe 2010).
+
+Live retune: the paper's law keeps ``a(k-1..k-3)`` across a gain change (τ jumps by about
+``ΔK·∇a/T + ΔL·a``). With ``retune = "bumpless"`` the first step after the change
+evaluates (36a)-(36c) with the old coefficients, shifts the whole history ``a(k-i) += δ``,
+``δ = (τ*_old − τ*_new) / (C1 − C2 + C3)`` (new coefficients; ``τ*_old`` clipped to the old
+F where the new F is larger), so that (36c) gives the old τ*, then runs (36) with the new
+gains; no shift where L = 0 (:mod:`controllers.retune`, the same in ``c/psmc2.h``).
 """
 
 from __future__ import annotations
