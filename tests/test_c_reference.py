@@ -278,3 +278,25 @@ def test_bench_section_reports_the_c_next_to_the_python():
     assert names[0] == "C psmc2_step, 6 joints" and "Python step() on (6,) arrays" in names
     assert all(r.value is not None and r.value > 0 and r.unit == "ns/joint-smp" for r in rows)
     assert ctx.figures["c_step_ns_per_joint"] == rows[0].value
+
+
+def test_the_c_files_ship_and_setup_installs_a_compiler():
+    """package-data ships controllers/c/*.h and *.c; `.ci/setup test` installs gcc when
+    there is no cc (as it does chromium)."""
+    import fnmatch
+    from pathlib import Path
+
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python 3.10
+        import tomli as tomllib
+
+    root = Path(__file__).resolve().parents[1]
+    data = tomllib.loads((root / "pyproject.toml").read_text())
+    patterns = data["tool"]["setuptools"]["package-data"]["controllers"]
+    files = sorted(p.relative_to(root / "controllers").as_posix()
+                   for p in (root / "controllers" / "c").iterdir())
+    assert files == ["c/main.c", "c/psmc2.h"]
+    assert all(any(fnmatch.fnmatch(f, pat) for pat in patterns) for f in files)
+    setup = (root / ".ci" / "setup").read_text()
+    assert "command -v cc" in setup and "debs+=(gcc" in setup

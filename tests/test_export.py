@@ -101,7 +101,7 @@ def test_bad_json_is_one_line(tmp_path):
         load_preset(path)
 
 
-@pytest.mark.parametrize("name", ["default", "exp1-rubber", "arm-base-joint"])
+@pytest.mark.parametrize("name", list_presets())
 def test_c_header_compiles_against_the_reference(tmp_path, name):
     """The exported header compiles (pedantic, no warning) and holds the preset's values."""
     preset = load_preset(name)
@@ -117,7 +117,8 @@ def test_c_header_compiles_against_the_reference(tmp_path, name):
             assert getattr(rows[i], k) == float(np.broadcast_to(getattr(preset.gains, k), n)[i])
         vo = lib.x_preset_vo()[i]
         assert vo.m == float(np.broadcast_to(preset.virtual_object.m, n)[i])
-        if preset.plant["kind"] == "arm":  # the UR5's URDF limits (its first n joints move)
+        if preset.plant["kind"] == "arm" and preset.virtual_object.limits == "urdf":
+            # the UR5's URDF limits (its first n joints move)
             from plants.arm import load_robot
 
             model = load_robot("ur5")[0]
