@@ -141,3 +141,18 @@ def test_simulation_switch_and_export():
         sim.set_retune("on")
     sim.set_retune("paper")
     assert sim.lanes[0].lane.servo.retune == "paper" and sim.to_preset().retune == "paper"
+
+
+@pytest.mark.parametrize("variant", ["psmc2+aff", "psmc", "spid+aff"])
+def test_scalar_path_retunes_like_the_array_path(variant):
+    g = Gains()
+    a = make_controller(variant, g, retune="bumpless")
+    s = make_controller(variant, g, retune="bumpless")
+    rng = np.random.default_rng(3)
+    for k in range(600):
+        if k in (200, 201, 400):  # two changes before one step, then one more
+            new = g.replace(K=float(rng.uniform(1e4, 1e5)), L=float(rng.uniform(1e4, 1e5)),
+                            F=float(rng.uniform(5, 30)))
+            a.gains, s.gains = new, new
+        pd, p = float(rng.normal(0, 2e-3)), float(rng.normal(0, 2e-3))
+        assert float(a.step([pd], [p])[0]) == s.step_scalar(pd, p)
