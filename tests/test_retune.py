@@ -156,3 +156,35 @@ def test_scalar_path_retunes_like_the_array_path(variant):
             a.gains, s.gains = new, new
         pd, p = float(rng.normal(0, 2e-3)), float(rng.normal(0, 2e-3))
         assert float(a.step([pd], [p])[0]) == s.step_scalar(pd, p)
+
+
+@pytest.mark.filterwarnings("ignore::controllers.GainWarning")
+def test_task_space_lanes_apply_the_bumpless_rule_too():
+    """The default UR5 with a task-space virtual object (compiled task kernel), the hand
+    pulling 10 cm sideways and 5 cm up: as for the joint-space lanes."""
+    import dataclasses
+
+    pr = load_preset("default")
+    pr = pr.replace(virtual_object=dataclasses.replace(pr.virtual_object, space="task"))
+    lanes = [build_lanes(pr, variants=["psmc2+aff"])[0] for _ in range(3)]
+    for lane in lanes:
+        lane.reset()
+    lanes[0].servo.set_retune("bumpless")
+    g = lanes[0].servo.gains
+    new = g.replace(K=2 * np.asarray(g.K), L=0.5 * np.asarray(g.L))
+    F = np.asarray(g.F)
+    homes = [lane.plant.tool_position().copy() for lane in lanes]
+    k_s = 600
+    for k in range(k_s + 20):
+        for lane, home in zip(lanes, homes):
+            lane.plant.hand_target = home + np.array([0.0, 0.1, 0.05])
+        if k == k_s:
+            lanes[0].servo.gains = new
+            lanes[1].servo.gains = new
+        taus = [np.array(lane.step(k * pr.dt).tau, dtype=float) for lane in lanes]
+        if k < k_s:
+            assert np.array_equal(taus[0], taus[2])
+        if k == k_s:
+            assert np.all(np.abs(taus[0] - taus[2]) <= 0.01 * F), (taus[0], taus[2])
+            assert np.max(np.abs(taus[1] - taus[2]) / F) > 0.02
+    assert not np.array_equal(taus[0], taus[2])
