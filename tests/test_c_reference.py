@@ -300,3 +300,16 @@ def test_the_c_files_ship_and_setup_installs_a_compiler():
     assert all(any(fnmatch.fnmatch(f, pat) for pat in patterns) for f in files)
     setup = (root / ".ci" / "setup").read_text()
     assert "command -v cc" in setup and "debs+=(gcc" in setup
+
+
+def test_header_compiles_as_cpp17_when_a_cpp_compiler_is_there():
+    """ros2_control is C++: the header has extern "C" and compiles as C++17 warning-free.
+    (`.ci/setup test` installs a C compiler only; without c++ this check cannot run.)"""
+    import shutil
+
+    if shutil.which("c++") is None:
+        pytest.skip("no c++ on PATH")
+    out = subprocess.run(["c++", "-std=c++17", "-Wall", "-Wextra", "-Werror", "-pedantic",
+                          "-fsyntax-only", "-x", "c++", str(cref.HEADER)],
+                         capture_output=True, text=True)
+    assert out.returncode == 0 and out.stderr == "", out.stderr
