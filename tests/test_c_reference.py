@@ -313,3 +313,19 @@ def test_header_compiles_as_cpp17_when_a_cpp_compiler_is_there():
                           "-fsyntax-only", "-x", "c++", str(cref.HEADER)],
                          capture_output=True, text=True)
     assert out.returncode == 0 and out.stderr == "", out.stderr
+
+
+@pytest.mark.parametrize("opt", ["-O0", "-O2"])
+def test_the_reference_calls_nothing_but_fabs(tmp_path, opt):
+    """Real-time contract: every function of the header (the shim calls each) compiles to
+    code that references no outside symbol but libm's fabs, fmin, fmax, sqrt: no malloc,
+    no I/O, no locks, no other libm."""
+    src = tmp_path / "shim.c"
+    src.write_text(cref.SHIM)
+    obj = tmp_path / "shim.o"
+    subprocess.run(["cc", opt, "-std=c99", "-ffp-contract=off", "-c", f"-I{cref.C_DIR}",
+                    str(src), "-o", str(obj)], check=True)
+    undefined = subprocess.run(["nm", "-u", str(obj)], capture_output=True, text=True,
+                               check=True).stdout.split()
+    names = {u for u in undefined if u != "U"}
+    assert names <= {"fabs", "fmin", "fmax", "sqrt"}, names
