@@ -157,3 +157,16 @@ def test_cli_export_and_its_errors(tmp_path, capsys):
     out = tmp_path / "back.toml"
     assert main(["preset", "convert", str(tmp_path / "x.yaml"), str(out)]) == 0
     assert load_preset(out) == load_preset("exp1-pole")
+
+
+@pytest.mark.parametrize("suffix,text", [
+    (".yaml", "[" * 100000), (".json", "[" * 100000), (".yaml", "a: &a [*a]\n"),
+    (".yaml", "ns:\n  ros__parameters:\n    psmc_tuner: {preset_toml: 3}\n"),
+    (".json", "[1, 2]"), (".yaml", "- 1\n- 2\n"),
+])
+def test_hostile_exports_are_one_line(tmp_path, suffix, text):
+    path = tmp_path / f"x{suffix}"
+    path.write_text(text)
+    with pytest.raises(PresetError) as info:
+        load_preset(path)
+    assert "\n" not in str(info.value) and str(path) in str(info.value)

@@ -229,8 +229,8 @@ def parse_json(text: str | bytes, source: str = "<json>") -> Preset:
     text = _text(text, source)
     try:
         data = json.loads(text)
-    except ValueError as exc:
-        raise PresetError(f"{source}: not valid JSON: {exc}") from None
+    except (ValueError, RecursionError) as exc:
+        raise PresetError(f"{source}: not valid JSON: {exc or 'nested too deeply'}") from None
     return preset_from_dict(data, source)
 
 
@@ -239,8 +239,8 @@ def parse_yaml(text: str | bytes, source: str = "<yaml>") -> Preset:
     text = _text(text, source)
     try:
         data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        detail = " ".join(str(exc).split())
+    except (yaml.YAMLError, RecursionError, ValueError) as exc:
+        detail = " ".join(str(exc).split()) or "nested too deeply"
         raise PresetError(f"{source}: not valid YAML: {detail}") from None
     params = None
     if isinstance(data, dict):
