@@ -51,6 +51,8 @@ int x_adm_init(psmc2_admittance *a, psmc2_vo_joint *j, size_t n, double dt,
                const psmc2_vo_params *v, size_t *joint)
 { return psmc2_adm_init(a, j, n, dt, v, joint); }
 void x_adm_reset(psmc2_admittance *a, const double *p_d0) { psmc2_adm_reset(a, p_d0); }
+int x_adm_set_params(psmc2_admittance *a, const psmc2_vo_params *v, size_t *joint)
+{ return psmc2_adm_set_params(a, v, joint); }
 int x_adm_step(psmc2_admittance *a, const double *f, const double *f_d, double *p_d)
 { return psmc2_adm_step(a, f, f_d, p_d); }
 /* steps samples of a run: rows of n values; p_d in/out rows when adm is NULL */
@@ -139,9 +141,11 @@ def load_library(path: str | Path) -> ctypes.CDLL:
     lib.x_step.argtypes = [_P, _D, _D, _D]
     lib.x_adm_init.argtypes = [_P, _P, sz, ctypes.c_double, ctypes.POINTER(CVO), _SZ]
     lib.x_adm_reset.argtypes, lib.x_adm_reset.restype = [_P, _D], None
+    lib.x_adm_set_params.argtypes = [_P, ctypes.POINTER(CVO), _SZ]
     lib.x_adm_step.argtypes = [_P, _D, _D, _D]
     lib.x_run.argtypes = [_P, _P, sz, _D, _D, _D, _D, _D]
-    for name in ("x_init", "x_set_gains", "x_step", "x_adm_init", "x_adm_step", "x_run"):
+    for name in ("x_init", "x_set_gains", "x_step", "x_adm_init", "x_adm_set_params",
+                 "x_adm_step", "x_run"):
         getattr(lib, name).restype = ctypes.c_int
     if hasattr(lib, "x_preset_n"):
         lib.x_preset_n.restype, lib.x_preset_dt.restype = sz, ctypes.c_double
@@ -206,9 +210,7 @@ class CAdmittance:
     def __init__(self, lib, m, b, dt: float, n: int, lower=-np.inf, upper=np.inf,
                  v_max=np.inf):
         self.lib, self.n = lib, int(n)
-        cols = [np.broadcast_to(np.asarray(x, float), (self.n,))
-                for x in (m, b, lower, upper, v_max)]
-        rows = (CVO * self.n)(*(CVO(*(float(c[i]) for c in cols)) for i in range(self.n)))
+        rows = self._rows(m, b, lower, upper, v_max)
         self._a = ctypes.create_string_buffer(lib.x_sizeof_adm())
         self._j = ctypes.create_string_buffer(lib.x_sizeof_vo_joint() * self.n)
         joint = ctypes.c_size_t(0)
@@ -216,6 +218,19 @@ class CAdmittance:
         if code != 0:
             raise GainError(field_error(lib, code, joint.value))
         self.status = 0
+
+    def _rows(self, m, b, lower, upper, v_max):
+        cols = [np.broadcast_to(np.asarray(x, float), (self.n,))
+                for x in (m, b, lower, upper, v_max)]
+        return (CVO * self.n)(*(CVO(*(float(c[i]) for c in cols)) for i in range(self.n)))
+
+    def set_params(self, m, b, lower=-np.inf, upper=np.inf, v_max=np.inf) -> None:
+        """``psmc2_adm_set_params``: new m, b and limits, the state kept."""
+        joint = ctypes.c_size_t(0)
+        code = self.lib.x_adm_set_params(self._a, self._rows(m, b, lower, upper, v_max),
+                                         ctypes.byref(joint))
+        if code != 0:
+            raise GainError(field_error(self.lib, code, joint.value))
 
     def reset(self, p_d0) -> None:
         a = np.ascontiguousarray(np.broadcast_to(np.asarray(p_d0, float), (self.n,)))

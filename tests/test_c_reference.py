@@ -152,6 +152,8 @@ def test_exp4_six_joints_c_equals_python(lib):
     switch=st.integers(1, 150),
 )
 def test_random_gains_bounds_and_inputs(lib, variant, retune, n, seed, switch):
+    """Random gains, bounds F, virtual object and its limits, inputs; at ``switch`` new
+    gains (retuned as ``retune`` says) and a new virtual object and limits."""
     rng = np.random.default_rng(seed)
 
     def gains():
@@ -184,6 +186,11 @@ def test_random_gains_bounds_and_inputs(lib, variant, retune, n, seed, switch):
             py.gains = g2
             c.set_gains(g2)
             F = np.maximum(F, np.asarray(py.effective_gains.F))
+            m2, b2 = rng.uniform(0.05, 10.0, n), rng.uniform(0.0, 10.0, n)
+            lo2, hi2 = lo * rng.uniform(0.5, 2.0, n), hi * rng.uniform(0.5, 2.0, n)
+            a_py.set_params(m2, b2)
+            a_py.set_limits(lo2, hi2, vm)
+            a_c.set_params(m2, b2, lo2, hi2, vm)
         p = p + rng.normal(0.0, 0.01, n)
         f, f_d = rng.normal(0.0, 20.0, n), rng.normal(0.0, 5.0, n)
         pd_py, pd_c = a_py.step(f, f_d), a_c.step(f, f_d)
