@@ -33,8 +33,8 @@
  * tau* = target. On a joint with L = 0 nothing is shifted (the paper's jump).
  *
  * REAL-TIME CONTRACT
- *   - No allocation, no globals, no I/O, no locks; libm use: fabs only (finite checks are
- *     comparisons). The caller owns all storage: a psmc2_servo with an array of n
+ *   - No allocation, no mutable globals (psmc2_field_name's read-only table aside), no I/O,
+ *     no locks; libm use: fabs only (finite checks are comparisons). The caller owns all storage: a psmc2_servo with an array of n
  *     psmc2_joint, a psmc2_admittance with an array of n psmc2_vo_joint.
  *   - From the control thread: psmc2_step, psmc2_adm_step (O(n), no loop but over joints,
  *     constant time per joint), and psmc2_set_gains / psmc2_adm_set_params (O(n), a few
@@ -48,7 +48,9 @@
  *     state as it was (the sample is skipped for that joint) and sets PSMC2_NONFINITE in
  *     the returned status; a result that would not be finite (an overflow) does the same
  *     with PSMC2_OVERFLOW. The admittance holds p_d on a joint whose f or f_d is not finite.
- *     So NaN never enters the state. Gains are refused by psmc2_check (returns the field).
+ *     So NaN never enters the state. (A joint skipped at the first step after a bumpless
+ *     retune keeps its history unshifted.) Gains are refused by psmc2_check (returns the
+ *     field).
  */
 #ifndef PSMC2_H
 #define PSMC2_H
