@@ -66,7 +66,18 @@ def _serve_args(s: argparse.ArgumentParser) -> None:
     )
     s.add_argument("--port", type=int, default=8080, help="viser port (default 8080)")
     s.add_argument(
-        "--robot", default=None, help="example-robot-data arm: ur5 (default), ur10, panda"
+        "--robot", default=None,
+        help="the arm: an example-robot-data name (ur5 default, ur10, panda), a URDF file or "
+        "an MJCF file (README, 'Your robot')",
+    )
+    s.add_argument(
+        "--package-path", action="append", default=[], metavar="DIR",
+        help="where package:// and relative meshes of a URDF are also looked for, after the "
+        "file's folder and its parents (repeatable)",
+    )
+    s.add_argument(
+        "--tool-frame", default=None, metavar="FRAME",
+        help="the robot's tool frame (default: the preset's, else the robot's last link)",
     )
     s.add_argument("--preset", default=None, help="preset name or TOML file (default: 'default')")
     s.add_argument("--rerun", default="serve", help="serve (default) | spawn | save:FILE.rrd | off")
@@ -149,6 +160,8 @@ def main(argv: list[str] | None = None) -> int:
                     port=args.port,
                     preset=args.preset,
                     robot=args.robot,
+                    package_paths=args.package_path,
+                    tool_frame=args.tool_frame,
                     rerun=args.rerun,
                     compare=args.compare,
                     rerun_memory=args.rerun_memory,

@@ -67,6 +67,8 @@ from .robots import (  # noqa: F401 - importable from plants.arm, as before
     LOCKED_JOINTS,
     TOOL_FRAMES,
     ArmParamError,
+    default_tool_frame,
+    is_robot_file,
     load_robot,
 )
 
@@ -109,7 +111,9 @@ class ArmParams:
     documented default of the module docstring).
 
     Attributes:
-        robot: example-robot-data name (``ur5``, ``ur10``, ``panda``, ...).
+        robot: example-robot-data name (``ur5``, ``ur10``, ``panda``, ...) or a URDF / MJCF
+            file (:mod:`plants.robots`; a file's friction and armature are its own, zero
+            unless given, instead of the defaults below).
         q0: initial configuration [rad] (None: :data:`DEFAULT_Q0` or the robot's ``q0``).
         coulomb: Coulomb friction bound F_c per joint [N·m].
         viscous: viscous friction D per joint [N·m·s/rad].
@@ -153,7 +157,9 @@ class ArmParams:
 
     def __post_init__(self) -> None:
         if not isinstance(self.robot, str) or not self.robot:
-            raise ArmParamError(f"robot must be an example-robot-data name, got {self.robot!r}")
+            raise ArmParamError(
+                f"robot must be an example-robot-data name or a file, got {self.robot!r}"
+            )
         if self.gravity not in GRAVITY_MODES:
             raise ArmParamError(f"gravity = {self.gravity!r}; allowed: {', '.join(GRAVITY_MODES)}")
         if self.mode not in MODES:
@@ -385,7 +391,7 @@ class Arm:
         self.data = self.model.createData()
         nv = self.nv = self.model.nv
         self.joint_names = [self.model.names[i] for i in range(1, self.model.njoints)]
-        frame = params.tool_frame or TOOL_FRAMES.get(params.robot) or self.model.frames[-1].name
+        frame = params.tool_frame or default_tool_frame(params.robot, self.model)
         if not self.model.existFrame(frame):
             raise ArmParamError(f"tool_frame = {frame!r} is not a frame of {params.robot}")
         self.tool_frame = frame
@@ -405,7 +411,15 @@ class Arm:
         if params.coulomb is None and nv >= 3:
             self.coulomb[2] = 2.0
         self.viscous = _per_joint("viscous", params.viscous, nv, 0.5, 0.1)
-        if params.armature is not None:
+        from_file = is_robot_file(params.robot)  # a file's own values, zero unless given
+        if from_file:
+            for attr, given, own in (("coulomb", params.coulomb, self.model.friction),
+                                     ("viscous", params.viscous, self.model.damping)):
+                if given is None:
+                    setattr(self, attr, np.array(own, float))
+        if from_file and params.armature is None and params.rotor_inertia is None:
+            self.armature = np.array(self.model.armature, float)
+        elif params.armature is not None:
             self.armature = _per_joint("armature", params.armature, nv, 0, 0)
         else:
             rotor = _per_joint("rotor_inertia", params.rotor_inertia, nv, 6e-4, 8e-5)

@@ -710,7 +710,7 @@ def _fit_per_joint(value, dof: int):
     return np.concatenate([a, np.full(max(0, dof - a.size), a[-1])])[:dof]
 
 
-def for_robot(preset: Preset, robot: str | None = None) -> Preset:
+def for_robot(preset: Preset, robot: str | None = None, tool_frame: str | None = None) -> Preset:
     """``preset`` as it runs on ``robot``'s arm: the one translation every app path uses.
 
     * a ``joint1dof`` preset (Exp. I-III) becomes the arm's base-joint mode
@@ -719,10 +719,19 @@ def for_robot(preset: Preset, robot: str | None = None) -> Preset:
       ``tool_frame``) are dropped so the robot's own defaults apply, and every other
       per-joint value (gains, virtual object, friction, inertia) is fitted to the robot's
       joint count (padded with the last joint's value, or cut);
-    * an arm preset for ``robot`` (or ``robot`` None) is returned unchanged.
+    * on a robot file (URDF / MJCF, :mod:`plants.robots`) the gains and virtual object
+      follow :mod:`app.io.robot_gains`'s inertia rule, and the preset robot's friction
+      and armature are dropped (the file's own apply);
+    * an arm preset for ``robot`` (or ``robot`` None) is returned unchanged;
+    * ``tool_frame`` (``--tool-frame``), if given, is set in ``[plant]`` in every case.
 
     Raises :class:`PresetError` (one line) when the robot cannot be loaded.
     """
+    if tool_frame is not None:
+        fitted = for_robot(preset, robot)
+        plant = {**fitted.plant, "tool_frame": tool_frame}
+        return preset_from_dict({**fitted.to_dict(), "plant": plant},
+                                source=f"{fitted.name} with tool frame {tool_frame}")
     if preset.plant.get("kind") != "arm":
         from app.io.base_joint import to_arm_preset
 
@@ -730,6 +739,7 @@ def for_robot(preset: Preset, robot: str | None = None) -> Preset:
     if robot is None or robot == preset.plant.get("robot", "ur5"):
         return preset
     from plants.arm import load_robot
+    from plants.robots import is_robot_file
 
     try:
         model = load_robot(robot)[0]
@@ -739,21 +749,31 @@ def for_robot(preset: Preset, robot: str | None = None) -> Preset:
     dof = 1 if base_joint else int(model.nv)
     plant = {k: v for k, v in preset.plant.items() if k not in ROBOT_SPECIFIC_PLANT_KEYS}
     plant["robot"] = robot
+    if is_robot_file(robot):
+        from app.io import robot_gains
+
+        plant = {k: v for k, v in plant.items() if k not in robot_gains.PRESET_ROBOT_KEYS}
     for key in ("coulomb", "viscous", "rotor_inertia", "armature"):
         if np.ndim(plant.get(key)) == 1:
             plant[key] = [float(x) for x in _fit_per_joint(plant[key], int(model.nv))]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         gains = Gains(**{n: _fit_per_joint(getattr(preset.gains, n), dof) for n in GAIN_FIELDS})
-    vo = preset.virtual_object
-    fitted = dataclasses.replace(
-        preset,
-        plant=plant,
-        gains=gains,
-        virtual_object=dataclasses.replace(vo, m=_fit_per_joint(vo.m, dof),
-                                           b=_fit_per_joint(vo.b, dof),
-                                           v_max=_fit_per_joint(vo.v_max, dof)),
-    )
+    vo = dataclasses.replace(preset.virtual_object, m=_fit_per_joint(preset.virtual_object.m, dof),
+                             b=_fit_per_joint(preset.virtual_object.b, dof),
+                             v_max=_fit_per_joint(preset.virtual_object.v_max, dof))
+    if is_robot_file(robot):
+        try:
+            r = robot_gains.inertia_ratios(preset.plant, plant, dof)
+        except Exception as exc:  # noqa: BLE001 - one line for the user
+            raise PresetError(f"robot {robot!r}: {exc}") from None
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            gains = gains.replace(**{n: robot_gains.scale(getattr(gains, n), r)
+                                     for n in robot_gains.SCALED_GAINS})
+        vo = dataclasses.replace(vo, **{n: robot_gains.scale(getattr(vo, n), r)
+                                        for n in robot_gains.SCALED_VO})
+    fitted = dataclasses.replace(preset, plant=plant, gains=gains, virtual_object=vo)
     return preset_from_dict(fitted.to_dict(), source=f"{preset.name} on {robot}")
 
 

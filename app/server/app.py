@@ -349,6 +349,21 @@ def make_live(rerun: str, preset, host: str = "127.0.0.1", memory: str | None = 
         return None, f"could not start: {exc}"
 
 
+def announce_robot(robot: str, package_paths=()) -> None:
+    """Set the ``--package-path`` directories and load ``robot`` once; a robot file's
+    defaults and missing meshes are printed here, once. A robot that cannot be loaded
+    raises :class:`plants.robots.RobotError` (one line: the CLI exits with status 2)."""
+    from plants.robots import is_robot_file, robot_info, set_package_paths
+
+    set_package_paths(package_paths)
+    if not is_robot_file(robot):
+        return
+    info = robot_info(robot)
+    print(f"psmc-tuner: robot {info.path} ({info.source.upper()})", flush=True)
+    for note in info.notes:
+        print(f"psmc-tuner:   {note}", flush=True)
+
+
 def _exit_on_sigterm() -> None:
     """Let ``kill PID`` (SIGTERM) run the same clean shutdown as Ctrl-C."""
     import signal
@@ -369,6 +384,8 @@ def serve(
     block: bool = True,
     compare: bool = False,
     rerun_memory: str | None = None,
+    package_paths=(),
+    tool_frame: str | None = None,
 ):
     """Start the web app (``psmc-tuner serve``) and print its URL.
 
@@ -377,7 +394,10 @@ def serve(
         port: viser port.
         preset: preset name, TOML path, ``Preset`` or None (the default preset: UR5,
             joint-space admittance, PSMC2+AFF).
-        robot: example-robot-data arm overriding the preset's (ur5, ur10, panda).
+        robot: the arm overriding the preset's: an example-robot-data name (ur5, ur10,
+            panda), a URDF or an MJCF file (:mod:`plants.robots`).
+        package_paths: ``--package-path`` directories for a URDF's meshes.
+        tool_frame: ``--tool-frame`` (None: the preset's, else the robot's default).
         rerun: ``serve`` | ``spawn`` | ``save:FILE.rrd`` | ``off``.
         rerun_memory: history kept for late viewers (``--rerun-memory``, e.g. ``256MiB``);
             None: :data:`app.traces.common.DEFAULT_SERVER_MEMORY`.
@@ -392,10 +412,11 @@ def serve(
     if rerun_memory is not None:  # a bad value is refused before the slow start, rerun off or not
         rerun_memory = parse_memory_limit(rerun_memory)
     p = load_preset_arg(preset)
+    announce_robot(robot or p.plant.get("robot", "ur5"), package_paths)  # before the slow start
     print(f"psmc-tuner: loading {p.name!r}...", flush=True)
     warm_all(APP_KERNELS, quiet=True)  # from numba's cache; if cold, says what it compiles
     live, live_error = make_live(rerun, p, host, rerun_memory)
-    sim = Simulation(p, live=live, robot=robot)
+    sim = Simulation(p, live=live, robot=robot, tool_frame=tool_frame)
     sim.live_error = live_error
     if compare:
         sim.set_compare(True)

@@ -519,9 +519,13 @@ class PanelMixin:
             "zero": "no gravity",
             "uncompensated": "gravity acts on the servo",
         }
+        from plants.robots import robot_notes
+
+        robot, notes = robot_notes(plant.get("robot", "ur5"))
         return (
-            f"<small>{plant.get('robot', 'ur5')} · preset *{self.sim.preset.name}* · "
+            f"<small>{robot} · preset *{self.sim.preset.name}* · "
             f"{note.get(gravity, gravity)}</small>"
+            + "".join(f"<br><small>· {n}</small>" for n in notes)
         )
 
     @staticmethod

@@ -29,6 +29,8 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from app.server.primitives import primitive_mesh
+
 log = logging.getLogger(__name__)
 
 #: Arrow length per newton of hand force [m/N].
@@ -128,10 +130,14 @@ class ArmsView:
         self.links: list[dict[str, Any]] = []
         for gi, geom in enumerate(visual_model.geometryObjects):
             path = getattr(geom, "meshPath", "")
-            if not path or not Path(path).is_file():
-                continue
             try:
-                glb, verts, faces = load_mesh(path, tuple(float(x) for x in geom.meshScale))
+                if path and Path(path).is_file():
+                    glb, verts, faces = load_mesh(path, tuple(float(x) for x in geom.meshScale))
+                else:  # a capsule, cylinder, box or sphere (an MJCF's, or a missing mesh's)
+                    prim = primitive_mesh(geom)
+                    if prim is None:
+                        continue
+                    glb, verts, faces = prim
             except Exception as exc:  # noqa: BLE001 - one bad mesh must not hide the arm
                 log.warning("cannot load mesh %s: %s", path, exc)
                 continue

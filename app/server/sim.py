@@ -179,8 +179,10 @@ class Simulation(RealTime):
         config: how the simulation runs (:class:`SimConfig`).
         lane_factory: ``f(preset, variants) -> list[Lane]`` (default
             :func:`app.io.presets.build_lanes`).
-        robot: run every preset on this example-robot-data arm (``--robot``); None: the
-            preset's own robot (a 1-DOF preset: the current robot, at first ``ur5``).
+        robot: run every preset on this arm (``--robot``: an example-robot-data name or a
+            URDF / MJCF file); None: the preset's own robot (a 1-DOF preset: the current
+            robot, at first ``ur5``).
+        tool_frame: the tool frame of every preset (``--tool-frame``), or None.
     """
 
     def __init__(
@@ -190,9 +192,11 @@ class Simulation(RealTime):
         config: SimConfig | None = None,
         lane_factory: LaneFactory | None = None,
         robot: str | None = None,
+        tool_frame: str | None = None,
     ) -> None:
         self.config = config or SimConfig()
         self.robot = robot
+        self.tool_frame = tool_frame
         self._lock = threading.RLock()
         self._lane_factory = lane_factory or _build_lanes
         self.live = live
@@ -228,7 +232,7 @@ class Simulation(RealTime):
         """
         if not isinstance(preset, Preset):
             raise PresetError(f"expected a Preset, got {type(preset).__name__}")
-        preset = for_robot(preset, self._robot_for(preset))
+        preset = for_robot(preset, self._robot_for(preset), self.tool_frame)
         compare_variants = tuple(preset.compare) if len(preset.compare) == 3 else DEFAULT_COMPARE
         variants = self._variants_for(preset, preset.variant, compare, compare_variants)
         lanes = self._make_lanes(preset, variants)
