@@ -502,9 +502,12 @@ def _finish(name, source, path, model, visual, notes, missing):
 
 def _add_capsules(model, visual, links, tool: str) -> None:
     """Capsules for ``links``: from the origin of each link's joint to each child joint's
-    origin, and to the tool frame when it is on that joint (``hppfcl.Capsule``, its axis
-    along z, placed so it spans the segment)."""
-    import hppfcl
+    origin, and to the tool frame when it is on that joint (``coal.Capsule``, its axis
+    along z, its full length given, placed so it spans the segment)."""
+    try:
+        import coal as fcl
+    except ImportError:  # pinocchio < 3.4 ships it as hppfcl
+        import hppfcl as fcl
 
     joints = {model.frames[model.getFrameId(x)].parentJoint for x in links
               if model.existFrame(x)}
@@ -524,7 +527,7 @@ def _add_capsules(model, visual, links, tool: str) -> None:
             R = np.column_stack([x, np.cross(z, x), z])
             geom = pin.GeometryObject(
                 f"capsule_{model.names[jid]}_{k}", jid,
-                pin.SE3(R, 0.5 * end), hppfcl.Capsule(CAPSULE_RADIUS, 0.5 * length),
+                pin.SE3(R, 0.5 * end), fcl.Capsule(CAPSULE_RADIUS, length),
             )
             geom.meshColor = np.array([0.75, 0.75, 0.78, 1.0])
             visual.addGeometryObject(geom)
@@ -536,7 +539,7 @@ def _load_erd(name: str):
     try:
         robot = erd.load(name)
     except Exception as exc:  # noqa: BLE001 - the loader raises several types
-        raise ArmParamError(
+        raise RobotError(
             f"robot = {name!r} cannot be loaded from example-robot-data ({exc})"
         ) from None
     model, visual = robot.model, robot.visual_model
@@ -549,5 +552,5 @@ def _load_erd(name: str):
         ]
         q_ref = q_ref[keep]
     if model.nq != model.nv or model.joints[1].shortname() in ("JointModelFreeFlyer",):
-        raise ArmParamError(f"robot = {name!r} is not a fixed-base arm with 1-DOF joints")
+        raise RobotError(f"robot = {name!r} is not a fixed-base arm with 1-DOF joints")
     return model, visual, q_ref, RobotInfo(name, "example-robot-data", None, ())
