@@ -475,8 +475,8 @@ def _finish(name, source, path, model, visual, notes, missing):
         raise RobotError(f"{path}: {model.nv} joints; allowed: 1 to {MAX_JOINTS}")
     bodies = [f for f in model.frames if f.type == pin.FrameType.BODY]
     tool = bodies[-1].name if bodies else model.frames[-1].name
-    notes.append(f"tool frame {tool!r} (the last link; --tool-frame or [plant] tool_frame "
-                 "to choose another)")
+    notes.append(f"tool frame {tool!r} unless given (the last link; --tool-frame or "
+                 "[plant] tool_frame to choose another)")
     lo, hi = np.asarray(model.lowerPositionLimit), np.asarray(model.upperPositionLimit)
     q_ref = np.zeros(model.nq)
     outside = (q_ref < lo) | (q_ref > hi)  # (an unbounded joint is never outside)
