@@ -450,3 +450,40 @@ def test_drags_end_at_rest_on_the_ur3_file():
         assert max(errors) < 0.1 and np.median(errors) < 0.02, errors
     finally:
         sim.stop()
+
+
+def test_app_import_of_a_bad_robot_is_refused_in_the_panel(tmp_path):
+    """In the web app (no --robot, serving a preset that names the UR3 file): importing
+    a preset whose robot is a floating base or a URDF that does not parse is a one-line
+    "Refused" notification in the tab; the running simulation is unchanged."""
+    from browser_util import FakeViserClient, free_port, wait_until
+
+    from app.io.presets import for_robot, load_preset, preset_to_toml
+    from app.server.app import serve
+
+    start = for_robot(load_preset("default"), str(UR3))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        app = serve(host="127.0.0.1", port=free_port(), rerun="off", block=False,
+                    preset=start)
+    try:
+        app.sim.pause()
+        before, lanes = preset_to_toml(app.sim.to_preset()), list(app.sim.lanes)
+        with FakeViserClient(app.server.get_port()) as tab:
+            for name in ("floating.urdf", "broken.urdf"):
+                path = write(tmp_path, name, REFUSALS[name][0])
+                text = preset_to_toml(load_preset("default"))
+                assert 'robot = "ur5"' in text
+                content = text.replace('robot = "ur5"', f'robot = "{path}"').encode()
+                n = len(tab.notifications())
+                tab.upload(app.import_button._impl.uuid, f"{name}.toml", content)
+                wait_until(lambda: len(tab.notifications()) > n, 60, f"the refusal of {name}")
+                title, body = tab.notifications()[-1]
+                assert title == "Refused" and REFUSALS[name][1] in body, (title, body)
+                assert "\n" not in body
+                assert preset_to_toml(app.sim.to_preset()) == before
+                assert all(a is b for a, b in zip(app.sim.lanes, lanes))
+    finally:
+        app.close()
+        app.sim.stop()
+        app.server.stop()
