@@ -605,7 +605,8 @@ class Arm:
         ``forwardKinematics`` and ``computeJointJacobians`` at the current state)."""
         pts = [(self.tool_frame, np.array(self.x, float), np.array(self.xdot, float), 0.0)]
         for j in self.ground_joints:
-            Jj = pin.getJointJacobian(self.model, self.data, j, pin.LOCAL_WORLD_ALIGNED)[:3]
+            Jj = pin.getJointJacobian(self.model, self.data, j,
+                                      pin.LOCAL_WORLD_ALIGNED).reshape(6, -1)[:3]
             pts.append((self.model.names[j], np.array(self.data.oMi[j].translation),
                         Jj @ self.v, self.params.ground_margin))
         return pts
@@ -622,7 +623,7 @@ class Arm:
         pin.computeJointJacobians(m, d, self.q)
         margin = np.array([0.0, 0.0, self.params.ground_margin])
         for j in self.ground_joints:
-            Jj = pin.getJointJacobian(m, d, j, pin.LOCAL_WORLD_ALIGNED)[:3]
+            Jj = pin.getJointJacobian(m, d, j, pin.LOCAL_WORLD_ALIGNED).reshape(6, -1)[:3]
             f = g.force(d.oMi[j].translation - margin, Jj @ self.v)
             if f[2] != 0.0:
                 tq += Jj.T @ f
@@ -688,7 +689,7 @@ class Arm:
                                ideal)
         else:
             J6 = pin.computeFrameJacobian(self.model, self.data, X[0], self.tool_frame_id,
-                                          pin.LOCAL_WORLD_ALIGNED)
+                                          pin.LOCAL_WORLD_ALIGNED).reshape(6, -1)  # nv = 1
             xw = self._oMf_tool.translation  # updated by computeFrameJacobian
             if EP[0] == 3.0:
                 EP[16:19] = self.environment.force(xw, J6[:3] @ X[1])
@@ -718,7 +719,9 @@ class Arm:
     def _observe_numpy(self, sample: bool) -> None:
         """:meth:`_observe` in numpy (the reference path)."""
         m, d, fid = self.model, self.data, self.tool_frame_id
-        self._J6 = J6 = pin.computeFrameJacobian(m, d, self.q, fid, pin.LOCAL_WORLD_ALIGNED)
+        # (6, nv) also for one joint (pinocchio returns a (6, 1) matrix as a vector)
+        J6 = pin.computeFrameJacobian(m, d, self.q, fid, pin.LOCAL_WORLD_ALIGNED).reshape(6, -1)
+        self._J6 = J6
         J = J6[:3]
         OB = np.zeros((6, 3))
         JF = np.zeros((2, self.nv))

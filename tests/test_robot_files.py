@@ -316,34 +316,46 @@ def test_app_refuses_a_bad_robot_and_keeps_running(tmp_path):
 
 
 # ------------------------------------------------------------------- gains
-def test_gain_rule_scales_by_the_joint_inertia_ratio():
-    """On a robot file the preset's K, B, L, M, F, m, b are scaled per joint by
-    diag M(q0) of the file's arm over the preset's (armature included), computed here by
-    pinocchio on both models; H, J and v_max are kept, friction and armature dropped."""
+def test_gain_rule_scales_by_the_joint_inertia_ratio(tmp_path):
+    """On a robot file the preset's K, B, L, M, F are scaled per joint by diag M(q0) of
+    the file's arm over the preset's (armature included), computed here by pinocchio on
+    both models; F is kept at least at the preset's F / Coulomb ratio times the file's
+    friction; H, J and the virtual object are kept, friction and armature dropped."""
     from app.io.presets import for_robot, load_preset
 
     preset = load_preset("default")
-    fitted = for_robot(preset, str(UR3))
-    ur5, _, _ = load_robot("ur5")
     plant = preset.plant
+    ur5, _, _ = load_robot("ur5")
     ur5.armature[:] = plant["gear_ratio"] ** 2 * np.asarray(plant["rotor_inertia"])
     I_ref = np.diag(pin.crba(ur5, ur5.createData(), np.asarray(plant["q0"])))
+    g = {n: np.asarray(getattr(preset.gains, n), float) for n in ("K", "B", "L", "M", "F")}
+    # the UR3's file: no friction in it
+    fitted = for_robot(preset, str(UR3))
     ur3, _, q_ref = load_robot(str(UR3))
     I_new = np.diag(pin.crba(ur3, ur3.createData(), q_ref))  # no armature in the file
     r = np.maximum(I_new, 1e-3) / I_ref
     for name in ("K", "B", "L", "M", "F"):
-        np.testing.assert_allclose(getattr(fitted.gains, name),
-                                   np.asarray(getattr(preset.gains, name)) * r, rtol=1e-12)
-    for name in ("m", "b"):
-        np.testing.assert_allclose(getattr(fitted.virtual_object, name),
-                                   np.asarray(getattr(preset.virtual_object, name)) * r,
-                                   rtol=1e-12)
+        np.testing.assert_allclose(getattr(fitted.gains, name), g[name] * r, rtol=1e-12)
     assert fitted.gains.H == preset.gains.H and fitted.gains.J == preset.gains.J
+    for name in ("m", "b"):
+        np.testing.assert_array_equal(getattr(fitted.virtual_object, name),
+                                      getattr(preset.virtual_object, name))
     assert fitted.virtual_object.v_max == preset.virtual_object.v_max
     for key in ("coulomb", "viscous", "rotor_inertia", "q0"):
         assert key not in fitted.plant
     # a preset that names the file itself is its own: kept as it is
     assert for_robot(fitted, str(UR3)) is fitted
+    # 3 joints with 0.9 N·m of friction each in the file: F >= (F / Fc)_UR5 · 0.9
+    text = chain_urdf(3, limits='<limit lower="-2" upper="2" effort="5" velocity="2"/>'
+                      '<dynamics friction="0.9"/>')
+    path = write(tmp_path, "rubbing.urdf", text)
+    fitted = for_robot(preset, path)
+    model, _, q_ref = load_robot(path)
+    r = np.maximum(np.diag(pin.crba(model, model.createData(), q_ref)), 1e-3) / I_ref[:3]
+    floor = g["F"][:3] / np.asarray(plant["coulomb"][:3]) * 0.9
+    np.testing.assert_allclose(fitted.gains.F, np.maximum(g["F"][:3] * r, floor), rtol=1e-12)
+    assert np.all(np.asarray(fitted.gains.F) > g["F"][:3] * r)  # the floor acts here
+    np.testing.assert_allclose(fitted.gains.K, g["K"][:3] * r, rtol=1e-12)
 
 
 # ------------------------------------------------------------------- serve
@@ -487,3 +499,53 @@ def test_app_import_of_a_bad_robot_is_refused_in_the_panel(tmp_path):
         app.close()
         app.sim.stop()
         app.server.stop()
+
+
+ONE_JOINT = """<robot name="one"><link name="base"/>
+<link name="l0"><inertial><origin xyz="0.15 0 0"/><mass value="1"/>
+<inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
+<joint name="j0" type="continuous"><parent link="base"/><child link="l0"/>
+<origin xyz="0 0 0.2"/><axis xyz="0 0 1"/></joint>
+<link name="tip"/><joint name="t" type="fixed"><parent link="l0"/><child link="tip"/>
+<origin xyz="0.3 0 0"/></joint></robot>"""
+
+
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_one_joint_robot_is_pulled_round_by_the_hand(tmp_path, backend):
+    """One continuous joint (pinocchio hands a 1-column Jacobian back as a vector): the
+    hand 5 cm along +y of the tool at (0.3, 0, 0.2) turns the joint positively about z,
+    with the acceleration k·0.05·0.3 / (0.01 + 1·0.15²) at the start."""
+    from plants.arm import Arm, ArmParams
+    from plants.hand import HandParams, SpringHand
+
+    path = write(tmp_path, "one.urdf", ONE_JOINT)
+    hand = SpringHand(HandParams(stiffness=100.0, damping=0.0, max_force=1e3))
+    arm = Arm(ArmParams(robot=path, ground=False), hand=hand, backend=backend)
+    assert arm.nv == 1 and arm.tool_frame == "tip"
+    np.testing.assert_allclose(arm.tool_position(), [0.3, 0.0, 0.2], atol=1e-12)
+    arm.hand_target = arm.tool_position() + np.array([0.0, 0.05, 0.0])
+    arm.step(np.zeros(1))  # the hand's force is sampled at the end of a step
+    assert arm.v[0] == 0.0
+    arm.step(np.zeros(1))
+    accel = 100.0 * 0.05 * 0.3 / (0.01 + 0.15**2)
+    assert arm.v[0] == pytest.approx(accel * arm.dt, rel=1e-9)
+    for _ in range(300):
+        arm.step(np.zeros(1))
+    assert 0.0 < arm.q[0] < 0.3 and arm.is_finite()
+
+
+def test_one_joint_robot_in_the_app(tmp_path):
+    """The app's simulation on the one-joint file: a drag moves it, released it rests."""
+    from app.server.sim import Simulation
+
+    path = write(tmp_path, "one.urdf", ONE_JOINT)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sim = Simulation(robot=path)
+    try:
+        from test_drag_and_rest import at_rest, drag
+
+        r = drag(sim, "psmc2+aff", 0.1, 1, 1)
+        assert at_rest(r) and r["hold_error"] < 0.02, r
+    finally:
+        sim.stop()

@@ -719,8 +719,8 @@ def for_robot(preset: Preset, robot: str | None = None, tool_frame: str | None =
       ``tool_frame``) are dropped so the robot's own defaults apply, and every other
       per-joint value (gains, virtual object, friction, inertia) is fitted to the robot's
       joint count (padded with the last joint's value, or cut);
-    * on a robot file (URDF / MJCF, :mod:`plants.robots`) the gains and virtual object
-      follow :mod:`app.io.robot_gains`'s inertia rule, and the preset robot's friction
+    * on a robot file (URDF / MJCF, :mod:`plants.robots`) the gains follow
+      :mod:`app.io.robot_gains`'s inertia rule, and the preset robot's friction
       and armature are dropped (the file's own apply);
     * an arm preset for ``robot`` (or ``robot`` None) is returned unchanged;
     * ``tool_frame`` (``--tool-frame``), if given, is set in ``[plant]`` in every case.
@@ -764,15 +764,11 @@ def for_robot(preset: Preset, robot: str | None = None, tool_frame: str | None =
                              v_max=_fit_per_joint(preset.virtual_object.v_max, dof))
     if is_robot_file(robot):
         try:
-            r = robot_gains.inertia_ratios(preset.plant, plant, dof)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                gains = robot_gains.fit_gains(preset.plant, plant, gains, dof)
         except Exception as exc:  # noqa: BLE001 - one line for the user
             raise PresetError(f"robot {robot!r}: {exc}") from None
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            gains = gains.replace(**{n: robot_gains.scale(getattr(gains, n), r)
-                                     for n in robot_gains.SCALED_GAINS})
-        vo = dataclasses.replace(vo, **{n: robot_gains.scale(getattr(vo, n), r)
-                                        for n in robot_gains.SCALED_VO})
     fitted = dataclasses.replace(preset, plant=plant, gains=gains, virtual_object=vo)
     return preset_from_dict(fitted.to_dict(), source=f"{preset.name} on {robot}")
 

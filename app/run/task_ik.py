@@ -192,7 +192,7 @@ class DifferentialIK:
     def jacobian(self, q) -> np.ndarray:
         """``J(q)`` (6, n), LOCAL_WORLD_ALIGNED (updates the frame placement too)."""
         return pin.computeFrameJacobian(self.model, self.data, q, self.frame_id,
-                                        pin.LOCAL_WORLD_ALIGNED)
+                                        pin.LOCAL_WORLD_ALIGNED).reshape(6, -1)  # also n = 1
 
     def step(self, q, x_t, R_t) -> IKStep:
         """One damped-least-squares step from ``q`` toward the pose ``(x_t, R_t)``."""

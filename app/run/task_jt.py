@@ -120,7 +120,7 @@ class TransposeJacobianLane(ArmLane):
     def _pose(self):
         arm = self.plant
         J = pin.computeFrameJacobian(arm.model, self._data, arm.q, arm.tool_frame_id,
-                                     pin.LOCAL_WORLD_ALIGNED)
+                                     pin.LOCAL_WORLD_ALIGNED).reshape(6, -1)  # also n = 1
         M = self._data.oMf[arm.tool_frame_id]
         return J, M.translation.copy(), M.rotation.copy()
 
