@@ -393,7 +393,11 @@ class Arm:
         self.joint_names = [self.model.names[i] for i in range(1, self.model.njoints)]
         frame = params.tool_frame or default_tool_frame(params.robot, self.model)
         if not self.model.existFrame(frame):
-            raise ArmParamError(f"tool_frame = {frame!r} is not a frame of {params.robot}")
+            links = [f.name for f in self.model.frames if f.type == pin.FrameType.BODY]
+            raise ArmParamError(
+                f"tool_frame = {frame!r} is not a frame of {params.robot} (its last links: "
+                + ", ".join(links[-8:]) + ")"
+            )
         self.tool_frame = frame
         self.tool_frame_id = self.model.getFrameId(frame)
 

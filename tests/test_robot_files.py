@@ -549,3 +549,11 @@ def test_one_joint_robot_in_the_app(tmp_path):
         assert at_rest(r) and r["hold_error"] < 0.02, r
     finally:
         sim.stop()
+
+
+def test_unknown_tool_frame_names_the_links(tmp_path):
+    from plants.arm import Arm, ArmParamError, ArmParams
+
+    path = write(tmp_path, "three.urdf", chain_urdf(3))
+    with pytest.raises(ArmParamError, match=r"tool_frame = 'hand' .*l0, l1, l2\)$"):
+        Arm(ArmParams(robot=path, tool_frame="hand", ground=False), backend="numpy")
