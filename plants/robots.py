@@ -359,7 +359,9 @@ def _load_urdf(name: str, path: Path, root, package_paths: list[Path]):
     _check_tree(path, root)
     moving = [j for j in root.findall("joint") if j.get("type") in _MOVING]
     if not 1 <= len(moving) <= MAX_JOINTS:
-        raise RobotError(f"{path}: {len(moving)} moving joints; allowed: 1 to {MAX_JOINTS}")
+        names = ", ".join(j.get("name", "?") for j in moving)
+        raise RobotError(f"{path}: {len(moving)} moving joints ({names}); allowed: 1 to "
+                         f"{MAX_JOINTS} (make the others fixed in a copy of the file)")
     notes: list[str] = []
     continuous = _fill_urdf_defaults(root, notes)
     missing: list[str] = []
