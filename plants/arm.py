@@ -52,7 +52,6 @@ Defaults (documented choices, all overridable in :class:`ArmParams`):
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 from typing import Optional, Sequence, Union
 
@@ -63,28 +62,20 @@ from scipy.linalg.lapack import dposv as _dposv
 from plants import arm_kernel as _kernel
 
 from ._validate import check_number
+from .robots import (  # noqa: F401 - importable from plants.arm, as before
+    DEFAULT_Q0,
+    LOCKED_JOINTS,
+    TOOL_FRAMES,
+    ArmParamError,
+    default_tool_frame,
+    is_robot_file,
+    load_robot,
+)
 
 Vector = Union[float, Sequence[float]]
 
 GRAVITY_MODES = ("compensated", "zero", "uncompensated")
 MODES = ("joint_space", "base_joint")
-
-#: Default configurations [rad] (tool in front of the robot, wrist down, far from
-#: singularities). Robots not listed use the robot's reference ``q0``.
-DEFAULT_Q0 = {
-    "ur5": (0.0, -1.2, 1.6, -1.97, -1.57, 0.0),
-    "ur10": (0.0, -1.2, 1.6, -1.97, -1.57, 0.0),
-    "ur3": (0.0, -1.2, 1.6, -1.97, -1.57, 0.0),
-}
-#: Tool frame by robot; otherwise the last frame of the (reduced) model.
-TOOL_FRAMES = {"ur5": "tool0", "ur10": "tool0", "ur3": "tool0", "panda": "panda_hand_tcp"}
-#: Joints held in place by :func:`load_robot` (the panda's fingers).
-LOCKED_JOINTS = {"panda": ("panda_finger_joint1", "panda_finger_joint2")}
-
-
-class ArmParamError(ValueError):
-    """An arm parameter is out of its allowed range (the message names the field)."""
-
 
 def _per_joint(
     name: str, value, n: int, default_major: float, default_minor: float, low: float = 0.0
@@ -120,7 +111,9 @@ class ArmParams:
     documented default of the module docstring).
 
     Attributes:
-        robot: example-robot-data name (``ur5``, ``ur10``, ``panda``, ...).
+        robot: example-robot-data name (``ur5``, ``ur10``, ``panda``, ...) or a URDF / MJCF
+            file (:mod:`plants.robots`; a file's friction and armature are its own, zero
+            unless given, instead of the defaults below).
         q0: initial configuration [rad] (None: :data:`DEFAULT_Q0` or the robot's ``q0``).
         coulomb: Coulomb friction bound F_c per joint [N·m].
         viscous: viscous friction D per joint [N·m·s/rad].
@@ -164,7 +157,9 @@ class ArmParams:
 
     def __post_init__(self) -> None:
         if not isinstance(self.robot, str) or not self.robot:
-            raise ArmParamError(f"robot must be an example-robot-data name, got {self.robot!r}")
+            raise ArmParamError(
+                f"robot must be an example-robot-data name or a file, got {self.robot!r}"
+            )
         if self.gravity not in GRAVITY_MODES:
             raise ArmParamError(f"gravity = {self.gravity!r}; allowed: {', '.join(GRAVITY_MODES)}")
         if self.mode not in MODES:
@@ -204,44 +199,6 @@ class ArmParams:
             if arr.ndim != 1 or not np.all(np.isfinite(arr)):
                 raise ArmParamError(f"q0 must be a finite list of joint angles, got {self.q0!r}")
             object.__setattr__(self, "q0", tuple(float(x) for x in arr))
-
-
-def load_robot(name: str):
-    """Load ``name`` from example-robot-data; return ``(model, visual_model, q_ref)``.
-
-    Joints of :data:`LOCKED_JOINTS` are removed with ``pinocchio.buildReducedModel`` at
-    the robot's reference configuration (the panda's fingers are locked this way).
-    Parsing is cached; every call returns fresh copies, so arms never share a model.
-
-    Raises:
-        ArmParamError: the robot is unknown, or not a fixed-base arm with 1-DOF joints.
-    """
-    model, visual, q_ref = _load_robot_cached(name)
-    return pin.Model(model), visual.copy(), q_ref.copy()
-
-
-@functools.lru_cache(maxsize=8)
-def _load_robot_cached(name: str):
-    import example_robot_data as erd
-
-    try:
-        robot = erd.load(name)
-    except Exception as exc:  # noqa: BLE001 - the loader raises several types
-        raise ArmParamError(
-            f"robot = {name!r} cannot be loaded from example-robot-data ({exc})"
-        ) from None
-    model, visual = robot.model, robot.visual_model
-    q_ref = np.array(robot.q0, dtype=float) if robot.q0 is not None else pin.neutral(model)
-    lock = [model.getJointId(j) for j in LOCKED_JOINTS.get(name, ()) if model.existJointName(j)]
-    if lock:
-        model, (visual,) = pin.buildReducedModel(model, [visual], lock, q_ref)
-        keep = [
-            i for i in range(robot.model.nq) if not any(robot.model.idx_qs[j] == i for j in lock)
-        ]
-        q_ref = q_ref[keep]
-    if model.nq != model.nv or model.joints[1].shortname() in ("JointModelFreeFlyer",):
-        raise ArmParamError(f"robot = {name!r} is not a fixed-base arm with 1-DOF joints")
-    return model, visual, q_ref
 
 
 def solve_friction(
@@ -434,9 +391,13 @@ class Arm:
         self.data = self.model.createData()
         nv = self.nv = self.model.nv
         self.joint_names = [self.model.names[i] for i in range(1, self.model.njoints)]
-        frame = params.tool_frame or TOOL_FRAMES.get(params.robot) or self.model.frames[-1].name
+        frame = params.tool_frame or default_tool_frame(params.robot, self.model)
         if not self.model.existFrame(frame):
-            raise ArmParamError(f"tool_frame = {frame!r} is not a frame of {params.robot}")
+            links = [f.name for f in self.model.frames if f.type == pin.FrameType.BODY]
+            raise ArmParamError(
+                f"tool_frame = {frame!r} is not a frame of {params.robot} (its last links: "
+                + ", ".join(links[-8:]) + ")"
+            )
         self.tool_frame = frame
         self.tool_frame_id = self.model.getFrameId(frame)
 
@@ -454,7 +415,15 @@ class Arm:
         if params.coulomb is None and nv >= 3:
             self.coulomb[2] = 2.0
         self.viscous = _per_joint("viscous", params.viscous, nv, 0.5, 0.1)
-        if params.armature is not None:
+        from_file = is_robot_file(params.robot)  # a file's own values, zero unless given
+        if from_file:
+            for attr, given, own in (("coulomb", params.coulomb, self.model.friction),
+                                     ("viscous", params.viscous, self.model.damping)):
+                if given is None:
+                    setattr(self, attr, np.array(own, float))
+        if from_file and params.armature is None and params.rotor_inertia is None:
+            self.armature = np.array(self.model.armature, float)
+        elif params.armature is not None:
             self.armature = _per_joint("armature", params.armature, nv, 0, 0)
         else:
             rotor = _per_joint("rotor_inertia", params.rotor_inertia, nv, 6e-4, 8e-5)
@@ -640,7 +609,8 @@ class Arm:
         ``forwardKinematics`` and ``computeJointJacobians`` at the current state)."""
         pts = [(self.tool_frame, np.array(self.x, float), np.array(self.xdot, float), 0.0)]
         for j in self.ground_joints:
-            Jj = pin.getJointJacobian(self.model, self.data, j, pin.LOCAL_WORLD_ALIGNED)[:3]
+            Jj = pin.getJointJacobian(self.model, self.data, j,
+                                      pin.LOCAL_WORLD_ALIGNED).reshape(6, -1)[:3]
             pts.append((self.model.names[j], np.array(self.data.oMi[j].translation),
                         Jj @ self.v, self.params.ground_margin))
         return pts
@@ -657,7 +627,7 @@ class Arm:
         pin.computeJointJacobians(m, d, self.q)
         margin = np.array([0.0, 0.0, self.params.ground_margin])
         for j in self.ground_joints:
-            Jj = pin.getJointJacobian(m, d, j, pin.LOCAL_WORLD_ALIGNED)[:3]
+            Jj = pin.getJointJacobian(m, d, j, pin.LOCAL_WORLD_ALIGNED).reshape(6, -1)[:3]
             f = g.force(d.oMi[j].translation - margin, Jj @ self.v)
             if f[2] != 0.0:
                 tq += Jj.T @ f
@@ -723,7 +693,7 @@ class Arm:
                                ideal)
         else:
             J6 = pin.computeFrameJacobian(self.model, self.data, X[0], self.tool_frame_id,
-                                          pin.LOCAL_WORLD_ALIGNED)
+                                          pin.LOCAL_WORLD_ALIGNED).reshape(6, -1)  # nv = 1
             xw = self._oMf_tool.translation  # updated by computeFrameJacobian
             if EP[0] == 3.0:
                 EP[16:19] = self.environment.force(xw, J6[:3] @ X[1])
@@ -753,7 +723,9 @@ class Arm:
     def _observe_numpy(self, sample: bool) -> None:
         """:meth:`_observe` in numpy (the reference path)."""
         m, d, fid = self.model, self.data, self.tool_frame_id
-        self._J6 = J6 = pin.computeFrameJacobian(m, d, self.q, fid, pin.LOCAL_WORLD_ALIGNED)
+        # (6, nv) also for one joint (pinocchio returns a (6, 1) matrix as a vector)
+        J6 = pin.computeFrameJacobian(m, d, self.q, fid, pin.LOCAL_WORLD_ALIGNED).reshape(6, -1)
+        self._J6 = J6
         J = J6[:3]
         OB = np.zeros((6, 3))
         JF = np.zeros((2, self.nv))
