@@ -6,6 +6,7 @@ Subcommands:
                       task: Exp. IV's circle with a task-space virtual object
     bench             print the performance figures
     map               a stability map over two parameters (map.png, map.json)
+    robust            a gain set over samples of the plant's uncertainty (robust.json)
     preset ...        list, show, check, convert presets
     warm              compile the numba kernels into numba's cache (done by .ci/setup)
 """
@@ -42,6 +43,9 @@ def _parser() -> argparse.ArgumentParser:
     m = sub.add_parser("map", help="stability map over two parameters (map.png, map.json)",
                        add_help=False)
     m.add_argument("rest", nargs=argparse.REMAINDER)
+    r = sub.add_parser("robust", help="a gain set over samples of the plant's uncertainty",
+                       add_help=False)
+    r.add_argument("rest", nargs=argparse.REMAINDER)
 
     pr = sub.add_parser("preset", help="list, show, check and convert presets")
     psub = pr.add_subparsers(dest="preset_command")
@@ -138,6 +142,10 @@ def main(argv: list[str] | None = None) -> int:
         from app.map.cli import main as map_main
 
         return map_main(argv[1:]) or 0
+    if argv[0] == "robust":  # its own parser, as map
+        from app.robust.cli import main as robust_main
+
+        return robust_main(argv[1:]) or 0
     args = _parser().parse_args(argv)
     try:
         if args.command == "serve":

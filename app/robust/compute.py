@@ -1,0 +1,293 @@
+"""Robustness of one gain set: the preset's scenario run on every sample of the box.
+
+:func:`compute_robust` cuts the samples into chunks (:class:`RobustChunk`, plain data, so
+any executor of :mod:`app.map.executors` can ship them), runs them and assembles a
+:class:`RobustResult`, whose :meth:`RobustResult.to_json` is ``robust.json``::
+
+    {"preset", "variants", "duration", "seconds" (wall), "executor",
+     "method" (lhs | grid), "seed", "samples" (N),
+     "box": {name: {"lo", "hi", "nominal", "unit"}},
+     "values": {name: [N values]}, "kinds": [nominal | corner | lhs | grid, ...],
+     "influence": {name: |Spearman ρ| of the value against the label's severity},
+     "results": {variant: {"fraction": {label: share of the samples},
+                           "labels": [N], "metrics": {key: [N]},
+                           "nominal": {"label", "metrics"},
+                           "worst": {"index", "values", "label", "metrics"}}},
+     "rules": the map's label thresholds}
+
+**Each sample** is the preset with the sample's values set (:func:`app.robust.uncertainty.
+apply`), run and labelled exactly as a map cell (:mod:`app.map.cells`): on the 1-DOF robot
+one compiled loop over the chunk's samples (:mod:`app.run.batch1dof`, each lane equal to
+``run_1dof`` on that sample's preset to the bit), Exp. I's metrics plus ``lost_contact``
+and ``osc``, labels by :func:`app.map.cells.label_1dof`; on an arm one
+:func:`app.run.arm_lanes.run_arm` per sample, Exp. IV's metrics after the hand's fade-in,
+labels by :func:`app.map.cells.label_arm` (a run that diverges is the label ``diverged``,
+its metrics NaN, never an error).
+
+**The worst sample** is the one with the most severe label (diverged > bouncing >
+oscillating > stable), and among those the largest ``rms_err`` (1-DOF) or ``path_rms``
+(arm); NaN counts as the largest.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+import warnings
+from typing import Callable, Sequence
+
+import numpy as np
+
+from app.io.presets import Preset, parse_preset, preset_to_toml
+from app.map.cells import LABELS, RULES, T_RMS_FROM, contact_metrics, label_1dof, label_arm
+from app.map.executors import make_executor
+from app.robust import uncertainty as unc
+
+CHUNK_1DOF = 64
+SEVERITY = {"stable": 0, "oscillating": 1, "bouncing": 2, "diverged": 3}
+#: Serial in this process below this many 1-DOF lane-seconds (a worker pool costs more).
+SERIAL_LANE_SECONDS = 2000.0
+
+
+@dataclasses.dataclass(frozen=True)
+class RobustChunk:
+    """Samples of one variant: ``rows`` = ((index, (value, ...)), ...) over ``names``."""
+
+    preset_toml: str
+    variant: str
+    names: tuple
+    rows: tuple
+    duration: float
+
+
+def run_samples(chunk: RobustChunk) -> dict:
+    """Run a chunk; ``{"index": [...], "labels": [...], "metrics": {key: [...]}}``."""
+    preset = parse_preset(chunk.preset_toml, source="<robust preset>")
+    presets = [unc.apply(preset, dict(zip(chunk.names, values))) for _, values in chunk.rows]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        if preset.plant.get("kind") == "arm":
+            rows = [run_arm_sample(p, chunk.variant, chunk.duration) for p in presets]
+        else:
+            rows = run_1dof_samples(presets, chunk.variant, chunk.duration)
+    keys = list(rows[0][1]) if rows else []
+    return {"index": [i for i, _ in chunk.rows], "labels": [lab for lab, _ in rows],
+            "metrics": {k: [float(m[k]) for _, m in rows] for k in keys}}
+
+
+def run_1dof_samples(presets: Sequence[Preset], variant: str,
+                     duration: float) -> list[tuple[str, dict]]:
+    """Label and metrics of each 1-DOF preset: one batched compiled loop where it applies,
+    ``run_1dof`` otherwise (same traces to the bit)."""
+    from app.experiments.common import run_1dof
+    from app.experiments.exp1 import lane_metrics
+    from app.io.presets import build_lanes, hand_motion
+    from app.run import batch1dof
+    from app.run.loop import Trace
+
+    lanes, motions = [], []
+    for p in presets:
+        (lane,) = build_lanes(p, [variant])
+        lanes.append(lane)
+        motions.append(hand_motion(p, lane.plant))
+    dt = presets[0].dt
+    traces: list = [None] * len(lanes)
+    idx = [i for i, lane in enumerate(lanes) if batch1dof.batch_reason(lane) is None]
+    if idx:
+        batch = batch1dof.pack([lanes[i] for i in idx], duration, dt, [motions[i] for i in idx])
+        sig, end = batch1dof.run_batch(batch, ("f", "tau"), parallel=False)
+        n = batch.samples
+        t = np.arange(n) * dt
+        for j, i in enumerate(idx):
+            tau = sig["tau"][j].reshape(n, 1)
+            extra = {} if end[j] == n else {"diverged_at": end[j] * dt}
+            traces[i] = Trace(lanes[i].name, t, None, None, tau, sig["f"][j].reshape(n, 1),
+                              batch.fd[batch.fd_row[j]].reshape(n, 1), None,
+                              np.abs(tau) >= batch.F[j] * (1 - 1e-12), extra)
+    for i, tr in enumerate(traces):
+        if tr is None:
+            traces[i] = run_1dof([lanes[i]], duration, dt, hand_motion=motions[i],
+                                 on_diverge="stop")[0]
+    rows = []
+    for tr in traces:
+        m = lane_metrics(tr, T_RMS_FROM)
+        m["lost_contact"], m["osc"] = contact_metrics(tr.t, tr.f[:, 0], tr.f_d[:, 0])
+        rows.append((label_1dof(m), m))
+    return rows
+
+
+def run_arm_sample(preset: Preset, variant: str, duration: float) -> tuple[str, dict]:
+    """Label and Exp. IV metrics of one arm run of ``preset`` (a map cell's rules)."""
+    from app.experiments.exp4 import lane_metrics
+    from app.io.presets import build_lanes, hand_motion
+    from app.run.arm_lanes import run_arm
+    from app.run.loop import DivergedError
+
+    (lane,) = build_lanes(preset, [variant])
+    motion = hand_motion(preset, lane.plant)
+    circle = motion is not None and hasattr(motion, "radius")
+    try:
+        (tr,) = run_arm([lane], duration, preset.dt, hand_motion=motion)
+    except DivergedError:
+        m = {k: math.nan for k in ("path_rms", "f_peak", "f_rms", "f_roughness")}
+        m.update({f"sat_j{j + 1}": math.nan for j in range(lane.plant.dof)})
+        m["diverged"] = 1.0
+        return "diverged", m
+    t0 = min(preset.scenario.hand_fade_in, 0.5 * duration)
+    if circle:
+        m = lane_metrics(tr, motion, t0)
+        radius = float(motion.radius)
+    else:  # no circle to follow: the force metrics only
+        fn = np.linalg.norm(tr.extra["f_sensor"][tr.t >= t0], axis=1)
+        m = {"path_rms": 0.0, "f_peak": float(fn.max()),
+             "f_rms": float(np.sqrt(np.mean(fn ** 2))),
+             "f_roughness": float(np.sqrt(np.mean((np.diff(fn) / preset.dt) ** 2)))}
+        radius = math.inf
+    m["diverged"] = 0.0
+    return label_arm(m, radius), m
+
+
+@dataclasses.dataclass
+class RobustResult:
+    preset: Preset
+    box: dict
+    samples: unc.Samples
+    variants: tuple
+    duration: float
+    labels: dict  # variant -> [N] str
+    metrics: dict  # variant -> {key: np.ndarray (N,)}
+    seconds: float = 0.0
+    executor: str = "serial"
+
+    @property
+    def arm(self) -> bool:
+        return self.preset.plant.get("kind") == "arm"
+
+    def fraction(self, variant: str) -> dict[str, float]:
+        lab = self.labels[variant]
+        return {k: sum(1 for x in lab if x == k) / len(lab) for k in LABELS}
+
+    def worst(self, variant: str) -> int:
+        score = self.metrics[variant]["path_rms" if self.arm else "rms_err"]
+        keys = [(SEVERITY[lab], math.inf if not math.isfinite(s) else s, -i)
+                for i, (lab, s) in enumerate(zip(self.labels[variant], score))]
+        return max(range(len(keys)), key=keys.__getitem__)
+
+    def influence(self) -> dict[str, float]:
+        """|Spearman ρ| of each parameter against the label's severity, mean over variants."""
+        from scipy.stats import spearmanr
+
+        out = {}
+        for j, name in enumerate(self.samples.names):
+            x = self.samples.values[:, j]
+            rhos = []
+            for v in self.variants:
+                sev = np.array([SEVERITY[lab] for lab in self.labels[v]], float)
+                if np.ptp(x) == 0 or np.ptp(sev) == 0:
+                    rhos.append(0.0)
+                    continue
+                rho = float(spearmanr(x, sev).statistic)
+                rhos.append(abs(rho) if math.isfinite(rho) else 0.0)
+            out[name] = float(np.mean(rhos))
+        return out
+
+    def one(self, variant: str, i: int) -> dict:
+        return {"label": self.labels[variant][i],
+                "metrics": {k: _clean(float(a[i])) for k, a in self.metrics[variant].items()}}
+
+    def to_json(self) -> dict:
+        s = self.samples
+        results = {}
+        for v in self.variants:
+            w = self.worst(v)
+            results[v] = {
+                "fraction": self.fraction(v),
+                "labels": list(self.labels[v]),
+                "metrics": {k: [_clean(float(x)) for x in a]
+                            for k, a in self.metrics[v].items()},
+                "nominal": self.one(v, 0),
+                "worst": {"index": w, "values": s.sample(w), **self.one(v, w)},
+            }
+        return {
+            "preset": self.preset.name,
+            "variants": list(self.variants),
+            "duration": self.duration,
+            "seconds": round(self.seconds, 3),
+            "executor": self.executor,
+            "method": s.method,
+            "seed": s.seed,
+            "samples": len(s),
+            "box": {k: {"lo": lo, "hi": hi, "nominal": unc.nominal(self.preset, k),
+                        "unit": unc.unit(self.preset, k)} for k, (lo, hi) in self.box.items()},
+            "values": {k: [float(x) for x in s.values[:, j]] for j, k in enumerate(s.names)},
+            "kinds": list(s.kinds),
+            "influence": self.influence(),
+            "results": results,
+            "rules": dict(RULES),
+        }
+
+
+def _clean(v: float):
+    return v if math.isfinite(v) else None
+
+
+def chunks_for(preset: Preset, samples: unc.Samples, variants: Sequence[str],
+               duration: float, size: int | None = None) -> list[RobustChunk]:
+    text = preset_to_toml(preset)
+    arm = preset.plant.get("kind") == "arm"
+    size = size or (1 if arm else CHUNK_1DOF)
+    rows = [(i, tuple(float(x) for x in samples.values[i])) for i in range(len(samples))]
+    return [RobustChunk(text, v, samples.names, tuple(rows[k:k + size]), float(duration))
+            for v in variants for k in range(0, len(rows), size)]
+
+
+def default_executor(preset: Preset, samples: int, variants: int, duration: float) -> str:
+    """``serial`` for a small 1-DOF job (a worker pool starts slower), else ``local``."""
+    if preset.plant.get("kind") != "arm" and samples * variants * duration <= SERIAL_LANE_SECONDS:
+        return "serial"
+    return "local"
+
+
+def compute_robust(preset: Preset, box: dict, samples: unc.Samples, variants: Sequence[str],
+                   duration: float | None = None, executor="auto",
+                   scheduler: str | None = None, workers: int | None = None,
+                   progress: bool | Callable[[int, int], None] = False) -> RobustResult:
+    """Run every sample for each variant (``executor``: auto | serial | local | dask, or an
+    executor object, kept open)."""
+    duration = float(duration or preset.scenario.duration)
+    t0 = time.perf_counter()
+    tasks = chunks_for(preset, samples, variants, duration)
+    total = sum(len(c.rows) for c in tasks)
+    if executor == "auto":
+        executor = default_executor(preset, len(samples), len(variants), duration)
+    own = isinstance(executor, str)
+    ex = make_executor(executor, scheduler, workers) if own else executor
+    bar = None
+    if progress is True:
+        from tqdm import tqdm
+
+        bar = tqdm(total=total, desc="robust", unit="run", leave=False, mininterval=0.2)
+    n = len(samples)
+    labels = {v: [""] * n for v in variants}
+    metrics: dict = {v: {} for v in variants}
+    done = 0
+    try:
+        for i, res in ex.run(run_samples, tasks):
+            v = tasks[i].variant
+            for j, k in enumerate(res["index"]):
+                labels[v][k] = res["labels"][j]
+                for key, vals in res["metrics"].items():
+                    metrics[v].setdefault(key, np.full(n, math.nan))[k] = vals[j]
+            done += len(res["index"])
+            if bar is not None:
+                bar.update(len(res["index"]))
+            elif callable(progress):
+                progress(done, total)
+    finally:
+        if bar is not None:
+            bar.close()
+        if own:
+            ex.close()
+    return RobustResult(preset, dict(box), samples, tuple(variants), duration, labels,
+                        metrics, time.perf_counter() - t0, getattr(ex, "name", "custom"))
