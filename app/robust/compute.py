@@ -252,12 +252,13 @@ def default_executor(preset: Preset, samples: int, variants: int, duration: floa
 def compute_robust(preset: Preset, box: dict, samples: unc.Samples, variants: Sequence[str],
                    duration: float | None = None, executor="auto",
                    scheduler: str | None = None, workers: int | None = None,
-                   progress: bool | Callable[[int, int], None] = False) -> RobustResult:
+                   progress: bool | Callable[[int, int], None] = False,
+                   chunk_size: int | None = None) -> RobustResult:
     """Run every sample for each variant (``executor``: auto | serial | local | dask, or an
     executor object, kept open)."""
     duration = float(duration or preset.scenario.duration)
     t0 = time.perf_counter()
-    tasks = chunks_for(preset, samples, variants, duration)
+    tasks = chunks_for(preset, samples, variants, duration, chunk_size)
     total = sum(len(c.rows) for c in tasks)
     if executor == "auto":
         executor = default_executor(preset, len(samples), len(variants), duration)
