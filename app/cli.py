@@ -7,6 +7,7 @@ Subcommands:
     bench             print the performance figures
     map               a stability map over two parameters (map.png, map.json)
     robust            a gain set over samples of the plant's uncertainty (robust.json)
+    tune              gains stable over those samples (optuna; tuned.toml, tune.json)
     preset ...        list, show, check, convert presets
     warm              compile the numba kernels into numba's cache (done by .ci/setup)
 """
@@ -46,6 +47,9 @@ def _parser() -> argparse.ArgumentParser:
     r = sub.add_parser("robust", help="a gain set over samples of the plant's uncertainty",
                        add_help=False)
     r.add_argument("rest", nargs=argparse.REMAINDER)
+    t = sub.add_parser("tune", help="gains stable over samples of the plant's uncertainty",
+                       add_help=False)
+    t.add_argument("rest", nargs=argparse.REMAINDER)
 
     pr = sub.add_parser("preset", help="list, show, check and convert presets")
     psub = pr.add_subparsers(dest="preset_command")
@@ -146,6 +150,10 @@ def main(argv: list[str] | None = None) -> int:
         from app.robust.cli import main as robust_main
 
         return robust_main(argv[1:]) or 0
+    if argv[0] == "tune":
+        from app.robust.tune import main as tune_main
+
+        return tune_main(argv[1:]) or 0
     args = _parser().parse_args(argv)
     try:
         if args.command == "serve":

@@ -32,6 +32,7 @@ oscillating > stable), and among those the largest ``rms_err`` (1-DOF) or ``path
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 import warnings
@@ -59,12 +60,39 @@ class RobustChunk:
     names: tuple
     rows: tuple
     duration: float
+    #: Gains and virtual object set on every sample: ((name, value or per-joint tuple), ...)
+    #: with names of ``controllers.GAIN_FIELDS`` and m, b (the tuner's trials).
+    overrides: tuple = ()
+
+
+@functools.lru_cache(maxsize=8192)
+def _sample_preset(preset_toml: str, names: tuple, values: tuple) -> Preset:
+    """One sample's preset (parsed and validated once per process: the tuner's trials
+    reuse the samples with other gains)."""
+    preset = parse_preset(preset_toml, source="<robust preset>")
+    return unc.apply(preset, dict(zip(names, values)))
+
+
+def with_overrides(preset: Preset, overrides) -> Preset:
+    """``preset`` with gains / virtual object values set (validated by their classes)."""
+    if not overrides:
+        return preset
+    ov = {k: (np.asarray(v, float) if isinstance(v, tuple) else float(v)) for k, v in overrides}
+    gains = {k: v for k, v in ov.items() if k not in ("m", "b")}
+    vo = {k: v for k, v in ov.items() if k in ("m", "b")}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return dataclasses.replace(
+            preset, gains=preset.gains.replace(**gains) if gains else preset.gains,
+            virtual_object=dataclasses.replace(preset.virtual_object, **vo) if vo
+            else preset.virtual_object)
 
 
 def run_samples(chunk: RobustChunk) -> dict:
     """Run a chunk; ``{"index": [...], "labels": [...], "metrics": {key: [...]}}``."""
     preset = parse_preset(chunk.preset_toml, source="<robust preset>")
-    presets = [unc.apply(preset, dict(zip(chunk.names, values))) for _, values in chunk.rows]
+    presets = [with_overrides(_sample_preset(chunk.preset_toml, chunk.names, values),
+                              chunk.overrides) for _, values in chunk.rows]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         if preset.plant.get("kind") == "arm":
@@ -233,12 +261,14 @@ def _clean(v: float):
 
 
 def chunks_for(preset: Preset, samples: unc.Samples, variants: Sequence[str],
-               duration: float, size: int | None = None) -> list[RobustChunk]:
+               duration: float, size: int | None = None,
+               overrides: tuple = ()) -> list[RobustChunk]:
     text = preset_to_toml(preset)
     arm = preset.plant.get("kind") == "arm"
     size = size or (1 if arm else CHUNK_1DOF)
     rows = [(i, tuple(float(x) for x in samples.values[i])) for i in range(len(samples))]
-    return [RobustChunk(text, v, samples.names, tuple(rows[k:k + size]), float(duration))
+    return [RobustChunk(text, v, samples.names, tuple(rows[k:k + size]), float(duration),
+                        tuple(overrides))
             for v in variants for k in range(0, len(rows), size)]
 
 
@@ -253,12 +283,12 @@ def compute_robust(preset: Preset, box: dict, samples: unc.Samples, variants: Se
                    duration: float | None = None, executor="auto",
                    scheduler: str | None = None, workers: int | None = None,
                    progress: bool | Callable[[int, int], None] = False,
-                   chunk_size: int | None = None) -> RobustResult:
+                   chunk_size: int | None = None, overrides: tuple = ()) -> RobustResult:
     """Run every sample for each variant (``executor``: auto | serial | local | dask, or an
     executor object, kept open)."""
     duration = float(duration or preset.scenario.duration)
     t0 = time.perf_counter()
-    tasks = chunks_for(preset, samples, variants, duration, chunk_size)
+    tasks = chunks_for(preset, samples, variants, duration, chunk_size, overrides)
     total = sum(len(c.rows) for c in tasks)
     if executor == "auto":
         executor = default_executor(preset, len(samples), len(variants), duration)

@@ -131,8 +131,9 @@ class Samples:
 
 
 def make_samples(preset: Preset, box: dict, n: int, seed: int = 0,
-                 grid: bool = False) -> Samples:
-    """The nominal, the corners and a Latin hypercube (or a grid); see the module doc."""
+                 grid: bool = False, fresh: bool = False) -> Samples:
+    """The nominal, the corners and a Latin hypercube (or a grid); see the module doc.
+    ``fresh``: the Latin hypercube alone (held-out samples)."""
     if isinstance(n, bool) or int(n) != n or not 1 <= n <= MAX_SAMPLES:
         raise UncertaintyError(f"--samples {n!r} is out of range; allowed 1..{MAX_SAMPLES}")
     n = int(n)
@@ -140,6 +141,11 @@ def make_samples(preset: Preset, box: dict, n: int, seed: int = 0,
     d = len(names)
     lo = np.array([box[k][0] for k in names], float)
     hi = np.array([box[k][1] for k in names], float)
+    if fresh:
+        from scipy.stats import qmc
+
+        u = qmc.LatinHypercube(d=d, seed=np.random.default_rng(seed)).random(n)
+        return Samples(names, lo + u * (hi - lo), ("lhs",) * n, "lhs", int(seed))
     nom = np.array([nominal(preset, k) for k in names], float)
     if grid:
         k = max(2, int(math.floor(n ** (1.0 / d) + 1e-9)))
