@@ -18,6 +18,8 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
+import numpy as np
+
 from controllers import VARIANTS
 
 EXECUTORS = ("auto", "serial", "local", "dask")
@@ -59,6 +61,9 @@ def parser() -> argparse.ArgumentParser:
                     help="Dask scheduler address (default: a LocalCluster)")
     ap.add_argument("--workers", type=int, default=None,
                     help="processes (local) or LocalCluster workers (default: one per core)")
+    ap.add_argument("--linear", action="store_true",
+                    help="add the linear view: gain and phase margins of the unsaturated "
+                    "loops (python-control) per sample, and their Bode plot")
     ap.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     return ap
 
@@ -104,6 +109,13 @@ def summary(result) -> str:
         lines.append(f"  {v:10s} " + "  ".join(f"{k} {100 * f:5.1f}%" for k, f in frac.items()))
         lines.append(f"  {'':10s} nominal {result.labels[v][0]} ({key} {nm:.4g} {unit}); "
                      f"worst #{w} {result.labels[v][w]} ({key} {wm:.4g} {unit}) at {worst}")
+        if result.linear is not None:
+            lin = result.linear[v]
+            loop = "contact" if np.isfinite(lin["contact_pm_deg"][0]) else "servo"
+            lines.append(f"  {'':10s} linear: {100 * result.linear_fraction(v):.1f}% of the "
+                         f"samples stable; nominal {loop} loop GM "
+                         f"{lin[loop + '_gm_db'][0]:.1f} dB, PM {lin[loop + '_pm_deg'][0]:.1f}°,"
+                         f" lowest PM {np.nanmin(lin[loop + '_pm_deg']):.1f}°")
     return "\n".join(lines)
 
 
@@ -118,7 +130,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
         result = compute_robust(preset, box, samples, variants, args.duration, args.executor,
-                                args.scheduler, args.workers, progress=not args.no_progress)
+                                args.scheduler, args.workers, progress=not args.no_progress,
+                                linear=args.linear)
     except (ValueError, PresetError, ExecutorError, OSError) as exc:
         print(f"psmc-tuner robust: error: {exc}", file=sys.stderr)
         return 2

@@ -187,6 +187,20 @@ class RobustResult:
     metrics: dict  # variant -> {key: np.ndarray (N,)}
     seconds: float = 0.0
     executor: str = "serial"
+    #: The linear view (:mod:`app.robust.linear`): variant -> {key: (N,)}, or None.
+    linear: dict | None = None
+
+    def sample_presets(self) -> list[Preset]:
+        text = preset_to_toml(self.preset)
+        return [_sample_preset(text, self.samples.names, tuple(float(x) for x in row))
+                for row in self.samples.values]
+
+    def linear_fraction(self, variant: str) -> float:
+        """Share of the samples whose linear loops are all closed-loop stable."""
+        lin = self.linear[variant]
+        ok = [all(lin[k][i] == 1.0 for k in ("servo_stable", "contact_stable")
+                  if math.isfinite(lin[k][i])) for i in range(len(self.samples))]
+        return sum(ok) / len(ok)
 
     @property
     def arm(self) -> bool:
@@ -237,6 +251,13 @@ class RobustResult:
                 "nominal": self.one(v, 0),
                 "worst": {"index": w, "values": s.sample(w), **self.one(v, w)},
             }
+            if self.linear is not None:
+                lin = self.linear[v]
+                results[v]["linear"] = {
+                    "fraction_stable": self.linear_fraction(v),
+                    "nominal": {k: _clean(float(a[0])) for k, a in lin.items()},
+                    "metrics": {k: [_clean(float(x)) for x in a] for k, a in lin.items()},
+                }
         return {
             "preset": self.preset.name,
             "variants": list(self.variants),
@@ -283,7 +304,8 @@ def compute_robust(preset: Preset, box: dict, samples: unc.Samples, variants: Se
                    duration: float | None = None, executor="auto",
                    scheduler: str | None = None, workers: int | None = None,
                    progress: bool | Callable[[int, int], None] = False,
-                   chunk_size: int | None = None, overrides: tuple = ()) -> RobustResult:
+                   chunk_size: int | None = None, overrides: tuple = (),
+                   linear: bool = False) -> RobustResult:
     """Run every sample for each variant (``executor``: auto | serial | local | dask, or an
     executor object, kept open)."""
     duration = float(duration or preset.scenario.duration)
@@ -320,5 +342,14 @@ def compute_robust(preset: Preset, box: dict, samples: unc.Samples, variants: Se
             bar.close()
         if own:
             ex.close()
-    return RobustResult(preset, dict(box), samples, tuple(variants), duration, labels,
-                        metrics, time.perf_counter() - t0, getattr(ex, "name", "custom"))
+    result = RobustResult(preset, dict(box), samples, tuple(variants), duration, labels,
+                          metrics, 0.0, getattr(ex, "name", "custom"))
+    if linear:
+        from app.robust.linear import linear_samples
+
+        presets = [with_overrides(p, overrides) for p in result.sample_presets()]
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            result.linear = linear_samples(presets, variants)
+    result.seconds = time.perf_counter() - t0
+    return result

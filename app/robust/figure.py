@@ -33,9 +33,15 @@ def plot_robust(result: RobustResult, path: str | Path, dpi: int = 110) -> None:
     variants = result.variants
     ncol = min(3, len(variants))
     nrow = -(-len(variants) // ncol)
-    fig = Figure(figsize=(4.4 * ncol, 3.8 * nrow + 0.9))
+    lin = result.linear is not None
+    fig = Figure(figsize=(4.4 * max(ncol, 2), 3.8 * nrow + 0.9 + (3.4 if lin else 0.0)))
     FigureCanvasAgg(fig)
-    axes = fig.subplots(nrow, ncol, squeeze=False)
+    if lin:
+        top, bottom = fig.subfigures(2, 1, height_ratios=(3.8 * nrow + 0.9, 3.4))
+        _bode_row(bottom, result)
+    else:
+        top = fig
+    axes = top.subplots(nrow, ncol, squeeze=False)
     kinds = np.array(s.kinds)
     key = "path_rms" if result.arm else "rms_err"
     for k, v in enumerate(variants):
@@ -68,12 +74,49 @@ def plot_robust(result: RobustResult, path: str | Path, dpi: int = 110) -> None:
                        label="nominal"),
                 Line2D([], [], marker="s", ms=7, mfc="white", mec="k", ls="none",
                        label="corner of the box")]
-    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8,
+    top.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8,
                frameon=False)
-    fig.suptitle(f"{result.preset.name}: {len(s)} samples ({s.method}), "
+    top.suptitle(f"{result.preset.name}: {len(s)} samples ({s.method}), "
                  f"{result.duration:g} s each", fontsize=10)
-    fig.tight_layout(rect=(0, 0.07, 1, 0.95))
+    if not lin:
+        fig.tight_layout(rect=(0, 0.07, 1, 0.95))
+    else:
+        top.subplots_adjust(left=0.07, right=0.98, bottom=0.16, top=0.88, hspace=0.45,
+                            wspace=0.3)
     fig.savefig(str(path), dpi=dpi)
+
+
+def _bode_row(sub, result: RobustResult) -> None:
+    """Bode plot of the first variant's main linear loop, the nominal thick, the samples
+    thin, coloured by the nonlinear label; margins in the title."""
+    from app.robust.linear import bode
+
+    v = result.variants[0]
+    omega = np.logspace(-1, np.log10(np.pi / result.preset.dt) - 0.01, 300)
+    name, mag, ph = bode(result.sample_presets(), v, omega)
+    ax_m, ax_p = sub.subplots(1, 2)
+    for i in range(len(mag) - 1, -1, -1):
+        c = COLORS.get(result.labels[v][i], "0.5")
+        lw, alpha = (2.4, 1.0) if i == 0 else (0.7, 0.6)
+        ax_m.semilogx(omega, 20 * np.log10(mag[i]), color="k" if i == 0 else c, lw=lw,
+                      alpha=alpha)
+        ax_p.semilogx(omega, ph[i], color="k" if i == 0 else c, lw=lw, alpha=alpha)
+    ax_m.axhline(0.0, color="0.3", lw=0.8, ls="--")
+    ax_p.axhline(-180.0, color="0.3", lw=0.8, ls="--")
+    lin = result.linear[v]
+    loop = "contact" if np.isfinite(lin["contact_pm_deg"][0]) else "servo"
+    ax_m.set_title(f"linear {name} loop (unsaturated (36) = PID + AFF), "
+                   f"{VARIANT_LABELS.get(v, v)}: nominal black", fontsize=8)
+    ax_p.set_title(f"nominal GM {lin[loop + '_gm_db'][0]:.1f} dB, PM "
+                   f"{lin[loop + '_pm_deg'][0]:.1f}°; linear-stable "
+                   f"{100 * result.linear_fraction(v):.0f}% vs nonlinear stable "
+                   f"{100 * result.fraction(v)['stable']:.0f}%", fontsize=8)
+    ax_m.set_ylabel("|L| [dB]", fontsize=8)
+    ax_p.set_ylabel("phase [deg]", fontsize=8)
+    for ax in (ax_m, ax_p):
+        ax.set_xlabel("ω [rad/s]", fontsize=8)
+        ax.tick_params(labelsize=7)
+    sub.subplots_adjust(left=0.07, right=0.98, bottom=0.17, top=0.88, wspace=0.25)
 
 
 def _label(result: RobustResult, name: str) -> str:
