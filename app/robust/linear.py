@@ -90,9 +90,9 @@ def env_z(k: float, d: float, dt: float):
 def margins(loop) -> dict:
     """Gain margin [dB], phase margin [deg], their frequencies [rad/s], closed-loop
     stability (unity negative feedback)."""
-    import control
-
     import warnings
+
+    import control
 
     with warnings.catch_warnings():  # its fallback to the frequency response is expected
         warnings.simplefilter("ignore", UserWarning)
