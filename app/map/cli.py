@@ -55,6 +55,11 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--workers", type=int, default=None,
                     help="processes (local) or LocalCluster workers (default: one per core)")
     ap.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    ap.add_argument("--vary", action="append", default=[], metavar="NAME:LO:HI",
+                    help="a robust map: run each cell on samples of this range (repeatable; "
+                    "see psmc-tuner robust) and colour it by the fraction stable")
+    ap.add_argument("--samples", type=int, default=16, help="samples per cell with --vary")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the samples with --vary")
     return ap
 
 
@@ -100,6 +105,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         out.mkdir(parents=True, exist_ok=True)
         # matplotlib loads while the worker processes start (they take longer)
         threading.Thread(target=_import_matplotlib, daemon=True).start()
+        if args.vary:
+            from app.robust.maps import main_robust_map
+
+            return main_robust_map(args, preset, x, y, variants, out)
         result = compute_map(preset, x, y, variants, args.duration, args.executor,
                              args.scheduler, args.workers, progress=not args.no_progress)
     except (ValueError, PresetError, ExecutorError, OSError) as exc:
