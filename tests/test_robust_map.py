@@ -7,7 +7,6 @@ from __future__ import annotations
 import json
 
 import numpy as np
-import pytest
 
 from app.io.presets import load_preset
 from app.map.axes import apply, parse_axis

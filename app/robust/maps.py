@@ -120,7 +120,7 @@ def compute_robust_map(preset: Preset, x: Axis, y: Axis, variants, duration, box
                        samples: unc.Samples, executor="local", scheduler=None, workers=None,
                        progress=False) -> RobustMap:
     from app.map import axes as axes_mod
-    from app.map.compute import DEFAULT_DURATION_ARM, DEFAULT_DURATION_1DOF
+    from app.map.compute import DEFAULT_DURATION_1DOF, DEFAULT_DURATION_ARM
 
     check_axes(x, y, box)
     arm = axes_mod.is_arm(preset)
