@@ -45,6 +45,7 @@ def test_tuned_toml_passes_the_preset_check_and_holds_the_best_gains(tmp_path, c
 
     assert cli_main(["preset", "check", str(tmp_path / "tuned.toml")]) == 0
     assert "OK" in capsys.readouterr().out
+    assert data["trials"][0]["scales"] == {"K": 1.0, "m": 1.0}  # trial 0: the preset's gains
     tp = load_preset(tmp_path / "tuned.toml")
     sc = data["best"]["scales"]
     assert tp.gains.K == setup.preset.gains.K * sc["K"]

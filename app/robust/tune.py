@@ -1,6 +1,8 @@
 """``psmc-tuner tune``: gains that keep every sample of the plant's box stable.
 
-Each optuna trial (TPE, seeded) proposes a **scale** per tuned name (``--over``, any of
+Trial 0 runs the preset's own gains (every scale 1), so the history starts from them and
+the result is never worse on the tuning samples. Each later optuna trial (TPE, seeded)
+proposes a **scale** per tuned name (``--over``, any of
 K B L M H J F m b), log-uniform in ``--range LO:HI`` (default 0.25:4), applied to the
 preset's value (per joint on an arm: Table I's ratios are kept), and runs the preset's
 scenario on every tuning sample (:func:`app.robust.compute.compute_robust`, the same
@@ -157,6 +159,8 @@ def run_tune(setup: TuneSetup, out: Path, resume: bool = False, executor="auto",
     sampler = optuna.samplers.TPESampler(seed=setup.seed)
     study = optuna.create_study(study_name="tune", storage=storage, sampler=sampler,
                                 direction="minimize", load_if_exists=True)
+    if not study.trials and not setup.steps and setup.scale_range[0] <= 1.0 <= setup.scale_range[1]:
+        study.enqueue_trial({n: 1.0 for n in setup.over})  # trial 0: the preset's own gains
     done = len([t for t in study.trials if t.state.is_finished()])
     todo = max(0, setup.budget - done)
     t0 = time.perf_counter()
@@ -305,7 +309,7 @@ def plot_convergence(data: dict, path: Path) -> None:
         ax.plot(x, np.minimum.accumulate(y), color="#1f4e9c", lw=1.8, label="best so far")
         ax.axhline(UNSTABLE_WEIGHT, color="#8c2d2d", lw=0.8, ls="--",
                    label="below: every sample stable")
-        ax.set_yscale("symlog", linthresh=1.0)
+        ax.set_yscale("log", nonpositive="clip")
     ax.set_xlabel("trial", fontsize=8)
     ax.set_ylabel("objective", fontsize=8)
     h = data.get("holdout")
