@@ -232,3 +232,18 @@ def test_cli_bad_input_is_one_line_and_exit_2(args, words, capsys, tmp_path):
     assert robust_cli.main([*args, "--out", str(tmp_path), "--no-progress"]) == 2
     err = capsys.readouterr().err.strip()
     assert words in err and len(err.splitlines()) == 1
+
+
+def test_the_table_follows_the_base_joint_translation():
+    from app.io.base_joint import to_1dof_preset
+    from app.io.presets import for_robot
+
+    one = _with_table("exp1-rubber", "mass = [6, 10]\ncoulomb = [5, 15]\nviscous = [2.5, 20]\n")
+    arm = for_robot(one, "ur5")  # loads in the app: mass has no arm name and is left out
+    assert arm.uncertainty == {"coulomb": (0.5, 1.5), "viscous": (0.5, 4.0)}
+    back = to_1dof_preset(arm)
+    assert back.uncertainty["coulomb"] == pytest.approx((5.0, 15.0))
+    assert back.uncertainty["viscous"] == pytest.approx((2.5, 20.0))
+    e4 = to_1dof_preset(_with_table("exp4", "coulomb = [0.5, 1.5]\nhand_period = [0.9, 1.1]\n"))
+    c = e4.plant["coulomb"]
+    assert e4.uncertainty == {"coulomb": (0.5 * c, 1.5 * c)}  # the circle has no 1-DOF form

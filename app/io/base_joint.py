@@ -141,6 +141,9 @@ def to_arm_preset(preset: Preset, robot: str = "ur5") -> Preset:
             " —"
         ),
     )
+    from app.robust.uncertainty import translate_table
+
+    arm = dataclasses.replace(arm, uncertainty=translate_table(preset, arm))
     try:
         return preset_from_dict(arm.to_dict(), source=preset.name)
     except PresetError:
@@ -205,6 +208,9 @@ def to_1dof_preset(preset: Preset) -> Preset:
         preset, gains=gains, virtual_object=virtual_object, plant=plant,
         environment=environment, scenario=scenario,
         description=f"{preset.name}'s base joint as the 1-DOF robot (r = {r:.3f} m)")
+    from app.robust.uncertainty import translate_table
+
+    one = dataclasses.replace(one, uncertainty=translate_table(preset, one))
     try:
         return preset_from_dict(one.to_dict(), source=f"{preset.name} (base joint)")
     except PresetError:

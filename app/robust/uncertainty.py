@@ -228,3 +228,29 @@ def _arm_values(preset: Preset) -> dict:
     ratio = float(preset.plant.get("gear_ratio", 100.0))
     return {"coulomb": arm.coulomb.copy(), "viscous": arm.viscous.copy(),
             "rotor_inertia": arm.armature / ratio ** 2}
+
+
+def translate_table(src: Preset, dst: Preset) -> dict:
+    """``src``'s ``[uncertainty]`` for ``dst``, its translation between the 1-DOF robot and
+    the arm's base joint (:mod:`app.io.base_joint`): friction ranges change between
+    absolute values (1-DOF) and scales (arm) about each side's own nominal, the hand's
+    scales stay; what the other side has no name for (the 1-DOF mass, the environment, the
+    sensor; the arm's armature and payload) is left out."""
+    out = {}
+    valid = applicable(dst)
+    src_arm = src.plant.get("kind") == "arm"
+    for name, (lo, hi) in src.uncertainty.items():
+        if name not in valid:
+            continue
+        if name in ("coulomb", "viscous"):
+            if src_arm:  # scale -> absolute about the 1-DOF nominal
+                n = nominal(dst, name)
+                out[name] = (lo * n, hi * n)
+            else:  # absolute -> scale about the 1-DOF nominal
+                n = nominal(src, name)
+                if not n > 0:
+                    continue
+                out[name] = (lo / n, hi / n)
+        elif name in ("hand_period", "hand_amplitude"):
+            out[name] = (lo, hi)
+    return out
