@@ -302,6 +302,8 @@ class TunerApp(PanelMixin):
             self._thread.join(timeout=2.0)
         if getattr(self, "map_tab", None) is not None:
             self.map_tab.close()
+        if getattr(self, "robust_tab", None) is not None:
+            self.robust_tab.close()
 
 
 # ---------------------------------------------------------------------------------- serve

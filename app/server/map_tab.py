@@ -58,6 +58,9 @@ class MapTab:
         self._stop = threading.Event()
         self._drawn_marker = None
         gui = app.server.gui
+        from app.server.robust_tab import ContactNotice
+
+        self.notice = ContactNotice(app)  # no contact, no force input: say so, offer one
         names = tuple(AXES_1DOF)
         self.axis_dropdowns: dict = {}
         self.low_numbers: dict = {}
@@ -290,6 +293,7 @@ class MapTab:
 
     def close(self) -> None:
         self._stop.set()
+        self.notice.close()
         if self._thread is not None:
             self._thread.join(timeout=5.0)
         if self._executor is not None:

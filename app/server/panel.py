@@ -200,6 +200,10 @@ class PanelMixin:
             from app.server.map_tab import MapTab
 
             self.map_tab = MapTab(self)
+        with tabs.add_tab("Robust"):
+            from app.server.robust_tab import RobustTab
+
+            self.robust_tab = RobustTab(self)
         self.tabs = tabs
         # Live signals in their own window (bottom left, movable), so plots stay in view
         # while the controls are edited.
