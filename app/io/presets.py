@@ -27,6 +27,7 @@ A preset is one TOML file with these tables (all optional except ``[controller]`
     [hand]                          # spring-damper hand: stiffness, damping, max_force
     [sensor]                        # force sensor: noise_std, cutoff_hz, seed
     [scenario]                      # kind, duration, f_d schedule, scripted hand, start state
+    [uncertainty]                   # name = [lo, hi]: the plant's ranges (robust, tune)
 
 The keys of ``[plant]``, ``[environment]``, ``[hand]`` and ``[sensor]`` are exactly the
 constructor parameters of the classes in ``plants/`` (``psmc-tuner preset schema`` prints
