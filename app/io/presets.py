@@ -477,6 +477,7 @@ def _preset_from_dict(data: Mapping[str, Any]) -> Preset:
     for section in SECTIONS:
         if section in data and not isinstance(data[section], Mapping):
             raise PresetError(f"[{section}] must be a table, got {type(data[section]).__name__}")
+    _check_limits(data)
     name = data.get("name", "untitled")
     description = data.get("description", "")
     if not isinstance(name, str) or not isinstance(description, str):
@@ -590,6 +591,7 @@ def _preset_from_dict(data: Mapping[str, Any]) -> Preset:
         scenario=scenario,
     )
     _check_dof(preset)
+    _check_q0(preset)
     if vo.space == "task" and (plant["kind"] != "arm" or plant.get("mode") == "base_joint"):
         raise PresetError('virtual_object.space = "task" needs an arm plant with every joint '
                           'moving (plant.kind = "arm", mode = "joint_space")')
@@ -614,6 +616,121 @@ def _check_dof(preset: Preset) -> None:
             raise PresetError(f"{key} has {size} values but the plant has {n} joints")
 
 
+#: What the loader accepts beyond each class's own checks (the same rules for `preset
+#: check`, `--preset`, the app's upload and the fuzz tests): the file's nesting depth, the
+#: length of any array, the magnitude of any number, dt's range and, per key, the range of
+#: every value (every element of a per-joint list). A value the panel cannot show or the
+#: plant cannot run (K = 1e305, dt = 1e-9, q0 = 1e308) is refused with one line.
+MAX_NESTING = 8
+MAX_ARRAY = 16
+MAX_MAGNITUDE = 1e9
+DT_RANGE = (1e-4, 1e-2)
+PRESET_BOUNDS: dict[tuple[str, str], tuple[float, float]] = {
+    ("controller", "K"): (0.0, 2e6), ("controller", "B"): (0.0, 3e4),
+    ("controller", "L"): (0.0, 2e6), ("controller", "M"): (0.0, 200.0),
+    ("controller", "H"): (0.0, 10.0), ("controller", "J"): (0.0, 2.0),
+    ("controller", "F"): (0.0, 1e3),
+    ("virtual_object", "m"): (0.0, 1e4), ("virtual_object", "b"): (0.0, 1e5),
+    ("virtual_object", "m_t"): (0.0, 1e4), ("virtual_object", "b_t"): (0.0, 1e5),
+    ("virtual_object", "m_r"): (0.0, 1e3), ("virtual_object", "b_r"): (0.0, 1e4),
+    ("virtual_object", "v_max"): (0.0, 100.0),
+    ("hand", "stiffness"): (0.0, 1e5), ("hand", "damping"): (0.0, 1e4),
+    ("hand", "max_force"): (0.0, 1e4),
+    ("environment", "stiffness"): (0.0, 1e8),
+    ("scenario", "duration"): (0.0, 3600.0),
+    ("scenario", "f_d"): (-1e4, 1e4), ("scenario", "f_d_switch"): (-1e4, 1e4),
+    ("scenario", "f_d_period"): (1e-3, 1e4),
+    ("scenario", "hand_amplitude"): (0.0, 2.0), ("scenario", "hand_frequency"): (0.0, 20.0),
+}
+
+
+def _check_nesting(text: str) -> None:
+    """Refuse TOML nested deeper than MAX_NESTING brackets/braces, before parsing (tomllib
+    recurses once per level). Strings and comments are skipped."""
+    depth, i, n = 0, 0, len(text)
+    while i < n:
+        c = text[i]
+        if c == "#":
+            j = text.find("\n", i)
+            i = n if j < 0 else j
+        elif c in "\"'":
+            quote = c * 3 if text.startswith(c * 3, i) else c
+            i += len(quote)
+            while i < n and not text.startswith(quote, i):
+                if len(quote) == 1 and text[i] == "\n":
+                    break
+                i += 2 if c == '"' and text[i] == "\\" else 1
+            i += len(quote)
+            continue
+        elif c in "[{":
+            depth += 1
+            if depth > MAX_NESTING:
+                raise PresetError(f"nested deeper than {MAX_NESTING} levels")
+        elif c in "]}":
+            depth = max(0, depth - 1)
+        i += 1
+
+
+def _check_limits(data: Mapping[str, Any]) -> None:
+    """Array lengths, number magnitudes (anywhere in the file), dt and PRESET_BOUNDS."""
+    stack: list[tuple[str, Any]] = [("", data)]
+    while stack:  # iterative: the depth is bounded already, the size is not
+        where, value = stack.pop()
+        if isinstance(value, Mapping):
+            stack.extend((f"{where}.{k}" if where else str(k), v) for k, v in value.items())
+        elif isinstance(value, list):
+            if len(value) > MAX_ARRAY:
+                raise PresetError(f"{where} has {len(value)} values; at most {MAX_ARRAY}")
+            stack.extend((f"{where}[{i}]", v) for i, v in enumerate(value))
+        elif isinstance(value, (int, float)) and not isinstance(value, bool):
+            if not (math.isfinite(value) and abs(value) <= MAX_MAGNITUDE):
+                raise PresetError(f"{where} = {value!r} is out of range; |value| <= "
+                                  f"{MAX_MAGNITUDE:g} and finite")
+    dt = data.get("dt", 1e-3)
+    if isinstance(dt, (int, float)) and not isinstance(dt, bool):
+        if not DT_RANGE[0] <= dt <= DT_RANGE[1]:
+            raise PresetError(f"dt = {dt!r} is out of range; allowed range "
+                              f"[{DT_RANGE[0]:g}, {DT_RANGE[1]:g}] s")
+    for (section, key), (lo, hi) in PRESET_BOUNDS.items():
+        table = data.get(section)
+        value = table.get(key) if isinstance(table, Mapping) else None
+        for v in value if isinstance(value, list) else [value]:
+            if isinstance(v, (int, float)) and not isinstance(v, bool) and not lo <= v <= hi:
+                raise PresetError(f"{section}.{key} = {v!r} is out of range; allowed "
+                                  f"[{lo:g}, {hi:g}]")
+
+
+def _check_q0(preset: Preset) -> None:
+    """An arm's q0: one angle per joint, within the robot's joint limits."""
+    q0 = preset.plant.get("q0") if preset.plant.get("kind") == "arm" else None
+    if q0 is None:
+        return
+    from plants.arm import load_robot
+
+    model = load_robot(preset.plant.get("robot", "ur5"))[0]
+    q = np.asarray(q0, float).reshape(-1)
+    if q.size != model.nv:
+        raise PresetError(f"plant.q0 has {q.size} values but the robot has {model.nv} joints")
+    lo, hi = np.asarray(model.lowerPositionLimit, float), np.asarray(model.upperPositionLimit)
+    bad = np.flatnonzero((q < lo - 1e-9) | (q > hi + 1e-9))
+    if bad.size:
+        j = int(bad[0])
+        raise PresetError(f"plant.q0[{j}] = {q[j]:g} is outside joint {j + 1}'s limits "
+                          f"[{lo[j]:g}, {hi[j]:g}] rad")
+
+
+def load_shipped_preset(name: str) -> Preset:
+    """A shipped preset by name only (what the app's *load preset* takes from a client):
+    any other string (a path, a symlink's name, ``/dev/zero``) is refused before the file
+    system is touched beyond listing ``presets/``."""
+    if not isinstance(name, str) or name not in list_presets():
+        raise PresetError(f"no shipped preset named {str(name)[:80]!r}")
+    path = PRESET_DIR / f"{name}.toml"
+    if path.is_symlink() or not path.is_file():
+        raise PresetError(f"preset {name!r} is not a regular file in presets/")
+    return parse_preset(path.read_bytes(), source=str(path))
+
+
 def parse_preset(text: str | bytes, source: str = "<upload>") -> Preset:
     """Parse and validate TOML text. Raises :class:`PresetError` with a one-line message."""
     if isinstance(text, bytes):
@@ -624,7 +741,12 @@ def parse_preset(text: str | bytes, source: str = "<upload>") -> Preset:
         except UnicodeDecodeError:
             raise PresetError(f"{source}: not a UTF-8 text file") from None
     try:
+        _check_nesting(text)
         data = tomllib.loads(text)
+    except PresetError as exc:
+        raise PresetError(f"{source}: {exc}") from None
+    except RecursionError:  # the depth check is exact for TOML; this is its backstop
+        raise PresetError(f"{source}: nested too deeply") from None
     except tomllib.TOMLDecodeError as exc:
         raise PresetError(f"{source}: not valid TOML: {exc}") from None
     return preset_from_dict(data, source)

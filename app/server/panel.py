@@ -13,7 +13,6 @@ import dataclasses
 import functools
 import logging
 import math
-import traceback
 from typing import Any, Callable
 
 import numpy as np
@@ -137,25 +136,12 @@ class PanelMixin:
 
     # ------------------------------------------------------------------ plumbing
     def guarded(self, fn: Callable) -> Callable:
-        """Wrap a callback: refused values and errors become notifications."""
+        """Wrap a callback: refused values and errors become notifications
+        (:func:`app.server.guard.guard_callback`; the client's value itself was checked
+        before viser stored it, :class:`app.server.guard.ClientGuard`)."""
+        from app.server.guard import guard_callback
 
-        @functools.wraps(fn)
-        def wrapper(event=None, *args, **kwargs):
-            if getattr(self, "_syncing", False):
-                return None
-            client = getattr(event, "client", None)
-            try:
-                return fn(event, *args, **kwargs)
-            except ValueError as exc:
-                self.notify("Refused", str(exc), client=client, color="yellow")
-                self.sync_panel()
-            except Exception as exc:  # noqa: BLE001 - never let a callback kill the server
-                log.error("callback %s failed:\n%s", fn.__name__, traceback.format_exc())
-                self.notify("Error", f"{type(exc).__name__}: {exc}", client=client, color="red")
-                self.sync_panel()
-            return None
-
-        return wrapper
+        return guard_callback(self, fn)
 
     def _on(self, handle, fn: Callable) -> None:
         for method in ("on_upload", "on_click", "on_update"):
@@ -552,7 +538,14 @@ class PanelMixin:
             self.sim.set_gains(joint=joint, **{name: value})
 
     def _on_scale(self, event) -> None:
-        self.sim.scale_gains(self.scale_number.value)
+        factor = float(self.scale_number.value)
+        for name in ("K", "B", "L", "M"):  # the scaled gains must stay on their sliders
+            hi = GAIN_SLIDERS[name][1]
+            top = float(np.max(getattr(self.sim.gains, name))) * factor
+            if not top <= hi:
+                raise ValueError(f"×{factor:g} makes {name} = {top:g}, beyond the panel's "
+                                 f"{hi:g}; not applied")
+        self.sim.scale_gains(factor)
         self.sync_panel()
 
     def _on_revert(self, event) -> None:
@@ -690,10 +683,11 @@ class PanelMixin:
             self.sim.reset(lane=lanes[i].name)
 
     def _on_load_preset(self, event) -> None:
-        from app.io.presets import load_preset
+        from app.io.presets import load_shipped_preset
 
-        self.notify("Loading", f"preset {self.preset_dropdown.value}…", auto_close=2.0)
-        self.sim.apply_preset(load_preset(self.preset_dropdown.value))
+        name = self.preset_dropdown.value  # a shipped preset's name, never a path
+        self.notify("Loading", f"preset {name}…", auto_close=2.0)
+        self.sim.apply_preset(load_shipped_preset(name))
         self.sync_panel()
 
     def _on_export(self, event) -> None:
