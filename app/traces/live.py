@@ -32,6 +32,7 @@ from app.traces.common import (
     parse_rerun_mode,
     rerun_binary,
 )
+from app.traces.no_analytics import analytics_off_env
 
 log = logging.getLogger(__name__)
 
@@ -205,7 +206,6 @@ class LiveStream:
         self._rec = rec
         if self.mode == "save":
             assert self.path is not None
-            self.path.parent.mkdir(parents=True, exist_ok=True)
             rec.save(self.path, default_blueprint=self._blueprint())
         elif self.mode == "serve":
             for port, what in ((grpc_port, "grpc_port"), (web_port, "web_port")):
@@ -276,6 +276,7 @@ class LiveStream:
                 stdin=subprocess.DEVNULL,
                 stdout=subprocess.DEVNULL,
                 stderr=self._web_log,  # a file, not a pipe: a full pipe would block the viewer
+                env=analytics_off_env(),  # no phone-home (app/traces/no_analytics.py)
             )
             # Stop the viewer server when this process exits without close() (Ctrl-C, errors).
             self._web_finalizer = weakref.finalize(self, _stop_process, self._web_proc)
@@ -309,7 +310,8 @@ class LiveStream:
                 stdin=subprocess.DEVNULL,
                 stdout=subprocess.DEVNULL,
                 stderr=log_file,
-                env=dict(os.environ, RERUN_APP_ONLY="true"),  # what rr.spawn sets
+                # what rr.spawn sets, and analytics off (app/traces/no_analytics.py)
+                env=analytics_off_env(dict(os.environ, RERUN_APP_ONLY="true")),
                 start_new_session=True,
             )
             deadline = time.monotonic() + timeout
