@@ -66,6 +66,12 @@ def _serve_args(s: argparse.ArgumentParser) -> None:
     )
     s.add_argument("--port", type=int, default=8080, help="viser port (default 8080)")
     s.add_argument(
+        "--token",
+        default=None,
+        help="access token a tab must enter before it may change anything (default: none on "
+        "127.0.0.1, a generated one, printed, on any other --host)",
+    )
+    s.add_argument(
         "--robot", default=None, help="example-robot-data arm: ur5 (default), ur10, panda"
     )
     s.add_argument("--preset", default=None, help="preset name or TOML file (default: 'default')")
@@ -152,6 +158,7 @@ def main(argv: list[str] | None = None) -> int:
                     rerun=args.rerun,
                     compare=args.compare,
                     rerun_memory=args.rerun_memory,
+                    token=args.token,
                 )
                 or 0
             )

@@ -45,7 +45,8 @@ class TunerApp(PanelMixin):
     notification sent (title, body).
     """
 
-    def __init__(self, server, sim: Simulation, start_thread: bool = True) -> None:
+    def __init__(self, server, sim: Simulation, start_thread: bool = True,
+                 token: str | None = None) -> None:
         self.server, self.sim = server, sim
         self.messages: list[tuple[str, str]] = []
         self.last_export: str | None = None
@@ -76,6 +77,10 @@ class TunerApp(PanelMixin):
         server.on_client_connect(self._on_connect)
         server.on_client_disconnect(self._on_disconnect)
         self.build_panel()
+        from app.server.guard import ClientGuard
+
+        # every client message is checked before viser's handlers (app/server/guard.py)
+        self.guard = ClientGuard(self, server, token=token)
         self.refresh()
         self._thread = None
         if start_thread:
@@ -298,6 +303,7 @@ class TunerApp(PanelMixin):
         """Stop the display thread (the server and the simulation are the caller's)."""
         self._stop.set()
         self._kick.set()
+        self.guard.close()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
         if getattr(self, "map_tab", None) is not None:
@@ -369,6 +375,7 @@ def serve(
     block: bool = True,
     compare: bool = False,
     rerun_memory: str | None = None,
+    token: str | None = None,
 ):
     """Start the web app (``psmc-tuner serve``) and print its URL.
 
@@ -383,14 +390,31 @@ def serve(
             None: :data:`app.traces.common.DEFAULT_SERVER_MEMORY`.
         block: run until Ctrl-C (False: return the running ``TunerApp``).
         compare: start in compare mode (the preset's three lanes side by side).
+        token: the access token a tab must enter before it may change anything (None:
+            none when ``host`` is loopback, else a generated one, printed).
+
+    Bad values (an address or port that cannot be bound, a save folder that does not
+    exist, more rerun memory than RAM) raise a one-line ``ValueError`` before anything
+    starts.
     """
-    import viser
+    import secrets
 
     from app.run.warm import APP_KERNELS, warm_all
+    from app.server.bind import check_bind, check_memory, is_loopback, start_viser
+    from app.server.guard import MAX_MESSAGE_BYTES
     from app.traces import parse_memory_limit
+    from app.traces.common import parse_rerun_mode
 
+    check_bind(host, port)  # before the slow start: one line, no other port tried
+    if rerun not in (None, "off"):
+        parse_rerun_mode(rerun)
     if rerun_memory is not None:  # a bad value is refused before the slow start, rerun off or not
         rerun_memory = parse_memory_limit(rerun_memory)
+        check_memory(rerun_memory)
+    if token is not None and not (8 <= len(token) <= 256 and token.isprintable()):
+        raise ValueError("--token must be 8 to 256 printable characters")
+    if token is None and not is_loopback(host):
+        token = secrets.token_urlsafe(16)
     p = load_preset_arg(preset)
     print(f"psmc-tuner: loading {p.name!r}...", flush=True)
     warm_all(APP_KERNELS, quiet=True)  # from numba's cache; if cold, says what it compiles
@@ -399,12 +423,20 @@ def serve(
     sim.live_error = live_error
     if compare:
         sim.set_compare(True)
-    server = viser.ViserServer(host=host, port=port, verbose=False)
-    app = TunerApp(server, sim)
+    try:
+        server = start_viser(host, port, MAX_MESSAGE_BYTES)
+    except ValueError:
+        if live is not None:
+            live.close()
+        raise
+    app = TunerApp(server, sim, token=token)
     sim.start()
     sim.play()
     shown = "127.0.0.1" if host in ("0.0.0.0", "") else host
     print(f"psmc-tuner: web app on http://{shown}:{server.get_port()}/", flush=True)
+    if token is not None:
+        print(f"psmc-tuner: access token {token} (a tab enters it in its 'access token' "
+              "field before it may change anything)", flush=True)
     if live is not None and getattr(live, "viewer_url", None):
         print(f"psmc-tuner: rerun viewer on {live.viewer_url}", flush=True)
     if not block:
