@@ -591,6 +591,7 @@ def _preset_from_dict(data: Mapping[str, Any]) -> Preset:
         scenario=scenario,
     )
     _check_dof(preset)
+    _check_ranges(data)
     _check_q0(preset)
     if vo.space == "task" and (plant["kind"] != "arm" or plant.get("mode") == "base_joint"):
         raise PresetError('virtual_object.space = "task" needs an arm plant with every joint '
@@ -625,6 +626,8 @@ MAX_NESTING = 8
 MAX_ARRAY = 16
 MAX_MAGNITUDE = 1e9
 DT_RANGE = (1e-4, 1e-2)
+#: Keys where ±inf means something (the 1-DOF wall's surface: none).
+INFINITE_OK = ("environment.surface",)
 PRESET_BOUNDS: dict[tuple[str, str], tuple[float, float]] = {
     ("controller", "K"): (0.0, 2e6), ("controller", "B"): (0.0, 3e4),
     ("controller", "L"): (0.0, 2e6), ("controller", "M"): (0.0, 200.0),
@@ -672,18 +675,19 @@ def _check_nesting(text: str) -> None:
 
 
 def _check_limits(data: Mapping[str, Any]) -> None:
-    """Array lengths, number magnitudes (anywhere in the file), dt and PRESET_BOUNDS."""
+    """Array lengths and number magnitudes (anywhere in the file), and dt."""
     stack: list[tuple[str, Any]] = [("", data)]
     while stack:  # iterative: the depth is bounded already, the size is not
         where, value = stack.pop()
         if isinstance(value, Mapping):
-            stack.extend((f"{where}.{k}" if where else str(k), v) for k, v in value.items())
+            stack.extend((f"{where}.{_shown(str(k))}" if where else _shown(str(k)), v)
+                         for k, v in value.items())
         elif isinstance(value, list):
             if len(value) > MAX_ARRAY:
                 raise PresetError(f"{where} has {len(value)} values; at most {MAX_ARRAY}")
             stack.extend((f"{where}[{i}]", v) for i, v in enumerate(value))
         elif isinstance(value, (int, float)) and not isinstance(value, bool):
-            if not (math.isfinite(value) and abs(value) <= MAX_MAGNITUDE):
+            if not (abs(value) <= MAX_MAGNITUDE or (where in INFINITE_OK and math.isinf(value))):
                 raise PresetError(f"{where} = {value!r} is out of range; |value| <= "
                                   f"{MAX_MAGNITUDE:g} and finite")
     dt = data.get("dt", 1e-3)
@@ -691,6 +695,10 @@ def _check_limits(data: Mapping[str, Any]) -> None:
         if not DT_RANGE[0] <= dt <= DT_RANGE[1]:
             raise PresetError(f"dt = {dt!r} is out of range; allowed range "
                               f"[{DT_RANGE[0]:g}, {DT_RANGE[1]:g}] s")
+
+
+def _check_ranges(data: Mapping[str, Any]) -> None:
+    """PRESET_BOUNDS, after each class's own checks (whose messages come first)."""
     for (section, key), (lo, hi) in PRESET_BOUNDS.items():
         table = data.get(section)
         value = table.get(key) if isinstance(table, Mapping) else None
