@@ -407,7 +407,10 @@ def serve(
 
     check_bind(host, port)  # before the slow start: one line, no other port tried
     if rerun not in (None, "off"):
-        parse_rerun_mode(rerun)
+        mode = parse_rerun_mode(rerun)
+        if mode.path is not None and not mode.path.parent.is_dir():  # none is created
+            raise ValueError(f"--rerun: save path {str(mode.path)!r}: folder "
+                             f"{str(mode.path.parent)!r} does not exist")
     if rerun_memory is not None:  # a bad value is refused before the slow start, rerun off or not
         rerun_memory = parse_memory_limit(rerun_memory)
         check_memory(rerun_memory)

@@ -57,9 +57,6 @@ def parse_rerun_mode(text: str) -> RerunMode:
             raise RerunModeError(f"--rerun: save path {str(path)!r} must end in .rrd ({allowed})")
         if path.exists() and path.is_dir():
             raise RerunModeError(f"--rerun: save path {str(path)!r} is a directory ({allowed})")
-        if not path.parent.is_dir():  # no folder is created for it
-            raise RerunModeError(f"--rerun: save path {str(path)!r}: folder "
-                                 f"{str(path.parent)!r} does not exist")
         return RerunMode("save", path)
     mode = raw.lower()
     if mode == "save":
