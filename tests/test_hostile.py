@@ -165,7 +165,8 @@ def test_a_client_that_never_reads_is_dropped_and_the_others_go_on(app):
 # ----------------------------------------------------------------- the token
 def test_a_tab_without_the_token_only_watches(app):
     """With a token, a tab's edits are refused (value restored, notice) until it enters
-    the token in its own field; a wrong token is refused; then its edits apply."""
+    the token in its own field and presses unlock; a wrong token is refused; then its
+    edits apply."""
     from viser import _messages as m
 
     app.guard.token = "s3cret-token-for-test"
@@ -173,8 +174,10 @@ def test_a_tab_without_the_token_only_watches(app):
         with FakeViserClient(app.server.get_port()) as tab:
             wait_until(lambda: app.server.get_clients(), 20, "the tab to connect")
             client = next(iter(app.server.get_clients().values()))
-            wait_until(lambda: client.gui._gui_input_handle_from_uuid, 10, "its token field")
-            (field_uuid,) = list(client.gui._gui_input_handle_from_uuid)
+            wait_until(lambda: len(client.gui._gui_input_handle_from_uuid) == 2, 10,
+                       "its token field and unlock button")
+            own = {h.label: u for u, h in client.gui._gui_input_handle_from_uuid.items()}
+            field_uuid, unlock_uuid = own["access token"], own["unlock"]
             h_uuid = app.sliders["H"]._impl.uuid
             old = app.sliders["H"].value
             new = 0.3 if old != 0.3 else 0.35
@@ -183,11 +186,15 @@ def test_a_tab_without_the_token_only_watches(app):
                        "the refusal")
             assert app.sliders["H"].value == old
             tab.send(m.GuiUpdateMessage(uuid=field_uuid, updates={"value": "wrong-token!"}))
+            tab.click(unlock_uuid)
             wait_until(lambda: any(b == "wrong access token" for _, b in tab.notifications()),
                        10, "the wrong token refused")
             assert client.client_id not in app.guard.authorized
             tab.send(m.GuiUpdateMessage(uuid=field_uuid,
                                         updates={"value": "s3cret-token-for-test"}))
+            time.sleep(0.3)  # typing alone unlocks nothing
+            assert client.client_id not in app.guard.authorized
+            tab.click(unlock_uuid)
             wait_until(lambda: client.client_id in app.guard.authorized, 10, "unlocked")
             tab.set_gui(h_uuid, new)
             wait_until(lambda: math.isclose(app.sliders["H"].value, new), 10, "H applied")

@@ -20,8 +20,8 @@ uploads, the gizmo's drags, ...) by a wrapper that checks the message first:
   size, then the running total); a transfer over the cap is dropped with its buffered parts.
 - **Drags of the gizmo**: finite, within :data:`POSITION_BOUND` metres.
 - **A token** (``--token``): when set, a tab must enter it in its own *access token*
-  field (a client-scoped widget: no other tab sees it) before any of the above is
-  accepted from it; until then it only watches.
+  field and press *unlock* (client-scoped widgets: no other tab sees them) before any of
+  the above is accepted from it; until then it only watches.
 - **viser's share tunnel** (a client's *ShareUrlRequest* would open a public URL through
   viser's relay): always refused.
 - **Stalled clients**: a connection whose send buffer stays above :data:`STALL_BYTES` for
@@ -393,30 +393,33 @@ class ClientGuard:
 
     # -------------------------------------------------------------- token
     def _on_connect(self, client) -> None:
+        """With a token: this tab's own (client-scoped, first in the panel) note, token
+        field and *unlock* button; no other tab sees what it types."""
         if self.token is None:
             return
-        field = client.gui.add_text(
-            "access token", "", hint="this server asks for the token printed at its start "
-            "before a tab may change anything; until then the tab only watches")
+        note = client.gui.add_markdown(
+            "**View only**: enter the access token printed at the server's start, then "
+            "press *unlock*, to change anything.", order=-3.0)
+        field = client.gui.add_text("access token", "", order=-2.0,
+                                    hint="printed by psmc-tuner serve at start (--token)")
+        button = client.gui.add_button("unlock", order=-1.0)
 
-        def entered(event) -> None:
+        def unlock(event) -> None:
             value = field.value
-            if len(value) > TEXT_LIMIT:
-                ok = False
-            else:
-                ok = hmac.compare_digest(value.encode(), self.token.encode())
+            ok = len(value) <= TEXT_LIMIT and hmac.compare_digest(value.encode(),
+                                                                   self.token.encode())
             if ok:
                 self.authorized.add(client.client_id)
-                field.visible = False
+                for h in (note, field, button):
+                    h.visible = False
                 self.app.notify("Unlocked", "this tab may now change the simulation",
                                 client=client, auto_close=3.0)
-            elif value:
+            else:
                 self.refused += 1
                 log.warning("%s", f"wrong access token from client {client.client_id}")
                 self.app.notify("Refused", "wrong access token", client=client, color="yellow")
 
-        field.on_update(entered)
-        self._token_field = field
+        button.on_click(unlock)
 
     def _on_disconnect(self, client) -> None:
         self.authorized.discard(client.client_id)
