@@ -106,6 +106,7 @@ class Outcome:
     gains_finite: bool = True
     gains_changed: bool = False
     not_restored: list = dataclasses.field(default_factory=list)
+    gains_beyond_sliders: list = dataclasses.field(default_factory=list)
 
     def line(self) -> str:
         return (f"messages {self.messages}, tracebacks {self.tracebacks}, watching tabs "
@@ -113,7 +114,8 @@ class Outcome:
                 f"{self.bad_values_pushed}, widgets left changed {len(self.widgets_changed)}, "
                 f"notices {self.notices}, forbidden files opened {len(self.files_opened)}, "
                 f"not restored {len(self.not_restored)}, t advancing {self.t_advanced}, "
-                f"gains finite {self.gains_finite}, gains changed {self.gains_changed}")
+                f"gains finite {self.gains_finite}, gains changed {self.gains_changed}, "
+                f"gains beyond the sliders {self.gains_beyond_sliders}")
 
 
 _opened: list[str] = []
@@ -248,6 +250,11 @@ def run_probes(app, settle: float = 3.0) -> Outcome:
         g = app.sim.gains
         out.gains_finite = all(np.all(np.isfinite(getattr(g, n))) for n in "KBLMHJF")
         out.gains_changed = g != gains_before
+        from app.server.panel import GAIN_SLIDERS
+
+        out.gains_beyond_sliders = [n for n, (lo, hi, _) in GAIN_SLIDERS.items()
+                                    if not np.all((lo <= np.asarray(getattr(g, n)))
+                                                  & (np.asarray(getattr(g, n)) <= hi))]
     finally:
         sys.stderr = stderr
         logging.getLogger().removeHandler(handler)

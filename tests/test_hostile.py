@@ -53,7 +53,7 @@ def test_hostile_clients_change_nothing_and_every_refusal_is_shown(app):
     assert out.widgets_changed == []
     assert out.not_restored == []
     assert out.files_opened == []
-    assert out.gains_finite and not out.gains_changed
+    assert out.gains_finite and not out.gains_changed and out.gains_beyond_sliders == []
     assert out.t_advanced
     assert out.notices >= 0.8 * out.messages  # one per refused message (a few are silent)
     _settle(app)
@@ -75,6 +75,28 @@ def test_a_good_upload_and_a_good_value_still_work(app):
         wait_until(lambda: any(t == "Imported" for t, _ in tab.notifications()), 60,
                    "the upload imported")
         assert app.sim.preset.name == load_preset("exp4").name
+    _settle(app)
+
+
+def test_one_refusal_is_one_notice_and_one_short_log_line(app, caplog):
+    """A 1 MB text is refused with one notice to its sender and one log line of at most
+    200 characters (the value is not echoed whole)."""
+    import logging
+
+    text = app.fd_switch_text
+    old = text.value
+    with FakeViserClient(app.server.get_port()) as tab:
+        wait_until(lambda: app.server.get_clients(), 20, "the tab to connect")
+        with caplog.at_level(logging.INFO, logger="app.server.guard"):
+            tab.set_gui(text._impl.uuid, "-8, " * 250_000)
+            wait_until(lambda: tab.notifications(), 10, "the notice")
+            time.sleep(0.5)
+        records = [r for r in caplog.records if r.name == "app.server.guard"]
+        assert len(records) == 1 and len(records[0].getMessage()) <= 200
+        assert len(tab.notifications()) == 1
+        assert tab.notifications()[0][0] == "Refused"
+        assert "at most 256" in tab.notifications()[0][1]
+        assert text.value == old
     _settle(app)
 
 
