@@ -78,6 +78,25 @@ def test_a_good_upload_and_a_good_value_still_work(app):
     _settle(app)
 
 
+def test_an_int_beyond_64_bits_disconnects_nobody(app):
+    """'x cells' = 2.0**64 alone (before: stored as the int 2**64, whose re-send broke the
+    serialisation of every other tab and of every new one, closed with 1011)."""
+    cells = app.map_tab.count_numbers["x"]
+    old = cells.value
+    with FakeViserClient(app.server.get_port()) as watcher, \
+            FakeViserClient(app.server.get_port()) as attacker:
+        wait_until(lambda: len(app.server.get_clients()) >= 2, 20, "two tabs")
+        attacker.set_gui(cells._impl.uuid, float(2**64))
+        time.sleep(1.0)
+        with FakeViserClient(app.server.get_port()) as late:
+            time.sleep(1.5)
+            assert not late.closed and late.received_frames > 0
+        assert not watcher.closed and not attacker.closed
+        assert cells.value == old
+        assert attacker.gui_values(cells._impl.uuid)[-1] == old
+    _settle(app)
+
+
 def test_one_refusal_is_one_notice_and_one_short_log_line(app, caplog):
     """A 1 MB text is refused with one notice to its sender and one log line of at most
     200 characters (the value is not echoed whole)."""
@@ -303,6 +322,7 @@ class _H:
     ("GuiTextHandle", "", {}, "x" * 257, False),
     ("GuiSliderHandle", 1.0, {"min": 0.0, "max": 2.0}, 2.0, True),
     ("GuiSliderHandle", 1.0, {"min": 0.0, "max": 2.0}, 2.0000001, False),
+    ("GuiSliderHandle", 1.0, {"min": 0.0, "max": 0.3}, 0.1 + 0.2, True),  # 0.30000000000000004
     ("GuiSliderHandle", 1.0, {"min": 0.0, "max": 2.0}, float("nan"), False),
     ("GuiSliderHandle", 1.0, {"min": 0.0, "max": 2.0}, True, False),
     ("GuiNumberHandle", 3, {"min": 2, "max": 128}, 128, True),
@@ -326,6 +346,8 @@ def test_check_value(kind, value, kw, sent, ok):
     h = _H(kind, value, **kw)
     if ok:
         got = check_value(h, sent)
+        if isinstance(sent, float) and getattr(h, "max", None) is not None:
+            sent = min(max(sent, h.min), h.max)  # within rounding: clamped into the range
         assert got == (tuple(sent) if isinstance(sent, list) else sent)
         assert type(got) is type(value) or isinstance(value, tuple)
     else:

@@ -126,9 +126,10 @@ def _number(value: Any, current: Any, lo: float, hi: float, what: str):
     value = float(value)
     if not math.isfinite(value):
         raise Refused(f"{what} must be finite, got {value!r}")
-    if not lo <= value <= hi:
+    slack = 1e-9 * max(1.0, hi - lo)  # a browser's step rounding (0.1 + 0.2), clamped
+    if not lo - slack <= value <= hi + slack:
         raise Refused(f"{what} = {value:g} is outside [{lo:g}, {hi:g}]")
-    return value
+    return min(max(value, lo), hi)
 
 
 def check_value(handle, value: Any) -> Any:
