@@ -364,3 +364,32 @@ def test_every_number_widget_of_the_panel_has_a_range(app):
         if type(h).__name__ in ("GuiNumberHandle", "GuiVector3Handle", "GuiSliderHandle"):
             own = getattr(h, "min", None) is not None and getattr(h, "max", None) is not None
             assert own or h.label in NUMBER_BOUNDS, h.label
+
+
+def test_a_second_guard_on_a_server_replaces_the_first():
+    """Two apps on one server (the bench builds a second): one gate, not two; closing it
+    gives viser its own handlers back."""
+    import viser
+    from viser import _messages as m
+
+    from app.server.guard import ClientGuard
+
+    try:
+        from browser_util import free_port
+    except ImportError:
+        from tests.browser_util import free_port
+
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    try:
+        handlers = server._websock_server._incoming_handlers[m.GuiUpdateMessage]
+        original = list(handlers)
+        g1 = ClientGuard(_Recorder(), server)
+        first = list(handlers)
+        g2 = ClientGuard(_Recorder(), server)
+        assert len(handlers) == len(original) == 1
+        assert handlers[0] is not first[0] and handlers[0] != original[0]
+        assert g1._stop.is_set() and not g2._stop.is_set()
+        g2.close()
+        assert handlers == original
+    finally:
+        server.stop()

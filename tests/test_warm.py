@@ -223,7 +223,7 @@ def test_serve_warms_the_kernels_before_it_builds_the_simulation(monkeypatch):
     monkeypatch.setattr(warm, "warm_all", fake_warm_all)
     monkeypatch.setattr(server_app, "Simulation", lambda *a, **k: pytest.fail("built first"))
     with pytest.raises(Stop):
-        server_app.serve(rerun="off", block=False)
+        server_app.serve(rerun="off", block=False, port=0)  # 0: whatever else holds 8080
     assert calls == [((warm.APP_KERNELS,), {"quiet": True})]
 
 

@@ -241,8 +241,13 @@ class ClientGuard:
         self._uploads: dict[str, list] = {}  # transfer uuid -> [client id, declared, received]
         self._lock = threading.Lock()
         self._stop = threading.Event()
+        previous = getattr(server, "_psmc_guard", None)
+        if previous is not None:  # a second app on the same server (the bench): one gate
+            previous.close()
+        server._psmc_guard = self
         ws = server._websock_server
         self._ws = ws
+        self._originals: list[tuple[list, Callable, Callable]] = []
         gui = server.gui
         wrap = {
             m.GuiUpdateMessage: self._gui_update,
@@ -258,6 +263,7 @@ class ClientGuard:
                     handlers[i] = self._wrapped(wrap[cls], cb)
                 else:
                     handlers[i] = self._wrapped(self._auth_only, cb)
+                self._originals.append((handlers, handlers[i], cb))
         self._gui = gui
         server.on_client_connect(self._on_connect)
         server.on_client_disconnect(self._on_disconnect)
@@ -459,7 +465,16 @@ class ClientGuard:
                 log.error("stall watchdog:\n%s", traceback.format_exc())
 
     def close(self) -> None:
+        """Stop the watchdog and give viser its own handlers back."""
         self._stop.set()
+        self.token = None
+        for handlers, gate, original in self._originals:
+            for i, cb in enumerate(handlers):
+                if cb is gate:
+                    handlers[i] = original
+        self._originals = []
+        if getattr(self.server, "_psmc_guard", None) is self:
+            self.server._psmc_guard = None
 
 
 __all__ = ["ClientGuard", "Refused", "check_value", "guard_callback", "UPLOAD_CAP",
