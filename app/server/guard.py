@@ -301,9 +301,9 @@ class ClientGuard:
         self.refused += 1
         log.warning("%s", f"refused from client {client_id}: {what}: {why}"[:LOG_LIMIT])
         client = self._client(client_id)
-        if client is not None:
-            try:
-                self.app.notify("Refused", why, client=client, color="yellow")
+        if client is not None:  # straight to the tab: app.messages keeps every notice, and a
+            try:                # flood of refusals must not grow the server
+                client.add_notification("Refused", why, color="yellow", auto_close_seconds=6.0)
             except Exception:  # noqa: BLE001
                 pass
 
