@@ -223,7 +223,16 @@ def run_probes(app, settle: float = 3.0) -> Outcome:
             attacker.drag("/hand", [pos], end=True)
             out.messages += 3
         send(attacker, m.ShareUrlRequest())
-        time.sleep(settle)
+        # let the server work through the probes: until the sender's notices stop coming
+        # (at least ``settle`` s, at most 60 s; a loaded machine takes longer)
+        start, last, still = time.monotonic(), -1, 0.0
+        while time.monotonic() - start < 60.0:
+            time.sleep(0.5)
+            n = len(attacker.notifications())
+            still = still + 0.5 if n == last else 0.0
+            last = n
+            if time.monotonic() - start >= settle and still >= 1.5:
+                break
         # ---- what happened
         out.tabs_dropped = sum(w.closed for w in watchers)
         for w in watchers:

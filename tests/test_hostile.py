@@ -45,17 +45,17 @@ def test_hostile_clients_change_nothing_and_every_refusal_is_shown(app):
     the sender is sent it back, the gains do not change, no file outside presets/ is
     opened, no traceback, the simulation keeps running."""
     out = run_probes(app)
-    print(out.line())
-    assert out.messages > 300
-    assert out.tracebacks == 0
-    assert out.tabs_dropped == 0
-    assert out.bad_values_pushed == 0
-    assert out.widgets_changed == []
-    assert out.not_restored == []
-    assert out.files_opened == []
-    assert out.gains_finite and not out.gains_changed and out.gains_beyond_sliders == []
-    assert out.t_advanced
-    assert out.notices >= 0.8 * out.messages  # one per refused message (a few are silent)
+    said = out.line() + f"; changed {out.widgets_changed}; not restored {out.not_restored}"
+    assert out.messages > 300, said
+    assert out.tracebacks == 0, said
+    assert out.tabs_dropped == 0, said
+    assert out.bad_values_pushed == 0, said
+    assert out.widgets_changed == [], said
+    assert out.not_restored == [], said
+    assert out.files_opened == [], said
+    assert out.gains_finite and not out.gains_changed and out.gains_beyond_sliders == [], said
+    assert out.t_advanced, said
+    assert out.notices >= 0.8 * out.messages, said  # one per refused message (a few silent)
     _settle(app)
 
 
