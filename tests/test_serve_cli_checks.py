@@ -129,3 +129,30 @@ def test_both_viewer_children_get_the_analytics_off_environment(mode, monkeypatc
     assert len(seen) == 1 and seen[0] is not None
     assert seen[0]["XDG_CONFIG_HOME"] == want["XDG_CONFIG_HOME"]
     assert seen[0]["XDG_DATA_HOME"] == want["XDG_DATA_HOME"]
+
+
+def test_off_loopback_a_token_is_generated_printed_and_required(monkeypatch, capsys):
+    """serve() on an address it takes for non-loopback (patched: binding 0.0.0.0 in a test
+    would expose it) generates a token, prints it, and the app's guard requires it."""
+    import re
+
+    import app.server.bind as bind
+
+    try:
+        from browser_util import free_port
+    except ImportError:
+        from tests.browser_util import free_port
+    from app.server.app import serve
+
+    monkeypatch.setattr(bind, "is_loopback", lambda host: False)
+    app = serve(host="127.0.0.1", port=free_port(), rerun="off", block=False)
+    try:
+        out = capsys.readouterr().out
+        m = re.search(r"access token (\S+) ", out)
+        assert m, out
+        assert app.guard.token == m.group(1) and len(m.group(1)) >= 16
+        assert not app.guard.may_edit(0)
+    finally:
+        app.close()
+        app.sim.stop()
+        app.server.stop()
