@@ -119,6 +119,34 @@ def test_one_refusal_is_one_notice_and_one_short_log_line(app, caplog):
     _settle(app)
 
 
+def test_a_tab_may_not_pile_up_abandoned_uploads(app):
+    """Uploads started and never finished: the third is refused (at most MAX_UPLOADS under
+    way per tab, so at most 2 MiB buffered); closing the tab frees them."""
+    import uuid as uuid_mod
+
+    from viser import _messages as m
+
+    from app.server.guard import MAX_UPLOADS
+
+    button = app.import_button._impl.uuid
+    with FakeViserClient(app.server.get_port()) as tab:
+        wait_until(lambda: app.server.get_clients(), 20, "the tab to connect")
+        for i in range(MAX_UPLOADS + 1):
+            tid = str(uuid_mod.uuid4())
+            tab.send(m.FileTransferStartUpload(source_component_uuid=button, transfer_uuid=tid,
+                                               filename=f"a{i}.toml", mime_type="text/plain",
+                                               part_count=2, size_bytes=1000))
+            tab.send(m.FileTransferPart(source_component_uuid=button, transfer_uuid=tid,
+                                        part_index=0, content=b"#" * 500))
+        wait_until(lambda: any("under way" in b for _, b in tab.notifications()), 10,
+                   "the third refused")
+        assert len(tab.notifications()) == 1
+        assert len(app.guard._uploads) == MAX_UPLOADS
+    wait_until(lambda: not app.guard._uploads, 10, "the tab's uploads forgotten")
+    assert not app.server.gui._current_file_upload_states
+    _settle(app)
+
+
 def test_a_camera_less_tab_changes_nothing(app):
     """viser runs no callback for a websocket that never sent its camera message, but it
     stored and re-sent the value (every tab showed K = 12345): now it is not stored."""

@@ -17,7 +17,8 @@ uploads, the gizmo's drags, ...) by a wrapper that checks the message first:
   tab, the sender sees one notice, and one log line (≤ :data:`LOG_LIMIT` characters) says
   what was refused.
 - **Uploads**: at most :data:`UPLOAD_CAP` bytes, enforced as the parts arrive (the declared
-  size, then the running total); a transfer over the cap is dropped with its buffered parts.
+  size, then the running total); a transfer over the cap is dropped with its buffered parts;
+  at most :data:`MAX_UPLOADS` under way per tab.
 - **Drags of the gizmo**: finite, within :data:`POSITION_BOUND` metres.
 - **A token** (``--token``): when set, a tab must enter it in its own *access token*
   field and press *unlock* (client-scoped widgets: no other tab sees them) before any of
@@ -52,6 +53,9 @@ TEXT_LIMIT = 256
 LOG_LIMIT = 200
 #: Largest upload [bytes] (1 MiB, the preset loader's limit too).
 UPLOAD_CAP = 1 << 20
+#: Uploads one tab may have under way at once (an abandoned one holds its parts until the
+#: tab closes, so this bounds what a tab can make the server buffer: 2 MiB).
+MAX_UPLOADS = 2
 #: Largest websocket message a client may send [bytes] (the web client sends uploads in
 #: 512 KiB parts; viser's own limit is 50 MiB).
 MAX_MESSAGE_BYTES = 2 << 20
@@ -360,11 +364,15 @@ class ClientGuard:
         elif not isinstance(message.part_count, int) or not (
                 0 <= message.part_count <= max(1, message.size_bytes)):
             why = f"bad part count {short(message.part_count)}"
+        with self._lock:
+            busy = sum(s[0] == client_id for s in self._uploads.values())
+            if why is None and busy >= MAX_UPLOADS:
+                why = f"{busy} uploads of this tab under way; at most {MAX_UPLOADS}"
+            if why is None:
+                self._uploads[message.transfer_uuid] = [client_id, message.size_bytes, 0]
         if why is not None:
             self._refuse(client_id, f"upload {short(message.filename)}", why)
             return False
-        with self._lock:
-            self._uploads[message.transfer_uuid] = [client_id, message.size_bytes, 0]
         return True
 
     def _upload_part(self, client_id, message) -> bool:
