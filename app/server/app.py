@@ -270,6 +270,7 @@ class TunerApp(PanelMixin):
         and plots follow at once."""
         period = 1.0 / SCENE_HZ
         next_readout = 0.0
+        seen: set[type] = set()
         while not self._stop.is_set():
             t0 = time.perf_counter()
             try:
@@ -287,8 +288,12 @@ class TunerApp(PanelMixin):
                     next_readout = t0 + 1.0 / READOUT_HZ
                     self.update_readouts(snap)
                     self.update_plots(self.sim.history(PLOT_WINDOW, PLOT_SIGNALS))
-            except Exception:  # noqa: BLE001 - drawing trouble must not stop the app
-                log.error("display loop:\n%s", traceback.format_exc())
+            except Exception as exc:  # noqa: BLE001 - drawing trouble must not stop the app
+                if type(exc) not in seen:  # the traceback once, then one line a time
+                    seen.add(type(exc))
+                    log.error("display loop:\n%s", traceback.format_exc())
+                else:
+                    log.error("%s", f"display loop again: {type(exc).__name__}: {exc}"[:200])
                 time.sleep(0.5)
             self._stop.wait(max(0.0, period - (time.perf_counter() - t0)))
 
