@@ -222,6 +222,14 @@ def run_probes(app, settle: float = 3.0) -> Outcome:
         for pos in ((NAN, 0.0, 0.0), (1e308, 0.0, 0.0)):
             attacker.drag("/hand", [pos], end=True)
             out.messages += 3
+        import msgspec.msgpack  # frames viser decodes but with types no browser sends
+
+        for raw in ({"type": "GuiUpdateMessage", "uuid": [1, 2], "updates": {"value": 1}},
+                    {"type": "GuiUpdateMessage", "uuid": 7, "updates": {"value": 1}},
+                    {"type": "GuiUpdateMessage", "uuid": app.sliders["K"]._impl.uuid,
+                     "updates": [1]}):
+            attacker._ws.send(msgspec.msgpack.encode(raw))
+            out.messages += 1
         send(attacker, m.ShareUrlRequest())
         # let the server work through the probes: until the sender's notices stop coming
         # (at least ``settle`` s, at most 60 s; a loaded machine takes longer)

@@ -285,8 +285,15 @@ class ClientGuard:
             try:
                 if not check(client_id, message):
                     return
-            except Exception:  # noqa: BLE001 - a bug here must not pass the message
-                log.error("client guard failed:\n%s", traceback.format_exc())
+            except Exception as exc:  # noqa: BLE001 - what no check foresaw is not passed on
+                key = ("client guard", type(exc).__name__)
+                if key not in _logged_once:
+                    _logged_once.add(key)
+                    log.error("client guard: message refused on an error:\n%s",
+                              traceback.format_exc())
+                else:
+                    log.warning("%s", f"client guard: {type(message).__name__} refused "
+                                      f"({type(exc).__name__}: {exc})"[:LOG_LIMIT])
                 return
             if is_async:
                 await original(client_id, message)
@@ -332,6 +339,8 @@ class ClientGuard:
         return False
 
     def _gui_update(self, client_id, message) -> bool:
+        if not isinstance(message.uuid, str):
+            return False
         handle = self._gui._gui_input_handle_from_uuid.get(message.uuid)
         if handle is None:  # not a server-scoped widget (a tab's own, or gone): viser's
             return True     # handler ignores what it does not know
@@ -407,9 +416,36 @@ class ClientGuard:
         return ok
 
     # -------------------------------------------------------------- token
+    def _tab_update(self, client):
+        """The check of a tab's own (client-scoped) widgets' updates: the same rules."""
+        def check(client_id, message) -> bool:
+            if not isinstance(message.uuid, str):
+                return False
+            handle = client.gui._gui_input_handle_from_uuid.get(message.uuid)
+            if handle is None:
+                return True
+            try:
+                updates = message.updates
+                if not isinstance(updates, dict) or set(updates) != {"value"}:
+                    raise Refused("only a widget's value may be set")
+                updates["value"] = check_value(handle, updates["value"])
+            except Refused as exc:
+                self._refuse(client_id, f"own widget = {short(message.updates)}", str(exc))
+                return False
+            return True
+
+        return check
+
     def _on_connect(self, client) -> None:
-        """With a token: this tab's own (client-scoped, first in the panel) note, token
-        field and *unlock* button; no other tab sees what it types."""
+        """Gate the tab's own handlers of GUI updates too; with a token: this tab's own
+        (client-scoped, first in the panel) note, token field and *unlock* button; no other
+        tab sees what it types."""
+        from viser import _messages as m
+
+        conn = getattr(client, "_websock_connection", None)
+        handlers = getattr(conn, "_incoming_handlers", {}).get(m.GuiUpdateMessage, [])
+        for i, cb in enumerate(list(handlers)):
+            handlers[i] = self._wrapped(self._tab_update(client), cb)
         if self.token is None:
             return
         note = client.gui.add_markdown(
