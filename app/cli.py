@@ -80,6 +80,12 @@ def _serve_args(s: argparse.ArgumentParser) -> None:
     )
     s.add_argument("--port", type=int, default=8080, help="viser port (default 8080)")
     s.add_argument(
+        "--token",
+        default=None,
+        help="access token a tab must enter before it may change anything (default: none on "
+        "127.0.0.1, a generated one, printed, on any other --host)",
+    )
+    s.add_argument(
         "--robot", default=None,
         help="the arm: an example-robot-data name (ur5 default, ur10, panda), a URDF file or "
         "an MJCF file (README, 'Your robot')",
@@ -197,6 +203,7 @@ def main(argv: list[str] | None = None) -> int:
                     rerun=args.rerun,
                     compare=args.compare,
                     rerun_memory=args.rerun_memory,
+                    token=args.token,
                 )
                 or 0
             )

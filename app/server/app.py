@@ -45,7 +45,8 @@ class TunerApp(PanelMixin):
     notification sent (title, body).
     """
 
-    def __init__(self, server, sim: Simulation, start_thread: bool = True) -> None:
+    def __init__(self, server, sim: Simulation, start_thread: bool = True,
+                 token: str | None = None) -> None:
         self.server, self.sim = server, sim
         self.messages: list[tuple[str, str]] = []
         self.last_export: str | None = None
@@ -76,6 +77,10 @@ class TunerApp(PanelMixin):
         server.on_client_connect(self._on_connect)
         server.on_client_disconnect(self._on_disconnect)
         self.build_panel()
+        from app.server.guard import ClientGuard
+
+        # every client message is checked before viser's handlers (app/server/guard.py)
+        self.guard = ClientGuard(self, server, token=token)
         self.refresh()
         self._thread = None
         if start_thread:
@@ -265,6 +270,7 @@ class TunerApp(PanelMixin):
         and plots follow at once."""
         period = 1.0 / SCENE_HZ
         next_readout = 0.0
+        seen: set[type] = set()
         while not self._stop.is_set():
             t0 = time.perf_counter()
             try:
@@ -282,8 +288,12 @@ class TunerApp(PanelMixin):
                     next_readout = t0 + 1.0 / READOUT_HZ
                     self.update_readouts(snap)
                     self.update_plots(self.sim.history(PLOT_WINDOW, PLOT_SIGNALS))
-            except Exception:  # noqa: BLE001 - drawing trouble must not stop the app
-                log.error("display loop:\n%s", traceback.format_exc())
+            except Exception as exc:  # noqa: BLE001 - drawing trouble must not stop the app
+                if type(exc) not in seen:  # the traceback once, then one line a time
+                    seen.add(type(exc))
+                    log.error("display loop:\n%s", traceback.format_exc())
+                else:
+                    log.error("%s", f"display loop again: {type(exc).__name__}: {exc}"[:200])
                 time.sleep(0.5)
             self._stop.wait(max(0.0, period - (time.perf_counter() - t0)))
 
@@ -298,6 +308,7 @@ class TunerApp(PanelMixin):
         """Stop the display thread (the server and the simulation are the caller's)."""
         self._stop.set()
         self._kick.set()
+        self.guard.close()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
         if getattr(self, "map_tab", None) is not None:
@@ -388,6 +399,7 @@ def serve(
     rerun_memory: str | None = None,
     package_paths=(),
     tool_frame: str | None = None,
+    token: str | None = None,
 ):
     """Start the web app (``psmc-tuner serve``) and print its URL.
 
@@ -405,14 +417,34 @@ def serve(
             None: :data:`app.traces.common.DEFAULT_SERVER_MEMORY`.
         block: run until Ctrl-C (False: return the running ``TunerApp``).
         compare: start in compare mode (the preset's three lanes side by side).
+        token: the access token a tab must enter before it may change anything (None:
+            none when ``host`` is loopback, else a generated one, printed).
+
+    Bad values (an address or port that cannot be bound, a save folder that does not
+    exist, more rerun memory than RAM) raise a one-line ``ValueError`` before anything
+    starts.
     """
-    import viser
+    import secrets
 
     from app.run.warm import APP_KERNELS, warm_all
+    from app.server.bind import check_bind, check_memory, is_loopback, start_viser
+    from app.server.guard import MAX_MESSAGE_BYTES
     from app.traces import parse_memory_limit
+    from app.traces.common import parse_rerun_mode
 
+    check_bind(host, port)  # before the slow start: one line, no other port tried
+    if rerun not in (None, "off"):
+        mode = parse_rerun_mode(rerun)
+        if mode.path is not None and not mode.path.parent.is_dir():  # none is created
+            raise ValueError(f"--rerun: save path {str(mode.path)!r}: folder "
+                             f"{str(mode.path.parent)!r} does not exist")
     if rerun_memory is not None:  # a bad value is refused before the slow start, rerun off or not
         rerun_memory = parse_memory_limit(rerun_memory)
+        check_memory(rerun_memory)
+    if token is not None and not (8 <= len(token) <= 256 and token.isprintable()):
+        raise ValueError("--token must be 8 to 256 printable characters")
+    if token is None and not is_loopback(host):
+        token = secrets.token_urlsafe(16)
     p = load_preset_arg(preset)
     announce_robot(robot or p.plant.get("robot", "ur5"), package_paths)  # before the slow start
     print(f"psmc-tuner: loading {p.name!r}...", flush=True)
@@ -422,12 +454,20 @@ def serve(
     sim.live_error = live_error
     if compare:
         sim.set_compare(True)
-    server = viser.ViserServer(host=host, port=port, verbose=False)
-    app = TunerApp(server, sim)
+    try:
+        server = start_viser(host, port, MAX_MESSAGE_BYTES)
+    except ValueError:
+        if live is not None:
+            live.close()
+        raise
+    app = TunerApp(server, sim, token=token)
     sim.start()
     sim.play()
     shown = "127.0.0.1" if host in ("0.0.0.0", "") else host
     print(f"psmc-tuner: web app on http://{shown}:{server.get_port()}/", flush=True)
+    if token is not None:
+        print(f"psmc-tuner: access token {token} (a tab enters it in its 'access token' "
+              "field before it may change anything)", flush=True)
     if live is not None and getattr(live, "viewer_url", None):
         print(f"psmc-tuner: rerun viewer on {live.viewer_url}", flush=True)
     if not block:
