@@ -42,10 +42,12 @@ origin to each child joint's origin (and to the tool frame).
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import dataclasses
 import functools
 import math
 import os
+import re
 import tempfile
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -187,9 +189,36 @@ def default_tool_frame(name: str, model) -> str:
     return model.frames[-1].name
 
 
+#: While set (by :func:`only_robot_files`), the only robot files that may be loaded: the app
+#: sets it while it reads and applies a preset a client sent, so that a browser's preset
+#: cannot make the server open a file (the server's own ``--robot`` stays allowed).
+_ALLOWED_FILES: contextvars.ContextVar[frozenset | None] = contextvars.ContextVar(
+    "allowed_robot_files", default=None
+)
+_PLAIN_NAME = re.compile(r"[A-Za-z0-9_-]{1,64}")
+
+
+@contextlib.contextmanager
+def only_robot_files(allowed=()):
+    """Within the block, a robot named by a path other than those in ``allowed`` is refused
+    (:class:`RobotError`) without touching the file system; plain example-robot-data names
+    load as usual."""
+    token = _ALLOWED_FILES.set(frozenset(a for a in allowed if isinstance(a, str) and a))
+    try:
+        yield
+    finally:
+        _ALLOWED_FILES.reset(token)
+
+
 def _cache_key(name: str):
     if not isinstance(name, str) or not name:
         raise RobotError(f"robot must be an example-robot-data name or a file, got {name!r}")
+    allowed = _ALLOWED_FILES.get()
+    if allowed is not None and name not in allowed and not _PLAIN_NAME.fullmatch(name):
+        raise RobotError(
+            f"robot {name[:60]!r}: a preset sent by a client may name only an "
+            "example-robot-data robot (a robot file is chosen with serve's --robot)"
+        )
     if not is_robot_file(name):
         return name, None, ()
     path = Path(name).expanduser()

@@ -464,10 +464,12 @@ def test_drags_end_at_rest_on_the_ur3_file():
         sim.stop()
 
 
-def test_app_import_of_a_bad_robot_is_refused_in_the_panel(tmp_path):
+def test_app_import_of_a_robot_file_is_refused_in_the_panel(tmp_path):
     """In the web app (no --robot, serving a preset that names the UR3 file): importing
-    a preset whose robot is a floating base or a URDF that does not parse is a one-line
-    "Refused" notification in the tab; the running simulation is unchanged."""
+    a preset whose robot is any other file (a floating base, a URDF that does not parse, a
+    good URDF) is a one-line "Refused" notification in the tab, and the file is never
+    opened (a client's preset may name no file on the server); the running simulation is
+    unchanged. A preset naming the running robot's own file imports."""
     from browser_util import FakeViserClient, free_port, wait_until
 
     from app.io.presets import for_robot, load_preset, preset_to_toml
@@ -482,8 +484,10 @@ def test_app_import_of_a_bad_robot_is_refused_in_the_panel(tmp_path):
         app.sim.pause()
         before, lanes = preset_to_toml(app.sim.to_preset()), list(app.sim.lanes)
         with FakeViserClient(app.server.get_port()) as tab:
-            for name in ("floating.urdf", "broken.urdf"):
-                path = write(tmp_path, name, REFUSALS[name][0])
+            good = tmp_path / "ur3-copy.urdf"
+            good.write_text(UR3.read_text())
+            for name in ("floating.urdf", "broken.urdf", good.name):
+                path = good if name == good.name else write(tmp_path, name, REFUSALS[name][0])
                 text = preset_to_toml(load_preset("default"))
                 assert 'robot = "ur5"' in text
                 content = text.replace('robot = "ur5"', f'robot = "{path}"').encode()
@@ -491,10 +495,14 @@ def test_app_import_of_a_bad_robot_is_refused_in_the_panel(tmp_path):
                 tab.upload(app.import_button._impl.uuid, f"{name}.toml", content)
                 wait_until(lambda: len(tab.notifications()) > n, 60, f"the refusal of {name}")
                 title, body = tab.notifications()[-1]
-                assert title == "Refused" and REFUSALS[name][1] in body, (title, body)
+                assert title == "Refused" and "serve's --robot" in body, (title, body)
                 assert "\n" not in body
                 assert preset_to_toml(app.sim.to_preset()) == before
                 assert all(a is b for a, b in zip(app.sim.lanes, lanes))
+            n = len(tab.notifications())
+            tab.upload(app.import_button._impl.uuid, "same.toml", before.encode())
+            wait_until(lambda: len(tab.notifications()) > n, 60, "the import of the same robot")
+            assert tab.notifications()[-1][0] == "Imported", tab.notifications()[-1]
     finally:
         app.close()
         app.sim.stop()

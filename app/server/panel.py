@@ -727,12 +727,15 @@ class PanelMixin:
     def _on_import(self, event) -> None:
         from app.io.export import READERS
         from app.io.presets import parse_preset
+        from plants.robots import only_robot_files
 
         upload = self.import_button.value
         name = str(upload.name or "<upload>")
         reader = READERS.get(name[name.rfind("."):].lower() if "." in name else "", parse_preset)
-        preset = reader(upload.content, source=name)  # raises first
-        self.sim.apply_preset(preset)
+        running = (self.sim.robot, self.sim.preset.plant.get("robot"))  # the operator's robots
+        with only_robot_files(running):  # a client's preset opens no other file
+            preset = reader(upload.content, source=name)  # raises first
+            self.sim.apply_preset(preset)
         self.sync_panel()
         self.notify(
             "Imported",
