@@ -2,7 +2,7 @@
 
 Every function takes plain 1-D arrays (one lane, one joint) so it can be checked on tiny
 hand-made inputs; :func:`force_metrics` bundles them for a :class:`app.run.loop.Trace`.
-Sign convention (ERRATA): ``f < 0`` is contact, ``f >= 0`` no contact.
+Sign convention (docs/errata.md): ``f < 0`` is contact, ``f >= 0`` no contact.
 """
 
 from __future__ import annotations

@@ -42,7 +42,7 @@ def make_controller(variant: str, gains: Gains, dt: float = 1e-3, dof: int = 1) 
 
     Args:
         variant: one of :data:`VARIANTS`.
-        gains: the gains; the variant forces M and/or J to 0 as in ERRATA's table.
+        gains: the gains; the variant forces M and/or J to 0 as in docs/errata.md's table.
         dt: sample time T in [s].
         dof: number of joints (last axis of the state).
 

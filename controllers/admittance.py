@@ -6,7 +6,7 @@
     v_d(k) = (m v_d(k-1) - T(f(k) - f_d(k))) / (m + bT)            \\quad (40a)
     p_d(k) = p_d(k-1) + T v_d(k)                                   \\quad (40b)
 
-(ERRATA: the printed (40a) swaps m and b.) ``f`` is the force from the robot to the
+(docs/errata.md: the printed (40a) swaps m and b.) ``f`` is the force from the robot to the
 environment and the hand, so pushing the environment (f < 0) drives p_d positive.
 
 **Limits on the virtual object (a departure from the paper).** The paper's (40) has no

@@ -16,7 +16,7 @@ class Servo(abc.ABC):
     Gains broadcast against that shape.
     """
 
-    #: Gains fields this scheme forces to zero (ERRATA's table).
+    #: Gains fields this scheme forces to zero (docs/errata.md's table).
     forced_zero: tuple[str, ...] = ()
 
     def __init__(self, gains: Gains, dt: float, dof: int = 1) -> None:
@@ -82,7 +82,7 @@ class Servo(abc.ABC):
 
     @abc.abstractmethod
     def reset(self, p_d0, p0) -> None:
-        """Start "at rest" (ERRATA): past p_d equal p_d0, past errors equal p_d0 - p0."""
+        """Start "at rest" (docs/errata.md): past p_d equal p_d0, past errors equal p_d0 - p0."""
 
     @abc.abstractmethod
     def step(self, p_d, p) -> np.ndarray:

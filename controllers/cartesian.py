@@ -9,7 +9,7 @@ space". This is (6) for a pose ``(x_d, R_d)`` with diagonal (3×3) mass and damp
     m_r \\dot\\omega_d = -b_r \\omega_d - n + n_d               \\quad \\text{(6), rotation}
     \\dot x_d = v_d, \\qquad \\dot R_d = [\\omega_d]_\\times R_d
 
-and its backward Euler, (40) on each axis (with ERRATA's correction of (40a)):
+and its backward Euler, (40) on each axis (with docs/errata.md's correction of (40a)):
 
 .. math::
 
@@ -19,7 +19,7 @@ and its backward Euler, (40) on each axis (with ERRATA's correction of (40a)):
     R_d(k) = \\exp(T \\omega_d(k)) R_d(k-1)
 
 ``f`` and ``n`` are the force and the torque from the robot to the environment and the
-hand (ERRATA's sign), about the tool point, in world axes. ``ω_d`` is in world axes too
+hand (docs/errata.md's sign), about the tool point, in world axes. ``ω_d`` is in world axes too
 (pinocchio's ``LOCAL_WORLD_ALIGNED``), and so are the diagonals of ``m_r`` and ``b_r``:
 with equal diagonal entries (the defaults) that is the same as a body-fixed sphere, whose
 gyroscopic term ``ω × m_r ω`` is zero. The rotation update is exact on SO(3): a rotation

@@ -1,4 +1,4 @@
-"""Saturated PID (7), clipped to [-F, F], without anti-windup (Sec. V-A, ERRATA).
+"""Saturated PID (7), clipped to [-F, F], without anti-windup (Sec. V-A, docs/errata.md).
 
 Discrete form matching (36): ``I(k) = I(k-1) + T e(k)`` and
 

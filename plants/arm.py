@@ -14,7 +14,8 @@ damping implicit)::
   (on the diagonal of M, as pinocchio's ``model.armature``).
 * ``D`` is the viscous friction, ``τ_lim`` the soft joint limits (spring-damper beyond the
   URDF limits), ``τ_ext = −J(q)ᵀ f`` with ``f`` the force from the robot to the hand and the
-  environment (ERRATA sign), ``n = C(q, v) v + g(q)`` (``g`` only in "uncompensated" mode).
+  environment (docs/errata.md's sign), ``n = C(q, v) v + g(q)`` (``g`` only in
+  "uncompensated" mode).
 * ``λ`` is the Coulomb friction impulse, ``|λ_i| ≤ h F_c,i``, solved exactly and implicitly:
   a joint whose required holding impulse is within its bound gets ``v_i⁺ = 0`` exactly.
   Because joints couple through the mass matrix this is a box-constrained problem; see

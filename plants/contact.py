@@ -1,6 +1,6 @@
 """Contact environments of the 1-DOF experiments (Fig. 3, Fig. 4(b)).
 
-Sign convention (ERRATA): the environment lies on the **negative** side of ``p``;
+Sign convention (docs/errata.md): the environment lies on the **negative** side of ``p``;
 ``f`` is the force from the robot **to** the environment, so ``f < 0`` in contact and
 ``f = 0`` out of contact. Every environment is unilateral: it can push the robot but
 never pull it (``f <= 0`` always).
@@ -123,7 +123,7 @@ class Wall:
 
 @dataclasses.dataclass(frozen=True)
 class RubberSheet:
-    """The sponge-rubber sheet of Fig. 4(b): ``f = -φ(-p - 0.137)`` (ERRATA).
+    """The sponge-rubber sheet of Fig. 4(b): ``f = -φ(-p - 0.137)`` (docs/errata.md).
 
     ``φ(x) = c3 x^n + c1 x`` for indentation ``x = surface - p >= 0`` with the paper's
     fit ``c3 = 7.02e7``, ``n = 3.28``, ``c1 = 600 N/m`` and ``surface = -0.137 m``. About

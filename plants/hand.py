@@ -1,13 +1,13 @@
 """The experimenter's hand: a capped spring-damper from a scripted target to the tool point.
 
-Force **on the robot** (DESIGN.md, Conventions):
+Force **on the robot** (docs/design.md, "Units and signs"):
 
 .. math:: h = \\mathrm{cap}(K_h (x_h - x) - D_h \\dot x)
 
 where ``x_h`` is the hand target, ``x`` and ``ẋ`` the tool point's position and velocity,
 and ``cap`` limits the magnitude to ``max_force`` (a person cannot push harder). The hand
 is part of what the force sensor sees: ``f_hand = -h`` is added to the reading ``f``
-(robot -> environment and hand, ERRATA's sign), and the robot feels ``+h`` in (5).
+(robot -> environment and hand, docs/errata.md's sign), and the robot feels ``+h`` in (5).
 
 Scripted motions (``target(t)``): :class:`BackAndForth` for Experiment III (1-DOF) and
 :class:`Circle` for Experiment IV (3-D). Both fade in smoothly so the hand starts at rest.

@@ -6,7 +6,7 @@ Equation of motion (5) with joint friction:
           \\phi_{fr} \\in -F_c\\,\\mathrm{sgn}(\\dot p) - c\\,\\dot p
 
 where ``f = f_env + f_hand`` is the force from the robot to the environment and the hand
-(ERRATA's sign; the hand's force on the robot is ``h = -f_hand``), ``F_c`` the Coulomb
+(docs/errata.md's sign; the hand's force on the robot is ``h = -f_hand``), ``F_c`` the Coulomb
 friction and ``c`` the viscous friction. All quantities are translational along the arc
 of radius 0.44 m (Sec. V-A): a joint torque is ``τ·r`` and a joint angle ``p/r``.
 

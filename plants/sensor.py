@@ -1,8 +1,8 @@
 """Force sensor: the true force plus seeded Gaussian noise, through an optional low-pass.
 
-The reading follows the paper's sign (ERRATA): ``f`` is the force from the robot to the
+The reading follows the paper's sign (docs/errata.md): ``f`` is the force from the robot to the
 environment and the hand. The sensor is sampled once per control period ``dt`` and the
-reading at sample k is what the admittance uses at k (DESIGN.md).
+reading at sample k is what the admittance uses at k (docs/design.md).
 
 Works for plain floats (the 1-DOF fast path, :meth:`ForceSensor.measure_scalar`) and
 for numpy arrays of any fixed shape, e.g. the arm's 3-D force (:meth:`ForceSensor.measure`).

@@ -1,7 +1,7 @@
 """Task-space contact for the arm: a plane wall and a vertical pole, penalty contact.
 
 Every environment has ``force(x, v) -> f_env`` (3,) [N]: the force from the robot TO the
-environment (ERRATA's sign) for the tool point at ``x`` [m] moving at ``v`` [m/s]. The arm
+environment (docs/errata.md's sign) for the tool point at ``x`` [m] moving at ``v`` [m/s]. The arm
 applies ``−f_env`` to itself through ``J(q)ᵀ`` and adds ``f_env`` to the sensor reading.
 
 Penalty law along the contact normal ``n`` (pointing from the surface into free space),
@@ -11,7 +11,7 @@ with indentation ``δ = −n·(x − surface) ≥ 0`` and approach speed ``−n�
     f_env = −N n
 
 ``φ(δ) = k δ`` for ``law = "linear"`` (the "almost rigid" aluminium pole, Sec. V-A), or the
-rubber sheet's fit of Fig. 4(b), ``φ(δ) = 7.02e7 δ^3.28 + 600 δ`` (ERRATA), for
+rubber sheet's fit of Fig. 4(b), ``φ(δ) = 7.02e7 δ^3.28 + 600 δ`` (docs/errata.md), for
 ``law = "rubber"`` (``stiffness`` is then unused).
 """
 

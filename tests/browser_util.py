@@ -9,7 +9,7 @@
   sends (camera pose, transform-control drags, GUI edits, button clicks, file uploads),
   read what the server sends a tab (notifications, file downloads, GUI value pushes),
   and then drop the connection, without a browser.
-- ``launch_chromium``: Debian's chromium via playwright with the flags from DESIGN.md;
+- ``launch_chromium``: Debian's chromium via playwright with the flags from docs/design.md;
   a missing binary is a test FAILURE with a clear message, never a skip.
 - ``canvas_screenshot`` / ``pixel_variance``: how "the 3D canvas is not blank" is
   measured (overlays hidden, so the panel cannot pass for a drawn scene).
@@ -329,7 +329,7 @@ class FakeViserClient:
 
 
 def launch_chromium(playwright: Any) -> Any:
-    """Debian's chromium with DESIGN.md's flags. Missing chromium is a failure, not a skip."""
+    """Debian's chromium with docs/design.md's flags. Missing chromium is a failure, not a skip."""
     import pytest
 
     if not (os.path.isfile(CHROMIUM) and os.access(CHROMIUM, os.X_OK)):

@@ -267,7 +267,7 @@ def test_wall_contact_enters_dynamics_and_sensor():
     for _ in range(3000):
         arm.step(np.zeros(6))
     f_env, f_hand = arm.f_env, arm.f_hand
-    assert f_env[2] < -10.0  # robot pushes down on the wall (ERRATA sign)
+    assert f_env[2] < -10.0  # robot pushes down on the wall (docs/errata.md's sign)
     assert wall.depth(arm.tool_position()) > 0
     np.testing.assert_allclose(arm.f_sensor, f_env + f_hand)
     assert abs(np.linalg.norm(arm.xdot)) < 1e-2  # settled against the wall

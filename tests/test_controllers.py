@@ -44,7 +44,7 @@ class ReferencePSMC2:
 
     def reset(self, p_d0, p0):
         e0 = p_d0 - p0
-        self.a = [0.0, 0.0, 0.0]  # a(k-1), a(k-2), a(k-3): at rest (ERRATA)
+        self.a = [0.0, 0.0, 0.0]  # a(k-1), a(k-2), a(k-3): at rest (docs/errata.md)
         self.pd = [p_d0, p_d0]
         self.e = [e0, e0]
 
@@ -97,7 +97,7 @@ class ReferencePSMC2:
 
 
 class ReferenceSPID:
-    """Saturated PID (7), clipped, discrete form of ERRATA; plain floats."""
+    """Saturated PID (7), clipped, discrete form of docs/errata.md; plain floats."""
 
     def __init__(self, K, B, L, M, F, T):
         self.K, self.B, self.L, self.M, self.F, self.T = K, B, L, M, F, T
@@ -311,7 +311,7 @@ def test_spid_matches_reference(variant, scalar):
 
 
 # ---------------------------------------------------------------------------------------
-# The six schemes agree while unsaturated (ERRATA), and differ once saturated
+# The six schemes agree while unsaturated (docs/errata.md), and differ once saturated
 # ---------------------------------------------------------------------------------------
 
 
@@ -372,7 +372,7 @@ def test_six_schemes_differ_once_saturated(scalar):
 
 
 def test_unsaturated_agreement_breaks_with_initial_error():
-    """ERRATA: a start with e(0) ≠ 0 breaks the equality during the H/J transient."""
+    """docs/errata.md: a start with e(0) ≠ 0 breaks the equality during the H/J transient."""
     g = Gains(K=60000.0, B=1000.0, L=90000.0, M=0.0, H=0.4, J=0.04, F=1e6)
     p_d, p = _inputs_unsat()
     p = p.copy()
@@ -383,7 +383,7 @@ def test_unsaturated_agreement_breaks_with_initial_error():
 
 
 # ---------------------------------------------------------------------------------------
-# M = J = 0 reduces to PSMC; variants force M and J (ERRATA's table)
+# M = J = 0 reduces to PSMC; variants force M and J (docs/errata.md's table)
 # ---------------------------------------------------------------------------------------
 
 

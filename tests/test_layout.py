@@ -1,4 +1,4 @@
-"""The layout's rules (DESIGN.md): ``controllers/`` imports only numpy, ``plants/`` imports
+"""The layout's rules (docs/design.md): ``controllers/`` imports only numpy, ``plants/`` imports
 nothing from ``controllers/`` or ``app/`` and holds no control law."""
 
 from __future__ import annotations

@@ -187,7 +187,7 @@ def _closed_loop(variant: str, env_kind: str, sensor_kind: str):
     servo_step, plant_step = servo.step_scalar, plant.step_scalar
 
     def loop(n: int) -> None:
-        # The order of app.run.loop (DESIGN.md): f(k), p(k) -> p_d(k) -> τ(k) -> plant.
+        # The order of app.run.loop (docs/design.md): f(k), p(k) -> p_d(k) -> τ(k) -> plant.
         for _ in range(n):
             p = pos()
             f = meas()

@@ -3,7 +3,7 @@
 :func:`run_1dof` is :func:`app.run.loop.run` on the plain-float fast paths
 (``servo.step_scalar``, ``admittance.step_scalar``, ``plant.step_scalar``), or on their
 fused form :func:`app.run.fast1dof.run_fused` where it applies. It follows the
-same order at each sample (DESIGN.md), so it returns the same traces to the last bit;
+same order at each sample (docs/design.md), so it returns the same traces to the last bit;
 ``tests/test_experiments.py`` checks that.
 """
 

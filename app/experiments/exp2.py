@@ -1,6 +1,6 @@
 """Experiment II (Sec. V-C, Fig. 7): pushing after a collision.
 
-The robot starts at rest 0.01 m from the surface with ``f_d = -5 N`` (ERRATA: the
+The robot starts at rest 0.01 m from the surface with ``f_d = -5 N`` (docs/errata.md: the
 paper's "5 N" pushes toward the environment). PSMC2+AFF with M swept over 0, 5, 10 kg
 (J = 0.04 s²) and J swept over 0, 0.02, 0.04 s² (M = 10 kg), on both environments.
 

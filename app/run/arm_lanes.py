@@ -512,7 +512,7 @@ def run_arm(lanes: Sequence[Lane], duration: float, dt: float = DT, hand_motion=
             progress: bool | str = False, reset: bool = True, check_every: int = 50) -> list[Trace]:
     """Step arm lanes together; record joint signals and task-space extras.
 
-    Order at sample k (DESIGN.md): hand target x_h(t_k) set, then for each lane p(k), f(k)
+    Order at sample k (docs/design.md): hand target x_h(t_k) set, then for each lane p(k), f(k)
     read, ``p_d(k) = adm.step(f, f_d)``, ``τ(k) = servo.step(p_d, p)``, ``plant.step(τ)``;
     for an :class:`ArmLane` these are :meth:`ArmLane.step` (its :class:`JointSpaceKernel`,
     the same laws; with numba one compiled call per sample).

@@ -1,6 +1,6 @@
 """The closed loop that every headless experiment, the bench and the web app share.
 
-Data flows one way (DESIGN.md): hand and environment -> plant -> sensor -> admittance
+Data flows one way (docs/design.md): hand and environment -> plant -> sensor -> admittance
 -> servo -> plant. At sample k:
 
 1. the plant reports ``p(k)`` and the sensor reading ``f(k)`` (robot -> environment and

@@ -78,7 +78,7 @@ class AxisServos:
         self._k = JointSpaceKernel(servo, unused, backend="numpy")
 
     def reset(self, p_d0: np.ndarray, p0: np.ndarray) -> None:
-        """At rest (ERRATA): past p_d equal p_d0, past errors equal p_d0 − p0."""
+        """At rest (docs/errata.md): past p_d equal p_d0, past errors equal p_d0 − p0."""
         self.servo.reset(p_d0, p0)
         self._k.load()
 

@@ -2,7 +2,7 @@
 
 The extension the paper's conclusion leaves open ("define the virtual object dynamics in
 the task space ... inverse kinematics-based implementation with appropriate singularity
-management"). At sample k (DESIGN.md's order):
+management"). At sample k (docs/design.md's order):
 
 1. the arm reports ``q(k)`` and the sensor's 3-D force ``f(k)`` (robot -> hand and
    environment, world axes);

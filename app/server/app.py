@@ -5,7 +5,7 @@
 ``viser.ViserServer``, and runs one display thread at ~30 Hz that draws the simulation's
 snapshot, refreshes readouts and plots, and turns simulation events (a diverged lane) into
 notifications. The simulation thread itself is the Simulation's; this module holds no
-control logic (DESIGN.md: a thin UI).
+control logic (docs/design.md: a thin UI).
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 The viser side (``app/server/app.py``) only edits parameters here and draws
 :meth:`Simulation.snapshot`; every control computation runs in :mod:`app.run.loop`'s
-:class:`~app.run.loop.Lane` (DESIGN.md: a thin UI). Everything is testable headless with
+:class:`~app.run.loop.Lane` (docs/design.md: a thin UI). Everything is testable headless with
 :meth:`Simulation.advance`.
 
 Running them (the real-time thread, play / pause / speed, headless stepping, divergence)
@@ -170,7 +170,7 @@ def _per_joint(value, dof: int) -> np.ndarray:
 
 
 class Simulation(RealTime):
-    """Lanes of the web app stepped together, with live parameters (the contract in DESIGN.md).
+    """Lanes of the web app stepped together, with live parameters (the contract in docs/design.md).
 
     Args:
         preset: the starting state (plant, gains, virtual object, hand, environment,

@@ -95,9 +95,9 @@ class LiveStream:
     caller: such errors are counted in :attr:`stats`. Wrongly shaped arrays are the caller's bug
     and raise ``ValueError``; ``lanes`` must be non-empty and path-safe-distinct (``ValueError``).
 
-    ``host`` is the bind address of both servers (127.0.0.1 by default, DESIGN.md). When the user
-    binds another interface (``--host``), pass ``public_host`` (the name browsers use to reach this
-    machine): it goes into :attr:`viewer_url` and the gRPC server's CORS allow-list.
+    ``host`` is the bind address of both servers (127.0.0.1 by default, docs/design.md). When the
+    user binds another interface (``--host``), pass ``public_host`` (the name browsers use to reach
+    this machine): it goes into :attr:`viewer_url` and the gRPC server's CORS allow-list.
 
     In ``serve`` mode the gRPC server is a ``rr.GrpcServerSink`` bound to ``host`` (the same server
     ``rr.serve_grpc`` starts, which cannot choose its bind address), and the web viewer is served by
