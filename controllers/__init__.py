@@ -11,6 +11,7 @@ import numpy as np
 from .admittance import Admittance
 from .base import Servo
 from .cartesian import CartesianAdmittance, exp3, log3, torque_about_tool
+from .errors import PsmcError
 from .gains import GAIN_FIELDS, GainError, Gains, GainWarning, check_dt
 from .psmc2 import PSMC, PSMC2, PSMC2AFF, PSMCAFF, PSMC2NoAFF, psmc2_coefficients
 from .spid import SPID, SPIDNoAFF
@@ -80,6 +81,7 @@ __all__ = [
     "PSMC2AFF",
     "PSMC2NoAFF",
     "PSMCAFF",
+    "PsmcError",
     "SPID",
     "SPIDNoAFF",
     "Servo",

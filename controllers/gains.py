@@ -12,6 +12,8 @@ from typing import Union
 
 import numpy as np
 
+from .errors import PsmcError
+
 GainValue = Union[float, np.ndarray]
 
 #: Allowed range and unit of each field, as shown in error messages and slider hints.
@@ -26,7 +28,7 @@ GAIN_FIELDS: dict[str, tuple[str, str]] = {
 }
 
 
-class GainError(ValueError):
+class GainError(PsmcError, ValueError):
     """A gain, a sample time or a virtual-object parameter is out of its allowed range."""
 
 

@@ -61,6 +61,7 @@ import numpy as np
 import pinocchio as pin
 from scipy.linalg.lapack import dposv as _dposv
 
+from controllers.errors import PsmcError
 from plants import arm_kernel as _kernel
 
 from ._validate import check_number
@@ -83,7 +84,7 @@ TOOL_FRAMES = {"ur5": "tool0", "ur10": "tool0", "ur3": "tool0", "panda": "panda_
 LOCKED_JOINTS = {"panda": ("panda_finger_joint1", "panda_finger_joint2")}
 
 
-class ArmParamError(ValueError):
+class ArmParamError(PsmcError, ValueError):
     """An arm parameter is out of its allowed range (the message names the field)."""
 
 

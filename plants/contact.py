@@ -17,10 +17,12 @@ import math
 
 import numpy as np
 
+from controllers.errors import PsmcError
+
 from ._validate import check_number
 
 
-class ContactError(ValueError):
+class ContactError(PsmcError, ValueError):
     """An environment parameter is out of its allowed range."""
 
 

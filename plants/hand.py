@@ -20,10 +20,12 @@ import math
 
 import numpy as np
 
+from controllers.errors import PsmcError
+
 from ._validate import check_number
 
 
-class HandError(ValueError):
+class HandError(PsmcError, ValueError):
     """A hand or motion parameter is out of its allowed range."""
 
 

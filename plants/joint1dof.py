@@ -40,13 +40,15 @@ from typing import NamedTuple
 
 import numpy as np
 
+from controllers.errors import PsmcError
+
 from ._validate import check_number
 from .contact import NoContact, RubberSheet, Wall
 from .hand import SpringHand1D
 from .sensor import ForceSensor
 
 
-class PlantError(ValueError):
+class PlantError(PsmcError, ValueError):
     """A plant parameter is out of its allowed range."""
 
 

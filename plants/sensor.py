@@ -23,8 +23,10 @@ import random
 
 import numpy as np
 
+from controllers.errors import PsmcError
 
-class SensorError(ValueError):
+
+class SensorError(PsmcError, ValueError):
     """A sensor parameter is out of its allowed range."""
 
 

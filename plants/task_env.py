@@ -22,13 +22,15 @@ import math
 
 import numpy as np
 
+from controllers.errors import PsmcError
+
 from ._validate import check_number
 
 LAWS = ("linear", "rubber")
 RUBBER_C3, RUBBER_EXPONENT, RUBBER_C1 = 7.02e7, 3.28, 600.0
 
 
-class TaskEnvError(ValueError):
+class TaskEnvError(PsmcError, ValueError):
     """An environment parameter is out of its allowed range (the message names it)."""
 
 

@@ -1,5 +1,5 @@
 """The layout's rules (docs/design.md): ``controllers/`` imports only numpy, ``plants/`` imports
-nothing from ``controllers/`` or ``app/`` and holds no control law."""
+nothing from ``app/`` and from ``controllers/`` only the error base, and holds no control law."""
 
 from __future__ import annotations
 
@@ -38,9 +38,24 @@ def test_controllers_import_only_numpy(path):
     assert not foreign, f"{path.relative_to(ROOT)} imports {sorted(foreign)}"
 
 
+#: The one module of ``controllers/`` a plant may import: the error base, which holds no law.
+PLANTS_MAY_IMPORT = {"controllers.errors"}
+
+
+def _foreign_modules(path: Path) -> set[str]:
+    """Full names of the modules imported from ``controllers`` or ``app`` anywhere in ``path``."""
+    names = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            names.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names.add(node.module)
+    return {n for n in names if n.split(".")[0] in {"controllers", "app"}}
+
+
 @pytest.mark.parametrize("path", _modules("plants"), ids=lambda p: p.name)
 def test_plants_import_neither_controllers_nor_app(path):
-    bad = _imports(path) & {"controllers", "app"}
+    bad = _foreign_modules(path) - PLANTS_MAY_IMPORT
     assert not bad, f"{path.relative_to(ROOT)} imports {sorted(bad)}"
 
 
@@ -63,3 +78,7 @@ def test_the_rules_catch_a_violation(tmp_path):
     bad = tmp_path / "bad.py"
     bad.write_text("def f():\n    from app.run import arm_kernel\n\nimport controllers.psmc2\n")
     assert {"app", "controllers"} <= _imports(bad)
+    assert _foreign_modules(bad) - PLANTS_MAY_IMPORT == {"app.run", "controllers.psmc2"}
+    ok = tmp_path / "ok.py"
+    ok.write_text("from controllers.errors import PsmcError\n")
+    assert _foreign_modules(ok) - PLANTS_MAY_IMPORT == set()

@@ -49,6 +49,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from controllers import GAIN_FIELDS, VARIANTS, GainError, Gains
+from controllers.errors import PsmcError
 from presets import PRESET_DIR
 
 try:  # Python 3.11+
@@ -61,7 +62,7 @@ import tomli_w
 MAX_PRESET_BYTES = 1 << 20
 
 
-class PresetError(ValueError):
+class PresetError(PsmcError, ValueError):
     """A preset file or value is invalid; the message is shown to the user as it is."""
 
 

@@ -32,6 +32,7 @@ import numpy as np
 
 from app.io.presets import Preset, PresetError
 from controllers import GainError, GainWarning
+from controllers.errors import PsmcError
 
 GAIN_AXES = ("K", "B", "L", "M", "H", "J", "F")
 #: Axis name -> (what, unit on the 1-DOF robot).
@@ -53,7 +54,7 @@ AXES_ARM = GAIN_AXES + ("m", "b")
 MAX_COUNT = 256
 
 
-class AxisError(ValueError):
+class AxisError(PsmcError, ValueError):
     """A bad ``--x`` / ``--y``: the message is one line for the user."""
 
 

@@ -19,11 +19,13 @@ import multiprocessing
 import os
 from typing import Callable, Iterator, Sequence
 
+from controllers.errors import PsmcError
+
 EXECUTORS = ("local", "dask")
 CONNECT_TIMEOUT_S = 10
 
 
-class ExecutorError(RuntimeError):
+class ExecutorError(PsmcError, RuntimeError):
     """The executor cannot start (dask missing, scheduler unreachable): one line."""
 
 

@@ -18,6 +18,7 @@ from typing import Callable, Protocol, Sequence, Union
 import numpy as np
 
 from controllers import Admittance, Servo
+from controllers.errors import PsmcError
 
 ForceSchedule = Callable[[float], Union[float, np.ndarray]]
 
@@ -40,7 +41,7 @@ class Plant(Protocol):
         """False once the state has diverged (non-finite or runaway)."""
 
 
-class DivergedError(RuntimeError):
+class DivergedError(PsmcError, RuntimeError):
     """A lane's state became non-finite or ran away."""
 
 

@@ -47,9 +47,10 @@ import numpy as np
 import pinocchio as pin
 
 from controllers import exp3, log3
+from controllers.errors import PsmcError
 
 
-class IKParamError(ValueError):
+class IKParamError(PsmcError, ValueError):
     """An IK parameter is out of its allowed range (the message names the field)."""
 
 

@@ -24,6 +24,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from controllers.errors import PsmcError
+
 if TYPE_CHECKING:
     from app.server.sim import SimLane
 
@@ -31,7 +33,7 @@ if TYPE_CHECKING:
 RUNAWAY_POSITION = 1e3
 
 
-class SimInputError(ValueError):
+class SimInputError(PsmcError, ValueError):
     """A value typed into the panel is out of range; the message names field and range."""
 
 

@@ -8,6 +8,8 @@ import shutil
 from pathlib import Path
 from typing import NamedTuple, Sequence
 
+from controllers.errors import PsmcError
+
 #: Signal names as they appear in the entity paths (and in ``Trace`` / ``StepSample``).
 SIGNALS = ("tau", "f", "f_d", "p", "p_d", "sigma", "saturated")
 
@@ -21,15 +23,15 @@ DEFAULT_SERVER_MEMORY = "256MiB"
 _MEMORY_UNITS = {u.lower(): u for u in ("B", "kB", "MB", "GB", "TB", "KiB", "MiB", "GiB", "TiB")}
 
 
-class RerunModeError(ValueError):
+class RerunModeError(PsmcError, ValueError):
     """A ``--rerun`` value that is not one of the allowed modes."""
 
 
-class RerunUnavailableError(RuntimeError):
+class RerunUnavailableError(PsmcError, RuntimeError):
     """The requested rerun sink cannot be opened here (no display, viewer binary missing, ...)."""
 
 
-class RerunMemoryError(ValueError):
+class RerunMemoryError(PsmcError, ValueError):
     """A ``--rerun-memory`` value that rerun would not take."""
 
 
