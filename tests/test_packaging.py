@@ -19,7 +19,7 @@ def test_every_package_is_listed_in_pyproject():
     listed = set(config["tool"]["setuptools"]["packages"])
     found = {
         ".".join(p.parent.relative_to(ROOT).parts)
-        for top in ("app", "controllers", "plants", "presets")
+        for top in ("app", "controllers", "plants", "presets", "psmc_tuner")
         for p in (ROOT / top).rglob("__init__.py")
     }
     assert found == listed
