@@ -1,6 +1,7 @@
 """``psmc-tuner bench``: every performance figure in one run, grouped by section.
 
-- :mod:`app.bench.runner`: rows, sections (:func:`register`), timing helpers, the table, ``main``.
+- :mod:`app.bench.rows`: :class:`Row`, one line of the table.
+- :mod:`app.bench.runner`: sections (:func:`register`), timing helpers, the table, ``main``.
 - :mod:`app.bench.core`: the control laws and the 1-DOF closed loop.
 - :mod:`app.bench.arm`: the arm's step against pinocchio's ``aba``, lanes, numba compile.
 - :mod:`app.bench.server`: the serve loop, scene and plots.

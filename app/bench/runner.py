@@ -1,4 +1,4 @@
-"""The bench runner: rows, sections, timing helpers and the table ``psmc-tuner bench`` prints.
+"""The bench runner: sections, timing helpers and the table ``psmc-tuner bench`` prints.
 
 Extension point
 ---------------
@@ -34,34 +34,11 @@ import time
 import warnings
 from typing import Callable, Sequence
 
+from app.bench.rows import Row
+
 #: Modules imported (when they exist) so that their ``@register`` sections run, in this order.
 EXTENSION_MODULES: list[str] = ["app.bench.core", "app.bench.arm", "app.bench.task",
                                "app.bench.server", "app.bench.batch"]
-
-
-@dataclasses.dataclass(frozen=True)
-class Row:
-    """One line of the table.
-
-    Attributes:
-        section: heading the row is printed under.
-        name: what was measured.
-        value: the figure, or None when it could not be measured (then ``note`` says why).
-        unit: unit of ``value``, e.g. ``"µs/step"`` or ``"lane-steps/s"``.
-        ratio: the figure relative to the floor (per-step costs), if meaningful.
-        target: the target as text, e.g. ``"<= 3x floor"``.
-        status: ``"PASS"``, ``"MISS"``, ``"n/a"`` or ``""`` (no target).
-        note: anything else worth a word.
-    """
-
-    section: str
-    name: str
-    value: float | None
-    unit: str
-    ratio: float | None = None
-    target: str = ""
-    status: str = ""
-    note: str = ""
 
 
 @dataclasses.dataclass

@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 from typing import Callable, NamedTuple
 
-from app.bench.runner import Row
+from app.bench.rows import Row
 
 MB = 1e6
 
