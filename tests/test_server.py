@@ -707,13 +707,13 @@ def test_sim_thread_sleeps_until_a_block_is_due(sim):
     """Playing in real time, the thread wakes about twice per block (one wait, one block
     stepped), it does not poll: a 0.1 ms poll would wake it dozens of times per block."""
     ticks = []
-    tick = sim._tick
+    tick = sim.clock._tick
 
     def counted():
         ticks.append(sim.k)
         tick()
 
-    sim._tick = counted  # the thread calls self._tick()
+    sim.clock._tick = counted  # the thread calls self._tick()
     sim.start()
     sim.play()
     wait_until(lambda: sim.t > 0.3, 20, "the sim thread to advance time")

@@ -1,33 +1,29 @@
-"""The simulation's real-time side: pacing, play / pause / speed, stepping, divergence.
+"""The simulation's clock: pacing to real time × speed on its own thread, play / pause.
 
-:class:`RealTime` is a mixin of :class:`app.server.sim.Simulation`, split out of it so the
-lanes and their parameters (``sim.py``) read apart from the thread that runs them. It
-owns no state of its own: it uses the simulation's lock (``_lock``), wake event
-(``_wake``), stop event (``_stop``), thread handle, lanes, ``dt``, ``k`` / ``t``,
-``scenario``, ``config``, ``events``, the rerun stream ``live`` and the real-time figures
-(``realtime_factor``, ``capacity``, ``missed_steps`` and their one-second window).
+:class:`Clock` is a part of :class:`app.server.sim.Simulation` (composition, not a mixin). It
+owns its thread, its wake and stop events, ``playing``, ``speed``, and the real-time figures
+(``realtime_factor``, ``capacity``, ``missed_steps`` and their one-second window). What it
+steps it is given, as callables: ``step(n)`` (called with the lock held), ``after_block()``
+(outside the lock: the rerun block), ``samples()`` (samples stepped so far) and ``dt()``.
 
-Threading: one lock guards the lanes. The background thread (:meth:`RealTime.start`)
-steps a block of ``block_steps`` samples per lock acquisition, so a GUI callback waits at
-most a few milliseconds; parameter changes apply from the next control step. Between
-blocks it sleeps until the next block is due (one timed wait on an event that play, pause,
-speed, reset and stop set), it does not poll.
+Threading: one lock (the simulation's) guards the lanes. The background thread
+(:meth:`Clock.start`) steps a block of ``block_steps`` samples per lock acquisition, so a GUI
+callback waits at most a few milliseconds; parameter changes apply from the next control step.
+Between blocks it sleeps until the next block is due (one timed wait on an event that play,
+pause, speed, reset and stop set), it does not poll.
 """
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import math
+import queue
 import threading
 import time
-from typing import TYPE_CHECKING
-
-import numpy as np
+from typing import Callable
 
 from controllers.errors import PsmcError
-
-if TYPE_CHECKING:
-    from app.server.sim import SimLane
 
 #: A lane whose joint positions exceed this bound [rad or m] has run away.
 RUNAWAY_POSITION = 1e3
@@ -46,8 +42,50 @@ class SimEvent:
     lane: str | None = None
 
 
-class RealTime:
-    """Running the lanes: real-time pacing, play / pause / speed, headless stepping."""
+class Clock:
+    """Paces ``step`` to real time × :attr:`speed` on a background thread.
+
+    Args:
+        lock: the lock that guards what ``step`` changes (held around each ``step``).
+        step: ``step(n)`` advances ``n`` samples.
+        after_block: called after each block, outside the lock.
+        samples: how many samples have been stepped so far (by anyone).
+        dt: the sample time [s] (read at each block: a preset may change it).
+        events: where a failure of the thread is reported (a :class:`SimEvent`).
+        speed: sim seconds per wall second at first.
+        block_steps: samples stepped per lock acquisition.
+    """
+
+    def __init__(
+        self,
+        lock: threading.RLock,
+        step: Callable[[int], None],
+        after_block: Callable[[], None],
+        samples: Callable[[], int],
+        dt: Callable[[], float],
+        events: queue.Queue,
+        speed: float = 1.0,
+        block_steps: int = 10,
+    ) -> None:
+        self._lock = lock
+        self._step = step
+        self._after_block = after_block
+        self._samples = samples
+        self._dt = dt
+        self._events = events
+        self.block_steps = int(block_steps)
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._wake = threading.Event()  # set to cut the thread's wait short
+        self.playing = False
+        self._speed = float(speed)
+        self._anchor: tuple[float, int] | None = None  # (wall time, samples) pacing starts at
+        self.realtime_factor = 0.0  # sim seconds per wall second while playing
+        self.capacity = 0.0  # sim seconds per second of compute (how far above real time)
+        self.missed_steps = 0  # samples dropped because the thread fell behind real time
+        # (wall, sim seconds, busy seconds) of the blocks of the last second, and their sums
+        self._rtf_window: collections.deque[tuple[float, float, float]] = collections.deque()
+        self._rtf_sums = [0.0, 0.0]
 
     @property
     def speed(self) -> float:
@@ -80,79 +118,12 @@ class RealTime:
             self.playing = False
         self._wake.set()
 
-    def single_step(self, n: int = 1) -> None:
-        """Advance exactly ``n`` samples (paused stepping)."""
-        with self._lock:
-            self._step_n(int(n))
-
-    def advance(self, seconds: float) -> None:
-        """Step ``seconds`` of simulated time now (headless: tests, bench)."""
-        n = int(round(seconds / self.dt))
-        while n > 0:
-            m = min(n, 100)
-            with self._lock:
-                self._step_n(m)
-            n -= m
-            self._log_rerun()
-
-    def _step_n(self, n: int) -> None:
-        """Step every live lane ``n`` samples (lock held)."""
-        dt = self.dt
-        scripted = self.scenario.hand_motion != "none"
-        for _ in range(n):
-            t = self.t
-            if scripted:
-                d = self._script_displacement(t)
-                for sl in self.lanes:
-                    sl.plant.hand_target = sl.home_tool + d
-            for sl in self.lanes:
-                if sl.diverged:
-                    continue
-                try:
-                    sample = sl.lane.step(t)
-                except (ArithmeticError, ValueError, np.linalg.LinAlgError, RuntimeError) as exc:
-                    self._diverge(sl, f"{type(exc).__name__}: {exc}")
-                    continue
-                h = sl.history
-                h.append(t, sample)
-                if sl.lane.diverged:
-                    self._diverge(sl, "the arm's state is not finite or ran away")
-                elif h.pending >= h.CHUNK - 1 and not h.pending_bounded(RUNAWAY_POSITION):
-                    # the virtual object (p_d) ran away: checked once per history chunk
-                    self._diverge(sl, f"the virtual object ran away (|p_d| > {RUNAWAY_POSITION:g})")
-            self.k += 1
-            self.t = self.k * dt
-
-    def _diverge(self, sl: SimLane, reason: str) -> None:
-        sl.diverged, sl.reason = True, reason
-        self.events.put(
-            SimEvent(
-                "diverged",
-                f"lane {sl.name} diverged at t = {self.t:.3f} s "
-                f"({reason}); it is paused, press reset",
-                sl.name,
-            )
-        )
-
-    def _log_rerun(self, force: bool = False) -> None:
-        """Send the samples logged since the last block to rerun (``rr.send_columns``)."""
-        if self.live is None:
-            return
-        for sl in self.lanes:
-            h = sl.history
-            if not force and (h.count - sl.logged) * self.dt < self.config.rerun_block_seconds:
-                continue
-            if h.count == sl.logged:
-                continue
-            t, signals, end = h.since(sl.logged)
-            sl.logged = end
-            try:
-                self.live.log_block(sl.name, t, signals)
-            except Exception as exc:  # noqa: BLE001 - rerun trouble must not stop the sim
-                self.live_error = f"rerun logging stopped: {exc}"
-                self.events.put(SimEvent("error", self.live_error))
-                self.live = None
-                return
+    def restart(self) -> None:
+        """A new run starts (a reset, lock held): pace from now, count its missed samples only."""
+        self._anchor = None
+        # Samples the old run could not keep up with (e.g. while new lanes were being built)
+        # belong to that run; the count shown is for the current one.
+        self.missed_steps = 0
 
     def start(self) -> None:
         """Start the background thread that paces the lanes to real time × speed."""
@@ -176,7 +147,8 @@ class RealTime:
             try:
                 self._tick()
             except Exception as exc:  # noqa: BLE001 - the thread must survive anything
-                self.events.put(SimEvent("error", f"simulation error: {type(exc).__name__}: {exc}"))
+                self._events.put(SimEvent("error",
+                                          f"simulation error: {type(exc).__name__}: {exc}"))
                 self.playing = False
                 time.sleep(0.05)
 
@@ -195,17 +167,18 @@ class RealTime:
             self._wait(0.25)
             return
         now = time.perf_counter()
+        k = self._samples()
         if self._anchor is None:
-            self._anchor = (now, self.k)
+            self._anchor = (now, k)
         wall0, k0 = self._anchor
-        block = self.config.block_steps
-        speed, dt = self._speed, self.dt
-        done = self.k - k0
+        block = self.block_steps
+        speed, dt = self._speed, self._dt()
+        done = k - k0
         due = int((now - wall0) * speed / dt) - done
         max_lag = int(0.25 / dt)
         if due > max_lag:  # fell behind: drop the backlog instead of sprinting after it
             self.missed_steps += due - block
-            self._anchor = (now, self.k)
+            self._anchor = (now, k)
             due = block
         if due < block:  # sleep until a whole block is due
             self._wait(wall0 + (done + block) * dt / speed - now)
@@ -213,8 +186,8 @@ class RealTime:
         c0 = time.perf_counter()
         with self._lock:
             n = block if self._anchor is not None else 0  # a reset while we slept
-            self._step_n(n)
-        self._log_rerun()
+            self._step(n)
+        self._after_block()
         c1 = time.perf_counter()
         self._measure(c1, n * dt, c1 - c0)
 

@@ -5,13 +5,13 @@ The viser side (``app/server/app.py``) only edits parameters here and draws
 :class:`~app.run.loop.Lane` (docs/design.md: a thin UI). Everything is testable headless with
 :meth:`Simulation.advance`.
 
-Running them (the real-time thread, play / pause / speed, headless stepping, divergence)
-is the :class:`app.server.realtime.RealTime` mixin.
+Stepping them (headless with :meth:`Simulation.advance`, divergence, rerun blocks) is here;
+pacing them to real time (the thread, play / pause / speed, the real-time figures) is the
+simulation's :class:`app.server.realtime.Clock`, ``Simulation.clock``.
 """
 
 from __future__ import annotations
 
-import collections
 import dataclasses
 import math
 import queue
@@ -24,9 +24,9 @@ import numpy as np
 from app.io.presets import Preset, PresetError, Scenario, for_robot
 from app.run.loop import Lane
 from app.server.history import History
-from app.server.realtime import (  # noqa: F401 - RUNAWAY_POSITION: part of this module's names
+from app.server.realtime import (
     RUNAWAY_POSITION,
-    RealTime,
+    Clock,
     SimEvent,
     SimInputError,
 )
@@ -169,7 +169,7 @@ def _per_joint(value, dof: int) -> np.ndarray:
     return np.broadcast_to(np.asarray(value, dtype=float), (dof,)).copy()
 
 
-class Simulation(RealTime):
+class Simulation:
     """Lanes of the web app stepped together, with live parameters (the contract in docs/design.md).
 
     Args:
@@ -200,22 +200,141 @@ class Simulation(RealTime):
         self.events: queue.Queue[SimEvent] = queue.Queue()
         self.lanes: list[SimLane] = []
         self.generation = 0  # bumped whenever the lanes are rebuilt (the scene redraws)
-        self._thread: threading.Thread | None = None
-        self._stop = threading.Event()
-        self._wake = threading.Event()  # set to cut the thread's wait short
-        self.playing = False
-        self._speed = float(self.config.speed)
         self._hand_displacement: np.ndarray | None = None
         self._motion = None
         self.t = 0.0
         self.k = 0
-        self.realtime_factor = 0.0  # sim seconds per wall second while playing
-        self.capacity = 0.0  # sim seconds per second of compute (how far above real time)
-        self.missed_steps = 0  # samples dropped because the thread fell behind real time
-        # (wall, sim seconds, busy seconds) of the blocks of the last second, and their sums
-        self._rtf_window: collections.deque[tuple[float, float, float]] = collections.deque()
-        self._rtf_sums = [0.0, 0.0]
+        #: The real-time thread and its figures (play / pause / speed are delegated below).
+        self.clock = Clock(self._lock, step=self._step_n, after_block=self._log_rerun,
+                           samples=lambda: self.k, dt=lambda: self.dt, events=self.events,
+                           speed=self.config.speed, block_steps=self.config.block_steps)
         self.apply_preset(preset if preset is not None else default_preset())
+
+    # ------------------------------------------------------------------ the clock
+    @property
+    def playing(self) -> bool:
+        """Whether the clock's thread advances time."""
+        return self.clock.playing
+
+    @property
+    def speed(self) -> float:
+        """Sim seconds per wall second (1 = real time, 0.1 = slow motion)."""
+        return self.clock.speed
+
+    @speed.setter
+    def speed(self, value: float) -> None:
+        self.clock.speed = value
+
+    @property
+    def realtime_factor(self) -> float:
+        """Sim seconds per wall second over the last second while playing."""
+        return self.clock.realtime_factor
+
+    @property
+    def capacity(self) -> float:
+        """Sim seconds per second of compute (how far above real time)."""
+        return self.clock.capacity
+
+    @property
+    def missed_steps(self) -> int:
+        """Samples dropped in this run because the thread fell behind real time."""
+        return self.clock.missed_steps
+
+    @missed_steps.setter
+    def missed_steps(self, value: int) -> None:
+        self.clock.missed_steps = value
+
+    def play(self) -> None:
+        """Run in real time × :attr:`speed` (with :meth:`start`)."""
+        self.clock.play()
+
+    def pause(self) -> None:
+        """Stop advancing time (state kept)."""
+        self.clock.pause()
+
+    def start(self) -> None:
+        """Start the clock's thread, which paces the lanes to real time × speed."""
+        self.clock.start()
+
+    def stop(self) -> None:
+        """Stop the clock's thread (state kept)."""
+        self.clock.stop()
+
+    # ------------------------------------------------------------------ stepping
+    def single_step(self, n: int = 1) -> None:
+        """Advance exactly ``n`` samples (paused stepping)."""
+        with self._lock:
+            self._step_n(int(n))
+
+    def advance(self, seconds: float) -> None:
+        """Step ``seconds`` of simulated time now (headless: tests, bench)."""
+        n = int(round(seconds / self.dt))
+        while n > 0:
+            m = min(n, 100)
+            with self._lock:
+                self._step_n(m)
+            n -= m
+            self._log_rerun()
+
+    def _step_n(self, n: int) -> None:
+        """Step every live lane ``n`` samples (lock held)."""
+        dt = self.dt
+        scripted = self.scenario.hand_motion != "none"
+        for _ in range(n):
+            t = self.t
+            if scripted:
+                d = self._script_displacement(t)
+                for sl in self.lanes:
+                    sl.plant.hand_target = sl.home_tool + d
+            for sl in self.lanes:
+                if sl.diverged:
+                    continue
+                try:
+                    sample = sl.lane.step(t)
+                except (ArithmeticError, ValueError, np.linalg.LinAlgError, RuntimeError) as exc:
+                    self._diverge(sl, f"{type(exc).__name__}: {exc}")
+                    continue
+                h = sl.history
+                h.append(t, sample)
+                if sl.lane.diverged:
+                    self._diverge(sl, "the arm's state is not finite or ran away")
+                elif h.pending >= h.CHUNK - 1 and not h.pending_bounded(RUNAWAY_POSITION):
+                    # the virtual object (p_d) ran away: checked once per history chunk
+                    self._diverge(sl, f"the virtual object ran away (|p_d| > {RUNAWAY_POSITION:g})")
+            self.k += 1
+            self.t = self.k * dt
+
+    def _diverge(self, sl: SimLane, reason: str) -> None:
+        sl.diverged, sl.reason = True, reason
+        self.events.put(
+            SimEvent(
+                "diverged",
+                f"lane {sl.name} diverged at t = {self.t:.3f} s "
+                f"({reason}); it is paused, press reset",
+                sl.name,
+            )
+        )
+
+    def _log_rerun(self, force: bool = False) -> None:
+        """Send the samples logged since the last block to rerun (``rr.send_columns``)."""
+        if self.live is None:
+            return
+        for sl in self.lanes:
+            h = sl.history
+            if not force and (h.count - sl.logged) * self.dt < self.config.rerun_block_seconds:
+                continue
+            if h.count == sl.logged:
+                continue
+            t, signals, end = h.since(sl.logged)
+            sl.logged = end
+            try:
+                self.live.log_block(sl.name, t, signals)
+            except Exception as exc:  # noqa: BLE001 - rerun trouble must not stop the sim
+                self.live_error = f"rerun logging stopped: {exc}"
+                self.events.put(SimEvent("error", self.live_error))
+                self.live = None
+                return
+
 
     # ------------------------------------------------------------------ state & presets
     def apply_preset(self, preset: Preset, compare: bool = False) -> None:
@@ -818,10 +937,7 @@ class Simulation(RealTime):
         self.t, self.k = 0.0, 0
         for sl in self.lanes:
             self._reset_lane(sl)
-        self._anchor = None
-        # Samples the old run could not keep up with (e.g. while new lanes were being built)
-        # belong to that run; the count shown is for the current one.
-        self.missed_steps = 0
+        self.clock.restart()
 
     def _reset_lane(self, sl: SimLane) -> None:
         plant = sl.plant
@@ -886,7 +1002,7 @@ class Simulation(RealTime):
             return {
                 "t": self.t,
                 "playing": self.playing,
-                "speed": self._speed,
+                "speed": self.clock.speed,
                 "realtime_factor": self.realtime_factor,
                 "capacity": self.capacity,
                 "missed_steps": self.missed_steps,
