@@ -22,7 +22,7 @@ damping implicit)::
   :func:`solve_friction`.
 
 Two implementations of the per-sample arithmetic compute these same laws: the numba
-kernels of :mod:`plants.arm_kernel` (default when numba imports; compiled once, cached on
+kernels of :mod:`plants.arm_physics` (default when numba imports; compiled once, cached on
 disk) and the numpy reference path (``Arm(..., backend="numpy")``, or without numba).
 
 Gravity modes:
@@ -62,7 +62,7 @@ import pinocchio as pin
 from scipy.linalg.lapack import dposv as _dposv
 
 from controllers.errors import PsmcError
-from plants import arm_kernel as _kernel
+from plants import arm_physics as _kernel
 
 from ._validate import check_number
 
@@ -363,7 +363,7 @@ _ZERO3 = np.zeros(3)
 _ZERO3.setflags(write=False)
 _UNSET = object()
 
-#: Implementations of the per-sample arithmetic: the numba kernels of plants.arm_kernel,
+#: Implementations of the per-sample arithmetic: the numba kernels of plants.arm_physics,
 #: or the numpy reference path (used when numba is not importable).
 BACKENDS = ("numba", "numpy")
 DEFAULT_BACKEND = "numba" if _kernel.AVAILABLE else "numpy"
@@ -404,18 +404,18 @@ class Arm:
             ``HandParams()``. The hand acts while :attr:`hand_target` is not None.
         sensor: ``plants.sensor.ForceSensor`` (noise / low-pass on the 3-D force), or None
             (ideal).
-        backend: ``"numba"`` (the compiled kernels of :mod:`plants.arm_kernel`, the default
+        backend: ``"numba"`` (the compiled kernels of :mod:`plants.arm_physics`, the default
             when numba imports) or ``"numpy"`` (the reference path, always available).
 
     Per sample the numba path calls pinocchio twice: ``crba`` and ``nonLinearEffects`` on
     the dynamics model (gravity free unless "uncompensated"; ``nonLinearEffects`` is
     skipped while the gravity-free arm is at rest, where it is 0). The tool point and its
-    world-aligned Jacobian come from :func:`plants.arm_kernel.tool_kinematics`, forward
+    world-aligned Jacobian come from :func:`plants.arm_physics.tool_kinematics`, forward
     kinematics on pinocchio's joint placements (equal to ``computeFrameJacobian(...,
     LOCAL_WORLD_ALIGNED)`` to rounding; tested), so ``data`` is not updated by stepping.
     Chains with other joint types use ``computeFrameJacobian``, which also updates
     ``data.oMf`` of the tool frame (so no ``updateFramePlacement``). State and outputs live
-    in a few small arrays (:mod:`plants.arm_kernel` describes them); the attributes ``q``,
+    in a few small arrays (:mod:`plants.arm_physics` describes them); the attributes ``q``,
     ``v``, ``lam``, ``J``, ``x``, ``xdot``, ``f_hand``, ``f_env``, ``f_true``, ``f_sensor`` are
     copies of them, so a reference taken before a step keeps its values (a lane's compiled
     sample, :class:`app.run.arm_lanes.ArmLane`, updates the arrays in place).
@@ -529,7 +529,7 @@ class Arm:
         self.ground = None
         self.set_ground(params.ground)
         self._oMf_tool = self.data.oMf[self.tool_frame_id]  # live reference into data
-        PP[4, : self.dof] = self.active  # (as floats, for arm_kernel.lane_step_fk)
+        PP[4, : self.dof] = self.active  # (as floats, for joint_servo_kernel.lane_step_fk)
         chain = _kernel.kinematic_chain(self.model, self.tool_frame_id) if self._nb else None
         self._KIN, self._FP = chain if chain is not None else (None, None)
         self._X = np.zeros((4, nv))
@@ -649,7 +649,7 @@ class Arm:
 
     def _ground_body_torque(self) -> np.ndarray:
         """``Σ J_cᵀ f_c`` of the ground on the ground joints' origins [N·m], (nv,) (the
-        numpy reference of :func:`plants.arm_kernel.ground_into`)."""
+        numpy reference of :func:`plants.arm_physics.ground_into`)."""
         tq = np.zeros(self.nv)
         g = self.ground
         if g is None:
@@ -673,7 +673,8 @@ class Arm:
 
     # -- observation -------------------------------------------------------------------------
     def _interaction_params(self) -> np.ndarray:
-        """``EP`` of :mod:`plants.arm_kernel` from the environment and hand (cached by identity)."""
+        """``EP`` of :mod:`plants.arm_physics` from the environment and hand (cached by
+        identity)."""
         env, hp = self.environment, self.hand.params
         if self._ep_key[0] is env and self._ep_key[1] is hp:
             return self._EP

@@ -328,7 +328,7 @@ def test_sensor_noise_is_seeded_and_filtered():
 
 @pytest.mark.parametrize("variant", ["psmc2+aff", "psmc", "spid+aff"])
 def test_fused_kernel_equals_the_lead_servo_and_admittance(variant):
-    """run_arm with ArmLane's JointSpaceKernel gives the traces of app.run.loop.run on a plain
+    """run_arm with ArmLane's JointControl gives the traces of app.run.loop.run on a plain
     Lane (controllers' servo.step and Admittance.step), through saturation, to rounding."""
     gains = Gains(K=np.full(6, 5000.0), B=np.full(6, 50.0), L=np.full(6, 1000.0), M=1.0,
                   H=0.2, J=0.01, F=np.array([5.0, 5.0, 3.0, 2.0, 2.0, 2.0]))

@@ -1,6 +1,6 @@
-"""The numba kernels (plants.arm_kernel, app.run.arm_kernel) against the numpy reference path and
-the modular servo / admittance objects: same traces (≤ 1e-9 relative) through saturation, stick-slip
-friction, contact, soft limits, live parameter changes and a servo swapped in live."""
+"""The numba kernels (plants.arm_physics, app.run.joint_servo_kernel) against the numpy reference
+path and the modular servo / admittance objects: same traces (≤ 1e-9 relative) through saturation,
+stick-slip friction, contact, soft limits, live parameter changes and a servo swapped in live."""
 
 from __future__ import annotations
 
@@ -8,19 +8,19 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
-from app.run import arm_kernel as lane_kernel
+from app.run import joint_servo_kernel as lane_kernel
 from app.run.arm_lanes import limit_virtual_object, make_arm_lane, run_arm
 from app.run.loop import Lane
 from app.run.loop import run as loop_run
 from controllers import Gains, make_controller
-from plants import arm_kernel
+from plants import arm_physics
 from plants.arm import Arm, ArmParams
 from plants.arm import solve_friction as solve_friction_numpy
 from plants.hand import HandParams
 from plants.sensor import SensorParams
 from plants.task_env import PlaneWall, Pole
 
-pytestmark = pytest.mark.skipif(not arm_kernel.AVAILABLE, reason="numba is not installed")
+pytestmark = pytest.mark.skipif(not arm_physics.AVAILABLE, reason="numba is not installed")
 
 GAINS = Gains(K=np.full(6, 5000.0), B=np.full(6, 50.0), L=np.full(6, 1000.0), M=1.0,
               H=0.2, J=0.01, F=np.array([5.0, 5.0, 3.0, 2.0, 2.0, 2.0]))
@@ -234,7 +234,7 @@ def test_kernel_friction_solver_matches_numpy_and_the_qp(seed):
     c = np.abs(rng.normal(size=n)) * rng.choice([0.1, 1.0, 3.0])
     v_ref, lam_ref = solve_friction_numpy(W, u, c)
     v, lam = np.empty(n), np.empty(n)
-    arm_kernel.solve_friction(W, np.linalg.inv(W), u, c, np.zeros(n, bool), np.sign(u), False,
+    arm_physics.solve_friction(W, np.linalg.inv(W), u, c, np.zeros(n, bool), np.sign(u), False,
                               np.zeros(n), v, lam)
     np.testing.assert_allclose(lam, lam_ref, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(v, u - W @ lam, atol=1e-12)
@@ -273,8 +273,8 @@ def test_hand_params_validated_by_set_hand():
 def test_warm_up_compiles_every_signature_the_arm_uses():
     """After warm_up, stepping never compiles again: no entry point gains a signature,
     whatever path the lane takes (fused, substeps, noisy sensor, base joint, pole)."""
-    fns = (lane_kernel.lane_step_fk, lane_kernel.lane_step, arm_kernel.dynamics_into,
-           arm_kernel.observe_fk, arm_kernel.observe_into, lane_kernel.control_into)
+    fns = (lane_kernel.lane_step_fk, lane_kernel.lane_step, arm_physics.dynamics_into,
+           arm_physics.observe_fk, arm_physics.observe_into, lane_kernel.control_into)
     lane_kernel.warm_up()
     before = {fn.__name__: list(fn.signatures) for fn in fns}
     assert all(before.values())
@@ -296,13 +296,13 @@ def test_kernel_kinematics_equal_pinocchio(robot):
 
     arm = Arm(ArmParams(robot=robot))
     m, d, fid = arm.model, arm.model.createData(), arm.tool_frame_id
-    KIN, FP = arm_kernel.kinematic_chain(m, fid)
+    KIN, FP = arm_physics.kinematic_chain(m, fid)
     rng = np.random.default_rng(7)
     for _ in range(20):
         q = rng.uniform(-3.0, 3.0, m.nq)
         J_ref = pin.computeFrameJacobian(m, d, q, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
         J, x = np.empty((3, m.nv)), np.empty(3)
-        arm_kernel.tool_kinematics(KIN, FP, q, J, x)
+        arm_physics.tool_kinematics(KIN, FP, q, J, x)
         np.testing.assert_allclose(x, d.oMf[fid].translation, rtol=0, atol=1e-14)
         np.testing.assert_allclose(J, J_ref, rtol=0, atol=1e-14)
 
@@ -318,7 +318,7 @@ def _dragged_lane(variant="psmc2+aff"):
 
 
 def test_lane_sample_is_lane_step_fk_on_the_lane_buffers():
-    """app.run.arm_kernel.lane_sample (what ArmLane.step calls) gives, bit for bit, what
+    """app.run.joint_servo_kernel.lane_sample (what ArmLane.step calls) gives, bit for bit, what
     lane_step_fk gives on the same state and inputs given as separate arrays."""
     lane = _dragged_lane()
     for k in range(150):  # into the drag: saturation, sliding joints

@@ -10,7 +10,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from plants import arm_kernel
+from plants import arm_physics
 from plants.arm import Arm, ArmParams
 from plants.task_env import ground_plane
 
@@ -43,7 +43,7 @@ def test_the_ground_joints_are_the_elbow_and_the_wrists():
     assert arm.ground is not None and ArmParams().ground is True
 
 
-@pytest.mark.skipif(not arm_kernel.AVAILABLE, reason="numba is not installed")
+@pytest.mark.skipif(not arm_physics.AVAILABLE, reason="numba is not installed")
 def test_collapsing_arm_lands_on_the_floor_the_same_in_both_backends():
     a, lows_a, jf_a = fall("numba")
     b, lows_b, jf_b = fall("numpy")
@@ -78,7 +78,7 @@ def test_body_contact_torque_is_the_transpose_jacobian_of_the_push():
             expect += Jj.T @ np.array([0.0, 0.0, -pr.ground_stiffness * depth])
     assert pressed >= 1
     np.testing.assert_allclose(arm._ground_body_torque(), expect, rtol=1e-12)
-    if arm_kernel.AVAILABLE:
+    if arm_physics.AVAILABLE:
         nb = Arm(ArmParams(q0=(0.0, 0.9, -0.2, 0.0, 0.0, 0.0), gravity="zero"), backend="numba")
         np.testing.assert_allclose(nb._JF[0] - nb.J.T @ nb.f_true, expect, rtol=1e-9,
                                    atol=1e-9 * np.abs(expect).max())

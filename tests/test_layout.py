@@ -76,7 +76,7 @@ def test_plants_define_no_control_law(path):
 def test_the_rules_catch_a_violation(tmp_path):
     """The checks above can fail: a module importing app from a plant is seen."""
     bad = tmp_path / "bad.py"
-    bad.write_text("def f():\n    from app.run import arm_kernel\n\nimport controllers.psmc2\n")
+    bad.write_text("def f():\n    from app.run import arm_lanes\n\nimport controllers.psmc2\n")
     assert {"app", "controllers"} <= _imports(bad)
     assert _foreign_modules(bad) - PLANTS_MAY_IMPORT == {"app.run", "controllers.psmc2"}
     ok = tmp_path / "ok.py"

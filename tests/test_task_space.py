@@ -210,7 +210,7 @@ def test_task_lane_sample_is_task_lane_step_on_the_lane_buffers(setup):
     """app.run.task_kernel.task_lane_sample (what TaskSpaceLane.step calls, on the lane's
     three buffers) gives, bit for bit, what task_lane_step gives on the same state and
     inputs passed as separate arrays; the state is updated in place."""
-    from app.run import arm_kernel as ak
+    from app.run import joint_servo_kernel as ak
 
     lane = _lane(setup)
     lane.reset()

@@ -39,13 +39,12 @@ def _project_kernels():
 
 
 def test_every_kernel_is_cached_on_disk_and_compiled_by_its_modules_warm_up():
-    from plants import arm_kernel
-
-    if not arm_kernel.AVAILABLE:
+    from plants import arm_physics
+    if not arm_physics.AVAILABLE:
         pytest.skip("numba disabled (PSMC_TUNER_NUMBA=0)")
     kernels = _project_kernels()
     modules = warm.kernel_modules()
-    assert {"plants.arm_kernel", "app.run.arm_kernel"} <= set(modules)
+    assert {"plants.arm_physics", "app.run.joint_servo_kernel"} <= set(modules)
     assert {m for m, _ in kernels} <= set(modules), "a module with kernels has no warm_up()"
     for (module, name), k in kernels.items():  # (inline="always": part of its callers' code)
         if k.targetoptions.get("inline") != "always":

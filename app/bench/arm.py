@@ -8,7 +8,7 @@ shared, so wall time would mostly measure the other processes):
   coupled Coulomb friction + hand + sensor) in the middle of Experiment IV's circle, where
   torques saturate, and its ratio to aba (target ≤ 3×, issue 11); then its breakdown: the two
   pinocchio calls of a step (``crba`` and ``nonLinearEffects`` on the dynamics model), the
-  one numba kernel (:func:`app.run.arm_kernel.lane_sample`: servo, admittance, friction,
+  one numba kernel (:func:`app.run.joint_servo_kernel.lane_sample`: servo, admittance, friction,
   integration, tool kinematics, hand, contact; dispatch included) and the rest, the Python
   glue (the difference);
 * the same step on the numpy reference backend and through the generic
@@ -16,7 +16,7 @@ shared, so wall time would mostly measure the other processes):
 * the real-time factor of three lanes (PSMC2+AFF, PSMC+AFF, SPID+AFF) stepped together by
   :func:`app.run.arm_lanes.run_arm` with recording (target ≥ 10×);
 * the numba compile time in a fresh process: cold (empty cache; full runs only) and warm
-  (from numba's on-disk cache), CPU seconds of :func:`app.run.arm_kernel.warm_up`, and the
+  (from numba's on-disk cache), CPU seconds of :func:`app.run.joint_servo_kernel.warm_up`, and the
   process's time to import :mod:`plants.arm` and build the first :class:`~plants.arm.Arm`.
 """
 
@@ -41,15 +41,15 @@ SECTION = "arm (UR5, issue 3 §6)"
 _COMPILE_PROBE = """
 import json, time
 w0, c0 = time.perf_counter(), time.process_time()
-from app.run import arm_kernel
+from app.run import joint_servo_kernel
 w1, c1 = time.perf_counter(), time.process_time()
-arm_kernel.warm_up()
+joint_servo_kernel.warm_up()
 w2, c2 = time.perf_counter(), time.process_time()
 from plants.arm import Arm
 Arm()
 w3, c3 = time.perf_counter(), time.process_time()
 print(json.dumps({"compile_cpu": c2 - c1, "compile_wall": w2 - w1, "first_arm_cpu": c3 - c0,
-                  "first_arm_wall": w3 - w0, "available": arm_kernel.AVAILABLE}))
+                  "first_arm_wall": w3 - w0, "available": joint_servo_kernel.AVAILABLE}))
 """
 
 
@@ -97,7 +97,7 @@ def arm_section(ctx: BenchContext) -> list[Row]:
     """aba, the closed-loop arm step and its breakdown, 3-lane real-time factor, compile."""
     import pinocchio as pin
 
-    from app.run import arm_kernel
+    from app.run import joint_servo_kernel
     from app.run.arm_lanes import run_arm
     from app.run.loop import Lane
 
@@ -160,7 +160,7 @@ def arm_section(ctx: BenchContext) -> list[Row]:
     A = lane._A.copy() if getattr(lane, "_A", None) is not None else None
 
     def kernels(n):
-        step = arm_kernel.lane_sample
+        step = joint_servo_kernel.lane_sample
         dof = arm.dof
         for _ in range(n):
             out = np.empty((8, dof))
@@ -215,7 +215,7 @@ def arm_section(ctx: BenchContext) -> list[Row]:
             f">= {REALTIME_MIN:g}x", "PASS" if rtf >= REALTIME_MIN else "MISS",
             f"{seconds:g} s simulated"),
     ]
-    if arm_kernel.AVAILABLE:
+    if joint_servo_kernel.AVAILABLE:
         try:
             ct = compile_times(cold=not ctx.quick)
         except (OSError, RuntimeError, subprocess.SubprocessError, ValueError) as exc:

@@ -3,7 +3,7 @@
 - :mod:`app.run.loop`: the generic sample-by-sample runner (``Lane``, ``Trace``), any plant.
 - :mod:`app.run.fast1dof`: the fused 1-DOF loop, bit-identical to :mod:`app.run.loop`.
 - :mod:`app.run.batch1dof`: the 1-DOF loop for N lanes at once (the stability map).
-- :mod:`app.run.arm_lanes`: the arm's joint-space lanes and :mod:`app.run.arm_kernel`, the
+- :mod:`app.run.arm_lanes`: the arm's joint-space lanes and :mod:`app.run.joint_servo_kernel`, the
   compiled servo + admittance sample that they call.
 - :mod:`app.run.task_space`: task-space lanes (a Cartesian virtual object, IK in
   :mod:`app.run.task_ik`, compiled in :mod:`app.run.task_kernel`); :mod:`app.run.task_jt`,

@@ -16,7 +16,7 @@ from typing import Callable, Sequence
 import numpy as np
 import pinocchio as pin
 
-from app.run import arm_kernel as _kernel
+from app.run import joint_servo_kernel as _kernel
 from app.run.loop import DivergedError, Lane, StepSample, Trace
 from controllers import LABELS, SPID, Admittance, Gains, make_controller, psmc2_coefficients
 from plants.arm import Arm, ArmParams
@@ -37,9 +37,9 @@ def _warm_up() -> None:
         _WARMED = True
 
 
-class JointSpaceKernel:
+class JointControl:
     """Admittance (40) + servo (36)/(7) for all joints of one lane: one compiled call
-    (:func:`app.run.arm_kernel.control_into`, backend ``"numba"``) or a dozen numpy calls
+    (:func:`app.run.joint_servo_kernel.control_into`, backend ``"numba"``) or a dozen numpy calls
     (:meth:`step_numpy`, backend ``"numpy"``).
 
     The same laws as :class:`controllers.Admittance` and the lead's servos (same state,
@@ -49,9 +49,9 @@ class JointSpaceKernel:
     ``τ*``, ``σ`` and the new ``a`` are one multiply-and-sum with a coefficient tensor and
     the history shift is one slice copy. ``H`` and ``v_d`` are views of ``CS`` (13, dof), and the
     coefficients are also laid out in ``CP`` (46, dof), the arrays the numba kernels read
-    (rows in :func:`app.run.arm_kernel.control_into`); ``CP``, ``CS`` and the desired force
+    (rows in :func:`app.run.joint_servo_kernel.control_into`); ``CP``, ``CS`` and the desired force
     row ``fd`` are views of one array ``C``, the control buffer of
-    :func:`app.run.arm_kernel.lane_sample`.
+    :func:`app.run.joint_servo_kernel.lane_sample`.
 
     The servo and the admittance stay the source of truth for gains and parameters: a new
     ``servo.gains`` or ``admittance.set_params`` is picked up at the next step (identity
@@ -63,7 +63,8 @@ class JointSpaceKernel:
         self.servo, self.adm = servo, admittance
         if backend is None:
             backend = "numba" if _kernel.AVAILABLE else "numpy"
-        self.backend = backend  # "numba": app.run.arm_kernel.control_into; "numpy": step_numpy
+        # "numba": app.run.joint_servo_kernel.control_into; "numpy": step_numpy
+        self.backend = backend
         if backend == "numba":
             _warm_up()
         self.spid = isinstance(servo, SPID)
@@ -71,14 +72,15 @@ class JointSpaceKernel:
         self.dof = int(servo.dof)
         self._eg = None
         self._adm_params = (None, None, None)
-        # numba layout (app.run.arm_kernel.control_into): coefficients CP, state CS and the
-        # desired force fd, views of one array C (what app.run.arm_kernel.lane_sample reads)
+        # numba layout (app.run.joint_servo_kernel.control_into): coefficients CP, state CS and the
+        # desired force fd, views of one array C (what app.run.joint_servo_kernel.lane_sample reads)
         self.C = np.zeros((_kernel.N_C, self.dof))
         self.CP = self.C[: _kernel.N_CP]
         self.CP[42] = self.dt
         self.CS = self.C[_kernel.N_CP : _kernel.N_CP + _kernel.N_CS]
         self.fd = self.C[_kernel.N_CP + _kernel.N_CS]
-        self.out_shape = (8, self.dof)  # the lanes' output block (app.run.arm_kernel.lane_sample)
+        # the lanes' output block (app.run.joint_servo_kernel.lane_sample)
+        self.out_shape = (8, self.dof)
         self.H = self.CS[:12].reshape(3, 4, self.dof)  # views of CS
         self._flat = self.CS[:12]
         self.vd = self.CS[12]
@@ -270,18 +272,18 @@ _new = object.__new__
 
 
 class ArmLane(Lane):
-    """A :class:`app.run.loop.Lane` whose step runs :class:`JointSpaceKernel` (same signals).
+    """A :class:`app.run.loop.Lane` whose step runs :class:`JointControl` (same signals).
 
     With the numba backend of :class:`~plants.arm.Arm` (one substep, ideal sensor, a
     revolute chain and a wall / pole / no environment) the whole sample is one compiled
     call after pinocchio's ``crba`` + ``nonLinearEffects``:
-    :func:`app.run.arm_kernel.lane_sample` (admittance, servo, limits, friction,
+    :func:`app.run.joint_servo_kernel.lane_sample` (admittance, servo, limits, friction,
     integration, tool kinematics, hand, contact, ``Jᵀ f``) on the lane's two preallocated
     buffers, the kernel's ``C`` and the plant buffer ``A`` (:meth:`_pack`), which it updates
     in place: while the lane runs, the arm's state arrays ``_X``, ``_JF``, ``_O``, ``_J6`` are
     views of ``A`` (the arm's public attributes are copies, so nobody sees them change). If
     anything replaces one of them (``arm.q = ...``, ``arm.reset()``, ``arm.step()``) the lane
-    packs the new values at its next step. Otherwise :func:`app.run.arm_kernel.lane_step`,
+    packs the new values at its next step. Otherwise :func:`app.run.joint_servo_kernel.lane_step`,
     then the arm's own observation. A step returns a :class:`KernelSample`; ``σ`` and ``τ*``
     are in it and in ``lane.kernel.sigma``, ``tau_star`` (the servo object's own ``sigma``
     and ``tau_star`` are left to its own :meth:`step`).
@@ -307,7 +309,7 @@ class ArmLane(Lane):
         if self.urdf_limits and not (adm.has_position_limits or adm.has_speed_limit):
             limit_virtual_object(adm, arm, self.v_max)
         self._backend = getattr(arm, "backend", None)
-        self.kernel = JointSpaceKernel(self.servo, self.admittance, self._backend)
+        self.kernel = JointControl(self.servo, self.admittance, self._backend)
         self._zero = np.zeros(arm.dof)
         self._fused = bool(getattr(arm, "_nb", False)) and getattr(arm, "_n_sub", 0) == 1
         self._out = None
@@ -319,7 +321,7 @@ class ArmLane(Lane):
 
     def _pack(self) -> None:
         """Build the plant buffer ``A`` from the arm's arrays (copies) and make the arm's
-        state arrays views of it (:func:`app.run.arm_kernel.arm_layout`)."""
+        state arrays views of it (:func:`app.run.joint_servo_kernel.arm_layout`)."""
         arm = self.plant
         EP = arm._interaction_params()
         KIN, FP = arm._KIN, arm._FP
@@ -343,7 +345,7 @@ class ArmLane(Lane):
         self._rest_skip = arm._gravity_free
 
     def _fk_ok(self, arm) -> bool:
-        """:func:`app.run.arm_kernel.lane_sample` applies: a revolute chain, an ideal sensor
+        """:func:`app.run.joint_servo_kernel.lane_sample` applies: a revolute chain, an ideal sensor
         and an environment the kernel knows (``EP[0] != 3``)."""
         EP = arm._interaction_params()
         return arm._KIN is not None and EP[0] != 3.0 and arm._read is None
@@ -353,7 +355,7 @@ class ArmLane(Lane):
         k = self.kernel
         s, adm = self.servo, self.admittance
         if k.servo is not s or k.adm is not adm:
-            self.kernel = k = JointSpaceKernel(s, adm, self._backend)
+            self.kernel = k = JointControl(s, adm, self._backend)
         f_d = self.f_d(t)
         if not self._fused:
             return self._step_modular(k, f_d)
@@ -410,7 +412,7 @@ class ArmLane(Lane):
             self._tgt_key = tgt if self._tgt is tgt else None
         return M, nle, self._tgt, True
 
-    def _step_split(self, k: JointSpaceKernel) -> StepSample:
+    def _step_split(self, k: JointControl) -> StepSample:
         """The sample in two compiled calls (a chain the kernel's kinematics does not know,
         a sensor model or an environment called from Python): control and dynamics, then the
         arm's own observation."""
@@ -433,7 +435,7 @@ class ArmLane(Lane):
             self.diverged = True
         return sample
 
-    def _step_modular(self, k: JointSpaceKernel, f_d) -> StepSample:
+    def _step_modular(self, k: JointControl, f_d) -> StepSample:
         """The sample without the fused kernel: kernel step, then the arm's own step."""
         arm = self.plant
         p = arm.position()
@@ -514,7 +516,7 @@ def run_arm(lanes: Sequence[Lane], duration: float, dt: float = DT, hand_motion=
 
     Order at sample k (docs/design.md): hand target x_h(t_k) set, then for each lane p(k), f(k)
     read, ``p_d(k) = adm.step(f, f_d)``, ``τ(k) = servo.step(p_d, p)``, ``plant.step(τ)``;
-    for an :class:`ArmLane` these are :meth:`ArmLane.step` (its :class:`JointSpaceKernel`,
+    for an :class:`ArmLane` these are :meth:`ArmLane.step` (its :class:`JointControl`,
     the same laws; with numba one compiled call per sample).
 
     ``Trace.extra`` holds ``x`` (tool point [m]), ``xdot`` [m/s], ``f_sensor`` (3-D force

@@ -62,20 +62,20 @@ def task_gains(scale: float = 1.0) -> Gains:
 class AxisServos:
     """Six servos (36)/(7) on the Cartesian axes whose proxy takes the applied force.
 
-    The coefficients are those of :class:`app.run.arm_lanes.JointSpaceKernel` (its numpy
+    The coefficients are those of :class:`app.run.arm_lanes.JointControl` (its numpy
     layout ``H[group, lag, axis]``, from ``servo.effective_gains``); :meth:`command` gives
     ``τ*`` clipped to the axis bounds, :meth:`commit` the proxy update (36e) with the force
     applied.
     """
 
     def __init__(self, servo) -> None:
-        from app.run.arm_lanes import JointSpaceKernel
+        from app.run.arm_lanes import JointControl
         from controllers import Admittance
 
         self.servo = servo
         unused = Admittance(1.0, 1.0, servo.dt, 6)  # the kernel's layout has one; not stepped
         unused.reset(np.zeros(6))
-        self._k = JointSpaceKernel(servo, unused, backend="numpy")
+        self._k = JointControl(servo, unused, backend="numpy")
 
     def reset(self, p_d0: np.ndarray, p0: np.ndarray) -> None:
         """At rest (docs/errata.md): past p_d equal p_d0, past errors equal p_d0 − p0."""

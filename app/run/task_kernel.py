@@ -6,7 +6,7 @@ task-space lanes of :mod:`app.run.task_space` (tests hold both paths equal). Aft
 pinocchio's ``crba`` + ``nonLinearEffects`` one call does the whole closed-loop sample:
 :func:`task_lane_sample` on the lane's three buffers (what the lanes run: the servo's
 ``C``, the object's and the IK's ``T`` of :func:`task_layout`, the arm's ``A`` of
-:func:`app.run.arm_kernel.arm_layout`), or :func:`task_lane_step` on the same arrays passed
+:func:`app.run.joint_servo_kernel.arm_layout`), or :func:`task_lane_step` on the same arrays passed
 one by one (tested equal, bit for bit):
 
 1. the virtual object (40) per axis on the sensor force ``f`` and the torque
@@ -17,7 +17,7 @@ one by one (tested equal, bit for bit):
    the arm achieved;
 3. the six servos on ``q_d(k)``, unchanged (the joint-space lanes' coefficient rows ``CP``
    and state ``CS``; ``v_d`` there is left unused);
-4. the arm's dynamics and observation (:mod:`plants.arm_kernel`).
+4. the arm's dynamics and observation (:mod:`plants.arm_physics`).
 
 The smallest singular value that sets the damping is that of ``J`` at ``q_d(k−1)``,
 estimated by inverse iteration on ``J Jᵀ`` warm-started from the previous sample's
@@ -45,9 +45,9 @@ import time
 
 import numpy as np
 
-import app.run.arm_kernel
-import plants.arm_kernel
-from app.run.arm_kernel import (
+import app.run.joint_servo_kernel
+import plants.arm_physics
+from app.run.joint_servo_kernel import (
     AVAILABLE,
     N_CP,
     N_CS,
@@ -56,7 +56,7 @@ from app.run.arm_kernel import (
     shift_history,
 )
 from plants import _numba_cache
-from plants.arm_kernel import (
+from plants.arm_physics import (
     chain_fk,
     chol_solve_into,
     cholesky_into,
@@ -152,7 +152,7 @@ def _rot_error(Rt, R, w):
 
 @njit(cache=True)
 def pose_jacobian(KIN, FP, q, x, R, J6):
-    """Forward kinematics on the chain of :func:`plants.arm_kernel.kinematic_chain`: the
+    """Forward kinematics on the chain of :func:`plants.arm_physics.kinematic_chain`: the
     tool point ``x``, rotation ``R`` and ``J6`` (6, nv): rows 0-2 ``ω_i × (x − p_i)``, rows
     3-5 ``ω_i`` (pinocchio's ``LOCAL_WORLD_ALIGNED``)."""
     nc = KIN.shape[0]
@@ -381,7 +381,7 @@ def object_step(TP, TS, f, wd):
 
 @njit(cache=True)
 def servo_into(CP, CS, p, p_d, out, sat):
-    """(36)/(7) for every joint on a given ``p_d`` (:func:`app.run.arm_kernel.control_into`
+    """(36)/(7) for every joint on a given ``p_d`` (:func:`app.run.joint_servo_kernel.control_into`
     without its virtual object); ``out`` rows p, p_d, τ, (3, 4 left), σ, τ*."""
     n = p.shape[0]
     for j in range(n):
@@ -508,9 +508,9 @@ def task_views(T):
 @njit(cache=True)
 def task_lane_sample(C, T, A, M, nle, target, has_target, out):
     """:func:`task_lane_step` on one lane's three buffers, in place (as
-    :func:`app.run.arm_kernel.lane_sample` for the joint-space lanes): ``C`` the servo's
+    :func:`app.run.joint_servo_kernel.lane_sample` for the joint-space lanes): ``C`` the servo's
     (CP, CS), ``T`` the object's and the IK's (:func:`task_layout`), ``A`` the arm's
-    (:func:`app.run.arm_kernel.arm_layout`). The new state goes to ``A``'s scratch, then
+    (:func:`app.run.joint_servo_kernel.arm_layout`). The new state goes to ``A``'s scratch, then
     over ``X``; ``JF``, ``OB`` and ``J`` are overwritten after the control has read them.
     ``out`` (8, n): rows p, q_d, τ, Jᵀf, Jᵀw_d, σ, τ*, then the saturation flags as
     1.0 / 0.0. Returns the dynamics status."""
@@ -531,9 +531,9 @@ def task_lane_sample(C, T, A, M, nle, target, has_target, out):
     return status
 
 
-# numba's cache checks only this file; task_lane_step compiles plants.arm_kernel's kernels in.
-_numba_cache.depends_on(_numba_cache.kernels_of(sys.modules[__name__]), plants.arm_kernel,
-                        app.run.arm_kernel)
+# numba's cache checks only this file; task_lane_step compiles plants.arm_physics's kernels in.
+_numba_cache.depends_on(_numba_cache.kernels_of(sys.modules[__name__]), plants.arm_physics,
+                        app.run.joint_servo_kernel)
 
 
 #: Rough CPU seconds to compile these kernels on a cold cache (app/run/warm.py).
@@ -545,9 +545,8 @@ def warm_up() -> float:
     t0 = time.perf_counter()
     if not AVAILABLE:
         return 0.0
-    from app.run import arm_kernel
-
-    arm_kernel.warm_up()
+    from app.run import joint_servo_kernel
+    joint_servo_kernel.warm_up()
     nv = 6
     KIN = np.zeros((nv, 18))
     KIN[:, 0] = np.arange(nv) - 1
@@ -571,9 +570,9 @@ def warm_up() -> float:
     PQ = np.zeros(12)
     JQ = np.zeros((6, nv))
     pose_jacobian(KIN, FP, QD, PQ[:3], PQ[3:].reshape(3, 3), JQ)
-    CP = np.zeros((arm_kernel.N_CP, nv))
+    CP = np.zeros((joint_servo_kernel.N_CP, nv))
     CP[42] = 1e-3
-    CS = np.zeros((arm_kernel.N_CS, nv))
+    CS = np.zeros((joint_servo_kernel.N_CS, nv))
     out = np.empty((7, nv))
     sat = np.empty(nv, np.bool_)
     PP = np.zeros((6, 8))
@@ -589,9 +588,9 @@ def warm_up() -> float:
     task_control(CP, CS, TP, JL, TS, QD, PQ, JQ, KIN, FP, X[0].copy(), np.zeros(nv),
                  np.zeros(3), np.zeros(6), out, sat)
     # the packed form the lanes run: buffers as TaskSpaceLane builds them
-    lay = arm_kernel.arm_layout(nv, nv, nv, 32)
+    lay = joint_servo_kernel.arm_layout(nv, nv, nv, 32)
     A = np.zeros(lay["size"][0])
-    A[: arm_kernel.N_HEAD] = nv, nv, nv, 32
+    A[: joint_servo_kernel.N_HEAD] = nv, nv, nv, 32
     for name, arr in (("PP", PP), ("X", X), ("KIN", KIN), ("FP", FP)):
         o, shape = lay[name]
         A[o : o + arr.size] = arr.reshape(-1)
@@ -601,8 +600,8 @@ def warm_up() -> float:
     for name, arr in (("TP", TP), ("TS", TS), ("PQ", PQ), ("QD", QD), ("JL", JL), ("JQ", JQ)):
         o, shape = tl[name]
         T[o : o + arr.size] = arr.reshape(-1)
-    C = np.zeros((arm_kernel.N_C, nv))
-    C[: arm_kernel.N_CP] = CP
+    C = np.zeros((joint_servo_kernel.N_C, nv))
+    C[: joint_servo_kernel.N_CP] = CP
     task_lane_sample(C, T, A, np.eye(nv), np.zeros(nv), np.zeros(3), False, np.empty((8, nv)))
     return time.perf_counter() - t0
 

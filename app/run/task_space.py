@@ -40,7 +40,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from app.run import task_kernel as _tk
-from app.run.arm_lanes import DT, ArmLane, JointSpaceKernel, KernelSample, _new
+from app.run.arm_lanes import DT, ArmLane, JointControl, KernelSample, _new
 from app.run.loop import Lane, StepSample
 from app.run.task_ik import DifferentialIK, IKParams, hold_pose
 from controllers import (
@@ -144,7 +144,7 @@ class TaskSpaceLane(ArmLane):
         self._backend = getattr(arm, "backend", None)
         self._dummy = Admittance(1.0, 1.0, self.servo.dt, arm.dof)
         self._dummy.reset(q0)
-        self.kernel = JointSpaceKernel(self.servo, self._dummy, self._backend)
+        self.kernel = JointControl(self.servo, self._dummy, self._backend)
         self._zero = np.zeros(arm.dof)
         self._fused = (bool(getattr(arm, "_nb", False)) and getattr(arm, "_n_sub", 0) == 1
                        and arm._KIN is not None)
@@ -229,7 +229,7 @@ class TaskSpaceLane(ArmLane):
         pinocchio's two calls on the buffer's q and v (as :meth:`ArmLane.step`)."""
         k = self.kernel
         if k.servo is not self.servo:
-            self.kernel = k = JointSpaceKernel(self.servo, self._dummy, self._backend)
+            self.kernel = k = JointControl(self.servo, self._dummy, self._backend)
         s = self.servo
         if k._eg is not s.effective_gains or k._stale():
             k.sync()

@@ -30,7 +30,7 @@ PACKAGES = ("controllers", "plants", "app")
 DEFAULT_COLD_S_PER_KERNEL = 3.0
 #: The kernel modules the web app's lanes call (``psmc-tuner serve`` warms these only;
 #: tests/test_warm.py checks that nothing else compiles while the app runs).
-APP_KERNELS = ("plants.arm_kernel", "app.run.arm_kernel", "app.run.task_kernel")
+APP_KERNELS = ("plants.arm_physics", "app.run.joint_servo_kernel", "app.run.task_kernel")
 
 
 def kernel_modules() -> list[str]:

@@ -7,7 +7,7 @@ array updates however many lanes run:
 
 * ``/arms/link<g>``: the coloured mesh (GLB, the .dae materials kept) posed by forward
   kinematics at the lane's base offset (the plant's compiled chain,
-  :func:`plants.arm_kernel.chain_fk`, for a revolute serial arm; else pinocchio's
+  :func:`plants.arm_physics.chain_fk`, for a revolute serial arm; else pinocchio's
   ``updateGeometryPlacements``), positions and orientations in one message per node;
 * ``/arms/red<g>``: a red copy shown instead (instance scale 1 vs 0) while the joint that
   drives the link saturates (``|τ| = F``);
@@ -187,19 +187,18 @@ class ArmsView:
 
     def _compiled_chain(self):
         """For a serial chain of revolute joints: ``(KIN, rows, R_g, t_g)`` to pose the links
-        with the plant's compiled forward kinematics (:func:`plants.arm_kernel.chain_fk`):
+        with the plant's compiled forward kinematics (:func:`plants.arm_physics.chain_fk`):
         the chain's layout, each link's row in it (-1: fixed to the base) and its placement
         in its joint; None otherwise (then pinocchio's ``updateGeometryPlacements``)."""
-        from plants import arm_kernel
-
+        from plants import arm_physics
         model = self.model
-        if not arm_kernel.AVAILABLE or not self.links:
+        if not arm_physics.AVAILABLE or not self.links:
             return None
         last = model.njoints - 1
         frames = [i for i, f in enumerate(model.frames) if f.parentJoint == last]
         if not frames:
             return None
-        chain = arm_kernel.kinematic_chain(model, frames[-1])
+        chain = arm_physics.kinematic_chain(model, frames[-1])
         if chain is None:
             return None
         joints, j = [], last
@@ -242,7 +241,7 @@ class ArmsView:
     def _poses_compiled(self, qs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`_poses` by the compiled chain: each link is its joint's pose times its
         placement (what ``updateGeometryPlacements`` computes; tested against it)."""
-        from plants.arm_kernel import chain_fk
+        from plants.arm_physics import chain_fk
 
         KIN, rows, Rg, tg = self._chain
         n, nc = len(qs), KIN.shape[0]

@@ -11,7 +11,7 @@ Everything per joint that one arm sample's physics needs, apart from pinocchio's
   Jacobian, then :func:`observe_into`.
 
 No control law lives here: the compiled servo + admittance sample that calls these kernels is
-:mod:`app.run.arm_kernel`. The laws are those of the modules named above (the numpy path of
+:mod:`app.run.joint_servo_kernel`. The laws are those of the modules named above (the numpy path of
 :mod:`plants.arm` is the reference; tests compare both paths). If numba cannot be imported,
 :data:`AVAILABLE` is False and :mod:`plants.arm` keeps its numpy path. ``PSMC_TUNER_NUMBA=0``
 in the environment disables the kernels too.

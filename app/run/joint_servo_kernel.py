@@ -1,22 +1,22 @@
 """The compiled closed-loop arm sample: admittance (40) + servo (36)/(7), then the arm's physics.
 
 The control laws live in :mod:`controllers`; this is their compiled copy for the arm's lanes
-(:class:`app.run.arm_lanes.JointSpaceKernel` builds the coefficient rows from
+(:class:`app.run.arm_lanes.JointControl` builds the coefficient rows from
 ``servo.effective_gains`` and the admittance's ``m, b``; tests pin both to :mod:`controllers`).
-The physics kernels it calls (:func:`plants.arm_kernel.dynamics_into`,
-:func:`plants.arm_kernel.observe_fk`) stay in :mod:`plants`, which knows no controller.
+The physics kernels it calls (:func:`plants.arm_physics.dynamics_into`,
+:func:`plants.arm_physics.observe_fk`) stay in :mod:`plants`, which knows no controller.
 
 * :func:`control_into` - the virtual object (40) and the servo (36) (PSMC2 family) or (7)
   (SPID) for all joints;
-* :func:`lane_step` - :func:`control_into` then :func:`plants.arm_kernel.dynamics_into`;
-* :func:`lane_step_fk` - :func:`lane_step` then :func:`plants.arm_kernel.observe_fk`: the whole
+* :func:`lane_step` - :func:`control_into` then :func:`plants.arm_physics.dynamics_into`;
+* :func:`lane_step_fk` - :func:`lane_step` then :func:`plants.arm_physics.observe_fk`: the whole
   closed-loop sample in one call;
 * :func:`lane_sample` - :func:`lane_step_fk` on a lane's two preallocated buffers, updated in
   place (what :class:`app.run.arm_lanes.ArmLane` calls once per sample: few arguments, so the
   call's dispatch stays small next to the physics).
 
 ``CP`` (46, n) servo + admittance coefficients, ``CS`` (13, n) their state (rows documented in
-:func:`control_into`). Other layouts: :mod:`plants.arm_kernel`.
+:func:`control_into`). Other layouts: :mod:`plants.arm_physics`.
 
 A lane's buffers for :func:`lane_sample`:
 
@@ -35,10 +35,10 @@ import time
 
 import numpy as np
 
-import plants.arm_kernel
+import plants.arm_physics
 from plants import _numba_cache
-from plants.arm_kernel import AVAILABLE, dynamics_ws, dynamics_ws_size, njit, observe_fk
-from plants.arm_kernel import warm_up as _warm_up_plant
+from plants.arm_physics import AVAILABLE, dynamics_ws, dynamics_ws_size, njit, observe_fk
+from plants.arm_physics import warm_up as _warm_up_plant
 
 N_CP = 46  # rows of CP: 36 coefficients, gamma, F, -F, c_a, c_b, F_sat, T, p_min, p_max, v_max
 N_CS = 13  # rows of CS: 12 history rows H[group, lag], v_d
@@ -223,9 +223,9 @@ def lane_sample(C, A, M, nle, target, has_target, out):
     return status
 
 
-# numba's cache checks only this file; these kernels compile plants.arm_kernel's in, so its
+# numba's cache checks only this file; these kernels compile plants.arm_physics's in, so its
 # changes must make their cache stale too (plants/_numba_cache.py).
-_numba_cache.depends_on(_numba_cache.kernels_of(sys.modules[__name__]), plants.arm_kernel)
+_numba_cache.depends_on(_numba_cache.kernels_of(sys.modules[__name__]), plants.arm_physics)
 
 #: Rough CPU seconds to compile this module's own kernels on a cold cache (app/run/warm.py).
 WARM_UP_COLD_S = 5.0
@@ -252,7 +252,7 @@ def warm_up() -> float:
     CP[43], CP[44], CP[45] = -np.inf, np.inf, np.inf
     CS = np.zeros((N_CS, nv))
     out = np.empty((8, nv))
-    sat = np.empty(nv, np.bool_)  # JointSpaceKernel.step's flags; the lanes use out[7]
+    sat = np.empty(nv, np.bool_)  # JointControl.step's flags; the lanes use out[7]
     lane_step(CP, CS, np.zeros(nv), out, out[7], PP, act, X, Xn, M, np.zeros(nv), JF)
     control_into(CP, CS, np.zeros(nv), np.zeros(nv), np.zeros(nv), out, sat)
     PP[4, :nv] = act
