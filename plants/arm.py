@@ -63,6 +63,37 @@ from scipy.linalg.lapack import dposv as _dposv
 
 from controllers.errors import PsmcError
 from plants import arm_physics as _kernel
+from plants.arm_buffers import (
+    ENV_GIVEN,
+    ENV_POLE,
+    ENV_WALL,
+    EP_DAMPING,
+    EP_F_GIVEN,
+    EP_GROUND_DAMPING,
+    EP_GROUND_FIRST_ROW,
+    EP_GROUND_HEIGHT,
+    EP_GROUND_LINK_HEIGHT,
+    EP_GROUND_ON,
+    EP_GROUND_STIFFNESS,
+    EP_HAND_MAX_FORCE,
+    EP_HAND_STIFFNESS,
+    EP_KIND,
+    EP_LAW,
+    EP_POLE_CENTER,
+    EP_POLE_REACH,
+    EP_POLE_Z_MAX,
+    EP_POLE_Z_MIN,
+    EP_STIFFNESS,
+    EP_WALL_NORMAL,
+    EP_WALL_POINT,
+    PP_ACTIVE,
+    PP_COULOMB,
+    PP_LOWER,
+    PP_SCALARS,
+    PP_UPPER,
+    PP_VISCOUS,
+    PS_FRICTIONLESS,
+)
 
 from ._validate import check_number
 
@@ -509,10 +540,11 @@ class Arm:
         self._nb = backend == "numba"
         self._act = np.ascontiguousarray(self.active, dtype=np.int64)
         self._PP = PP = np.zeros((6, max(nv, 8)))
-        PP[0, : self.dof] = self._c
-        PP[1, :nv] = self._hD
-        PP[2, :nv], PP[3, :nv] = self.lower, self.upper
-        PP[5, :5] = (self._h, params.limit_stiffness, params.limit_damping,
+        PP[PP_COULOMB, : self.dof] = self._c
+        PP[PP_VISCOUS, :nv] = self._hD
+        PP[PP_LOWER, :nv], PP[PP_UPPER, :nv] = self.lower, self.upper
+        PP[PP_SCALARS, : PS_FRICTIONLESS + 1] = (self._h, params.limit_stiffness,
+                                                params.limit_damping,
                      float(self._check_limits), float(self._frictionless))
         self._gravity_free = params.gravity != "uncompensated"
         self._zero_nv = np.zeros(nv)
@@ -529,7 +561,7 @@ class Arm:
         self.ground = None
         self.set_ground(params.ground)
         self._oMf_tool = self.data.oMf[self.tool_frame_id]  # live reference into data
-        PP[4, : self.dof] = self.active  # (as floats, for joint_servo_kernel.lane_step_fk)
+        PP[PP_ACTIVE, : self.dof] = self.active  # (as floats, for joint_servo_kernel.lane_step_fk)
         chain = _kernel.kinematic_chain(self.model, self.tool_frame_id) if self._nb else None
         self._KIN, self._FP = chain if chain is not None else (None, None)
         self._X = np.zeros((4, nv))
@@ -683,21 +715,26 @@ class Arm:
         if env is None or cls == "NoContact":
             pass
         elif cls == "PlaneWall" and env.law in ("linear", "rubber"):
-            EP[0], EP[1], EP[2], EP[3] = 1.0, env.law == "rubber", env.stiffness, env.damping
-            EP[4:7], EP[7:10] = env.point, env.normal
+            EP[EP_KIND], EP[EP_LAW] = ENV_WALL, env.law == "rubber"
+            EP[EP_STIFFNESS], EP[EP_DAMPING] = env.stiffness, env.damping
+            EP[EP_WALL_POINT : EP_WALL_POINT + 3] = env.point
+            EP[EP_WALL_NORMAL : EP_WALL_NORMAL + 3] = env.normal
         elif cls == "Pole" and env.law in ("linear", "rubber"):
-            EP[0], EP[1], EP[2], EP[3] = 2.0, env.law == "rubber", env.stiffness, env.damping
-            EP[10:12] = env.center
-            EP[12] = env.radius + env.tool_radius
-            EP[13], EP[14] = env.z_min, env.z_max
+            EP[EP_KIND], EP[EP_LAW] = ENV_POLE, env.law == "rubber"
+            EP[EP_STIFFNESS], EP[EP_DAMPING] = env.stiffness, env.damping
+            EP[EP_POLE_CENTER : EP_POLE_CENTER + 2] = env.center
+            EP[EP_POLE_REACH] = env.radius + env.tool_radius
+            EP[EP_POLE_Z_MIN], EP[EP_POLE_Z_MAX] = env.z_min, env.z_max
         else:
-            EP[0] = 3.0  # any other environment: its force(x, v) is called from Python
-        EP[20:23] = hp.stiffness, hp.damping, hp.max_force
+            EP[EP_KIND] = ENV_GIVEN  # any other environment: its force(x, v) is called from Python
+        EP[EP_HAND_STIFFNESS : EP_HAND_MAX_FORCE + 1] = hp.stiffness, hp.damping, hp.max_force
         g = self.ground
         if g is not None:
             pr = self.params
-            EP[24], EP[25], EP[26], EP[27] = 1.0, g.point[2], g.stiffness, g.damping
-            EP[28], EP[29] = 2.0, g.point[2] + pr.ground_margin
+            EP[EP_GROUND_ON], EP[EP_GROUND_HEIGHT] = 1.0, g.point[2]
+            EP[EP_GROUND_STIFFNESS], EP[EP_GROUND_DAMPING] = g.stiffness, g.damping
+            EP[EP_GROUND_FIRST_ROW] = 2.0  # the chain's rows from the third joint on
+            EP[EP_GROUND_LINK_HEIGHT] = g.point[2] + pr.ground_margin
         self._EP, self._ep_key = EP, (env, hp)
         return EP
 
@@ -720,7 +757,7 @@ class Arm:
         tgt = self.hand_target
         has = tgt is not None
         tgt = self._hand_target_array()
-        if self._KIN is not None and EP[0] != 3.0:  # kinematics in the kernel
+        if self._KIN is not None and EP[EP_KIND] != ENV_GIVEN:  # kinematics in the kernel
             J6 = np.empty((3, self.nv))
             _kernel.observe_fk(self._KIN, self._FP, X, J6, tgt, has, EP, self._act, OB, JF,
                                ideal)
@@ -728,8 +765,8 @@ class Arm:
             J6 = pin.computeFrameJacobian(self.model, self.data, X[0], self.tool_frame_id,
                                           pin.LOCAL_WORLD_ALIGNED)
             xw = self._oMf_tool.translation  # updated by computeFrameJacobian
-            if EP[0] == 3.0:
-                EP[16:19] = self.environment.force(xw, J6[:3] @ X[1])
+            if EP[EP_KIND] == ENV_GIVEN:
+                EP[EP_F_GIVEN : EP_F_GIVEN + 3] = self.environment.force(xw, J6[:3] @ X[1])
             _kernel.observe_into(J6, xw, X[1], tgt, has, EP, self._act, OB, JF, ideal)
             if self.ground is not None:  # the ground on the elbow and wrist, by pinocchio
                 body = self._ground_body_torque()

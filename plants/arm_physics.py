@@ -11,26 +11,17 @@ Everything per joint that one arm sample's physics needs, apart from pinocchio's
   Jacobian, then :func:`observe_into`.
 
 No control law lives here: the compiled servo + admittance sample that calls these kernels is
-:mod:`app.run.joint_servo_kernel`. The laws are those of the modules named above (the numpy path of
-:mod:`plants.arm` is the reference; tests compare both paths). If numba cannot be imported,
+:mod:`app.run.joint_servo_kernel`. The laws are those of the modules named above (the numpy path
+of :mod:`plants.arm` is the reference; tests compare both paths). If numba cannot be imported,
 :data:`AVAILABLE` is False and :mod:`plants.arm` keeps its numpy path. ``PSMC_TUNER_NUMBA=0``
 in the environment disables the kernels too.
 
 Array layouts (float64, C order; ``nv`` joints, ``n`` = dof moving joints):
 
-``PP`` (6, max(nv, 8)) plant parameters: row 0 ``h F_c`` (first n), 1 ``h D``, 2 lower and
-3 upper position limits [rad], 4 unused, 5 scalars ``h, k_lim, d_lim, check_limits,
-frictionless``.
+``PP`` (6, max(nv, 8)) plant parameters and ``EP`` (32,) the interaction (environment, hand,
+ground): their rows and slots are named in :mod:`plants.arm_buffers`.
 ``X`` (4, nv) plant state: q, v, λ (first n), the remembered sign pattern of the moving joints
 (first n; 0 = stuck).
-``EP`` (32,) interaction: 0 kind (0 none, 1 wall, 2 pole, 3 force given in 16:19),
-1 law (0 linear, 1 rubber), 2 stiffness, 3 damping, 4:7 wall point, 7:10 wall normal,
-10:12 pole centre, 12 pole radius + tool radius, 13 z_min, 14 z_max, 16:19 given f_env,
-20 hand stiffness, 21 hand damping, 22 hand max force; the ground plane (``z = height``,
-:class:`plants.task_env.PlaneWall`'s linear law at the tool point and at the origins of the
-chain's joints from the third on): 24 on, 25 its height (the tool point's plane),
-26 stiffness, 27 damping, 28 first chain row that touches it, 29 height + the links' radius
-(the joint origins' plane; :func:`ground_into`).
 ``OB`` (6, 3): x, ẋ, f_hand, f_env, f_true, f_sensor. ``JF`` (2, nv): ``Jᵀ f_true``, and
 ``(Jᵀ f_sensor)`` of the moving joints (first n).
 """
@@ -39,9 +30,50 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 import time
 
 import numpy as np
+
+import plants.arm_buffers
+from plants import _numba_cache
+from plants.arm_buffers import (
+    ENV_GIVEN,
+    ENV_POLE,
+    ENV_WALL,
+    EP_DAMPING,
+    EP_F_GIVEN,
+    EP_GROUND_DAMPING,
+    EP_GROUND_FIRST_ROW,
+    EP_GROUND_HEIGHT,
+    EP_GROUND_LINK_HEIGHT,
+    EP_GROUND_ON,
+    EP_GROUND_STIFFNESS,
+    EP_HAND_DAMPING,
+    EP_HAND_MAX_FORCE,
+    EP_HAND_STIFFNESS,
+    EP_KIND,
+    EP_LAW,
+    EP_POLE_CENTER,
+    EP_POLE_REACH,
+    EP_POLE_Z_MAX,
+    EP_POLE_Z_MIN,
+    EP_STIFFNESS,
+    EP_WALL_NORMAL,
+    EP_WALL_POINT,
+    LAW_RUBBER,
+    PP_COULOMB,
+    PP_LOWER,
+    PP_SCALARS,
+    PP_UPPER,
+    PP_VISCOUS,
+    PS_CHECK_LIMITS,
+    PS_FRICTIONLESS,
+    PS_H,
+    PS_LIMIT_DAMPING,
+    PS_LIMIT_STIFFNESS,
+    dummy_plant_buffers,
+)
 
 try:
     if os.environ.get("PSMC_TUNER_NUMBA", "1") == "0":
@@ -366,19 +398,19 @@ def dynamics_ws(PP, act, X, Xn, M, nle, tau, JTf, ws):
     u = ws[o + 2 * n : o + 3 * n]
     v_new = ws[o + 3 * n : o + 4 * n]
     lam = ws[o + 4 * n : o + 5 * n]
-    h = PP[5, 0]
-    klim, dlim = PP[5, 1], PP[5, 2]
-    check_limits = PP[5, 3] != 0.0
-    frictionless = PP[5, 4] != 0.0
+    h = PP[PP_SCALARS, PS_H]
+    klim, dlim = PP[PP_SCALARS, PS_LIMIT_STIFFNESS], PP[PP_SCALARS, PS_LIMIT_DAMPING]
+    check_limits = PP[PP_SCALARS, PS_CHECK_LIMITS] != 0.0
+    frictionless = PP[PP_SCALARS, PS_FRICTIONLESS] != 0.0
     for i in range(nv):
         t = tau[i] - nle[i]
         t -= JTf[i]
         if check_limits:
             q, vi = X[0, i], X[1, i]
-            if q > PP[3, i]:
-                t += -klim * (q - PP[3, i]) - dlim * vi
-            elif q < PP[2, i]:
-                t += klim * (PP[2, i] - q) - dlim * vi
+            if q > PP[PP_UPPER, i]:
+                t += -klim * (q - PP[PP_UPPER, i]) - dlim * vi
+            elif q < PP[PP_LOWER, i]:
+                t += klim * (PP[PP_LOWER, i] - q) - dlim * vi
         tau_net[i] = t
     for a in range(n):
         for b in range(n):
@@ -394,7 +426,7 @@ def dynamics_ws(PP, act, X, Xn, M, nle, tau, JTf, ws):
     for a in range(n):
         i = act[a]
         va[a] = X[1, i]
-        rhs[a] = h * tau_net[i] - PP[1, i] * X[1, i]
+        rhs[a] = h * tau_net[i] - PP[PP_VISCOUS, i] * X[1, i]
     for a in range(n):
         s = 0.0
         for b in range(n):
@@ -403,7 +435,7 @@ def dynamics_ws(PP, act, X, Xn, M, nle, tau, JTf, ws):
     for a in range(n):
         lam[a] = X[2, a]
         Xn[3, a] = X[3, a]
-    c = PP[0, :n]  # read only below, as is the remembered sign pattern X[3, :n]
+    c = PP[PP_COULOMB, :n]  # read only below, as is the remembered sign pattern X[3, :n]
     if frictionless:
         for a in range(n):
             v_new[a] = u[a]
@@ -450,7 +482,7 @@ def dynamics_ws(PP, act, X, Xn, M, nle, tau, JTf, ws):
 
 @njit(cache=True)
 def _phi(law, k, depth):
-    if law == 1.0:
+    if law == LAW_RUBBER:
         return RUBBER_C3 * depth**RUBBER_EXPONENT + RUBBER_C1 * depth
     return k * depth
 
@@ -463,7 +495,7 @@ def _ground_push(EP, plane, z, vz):
     delta = plane - z
     if delta <= 0.0:
         return 0.0
-    push = EP[26] * delta - EP[27] * vz
+    push = EP[EP_GROUND_STIFFNESS] * delta - EP[EP_GROUND_DAMPING] * vz
     return push if push > 0.0 else 0.0
 
 
@@ -483,7 +515,7 @@ def observe_into(J, xw, v, target, has_target, EP, act, OB, JF, ideal):
         OB[1, r] = s
     # hand: force on the robot h = cap(K (x_h - x) - D xdot); f_hand = -h
     if has_target:
-        k, dmp, fmax = EP[20], EP[21], EP[22]
+        k, dmp, fmax = EP[EP_HAND_STIFFNESS], EP[EP_HAND_DAMPING], EP[EP_HAND_MAX_FORCE]
         hx = k * (target[0] - OB[0, 0]) - dmp * OB[1, 0]
         hy = k * (target[1] - OB[0, 1]) - dmp * OB[1, 1]
         hz = k * (target[2] - OB[0, 2]) - dmp * OB[1, 2]
@@ -495,35 +527,36 @@ def observe_into(J, xw, v, target, has_target, EP, act, OB, JF, ideal):
     else:
         OB[2, 0], OB[2, 1], OB[2, 2] = 0.0, 0.0, 0.0
     # environment (plants.task_env): f_env robot -> environment
-    kind = EP[0]
+    kind = EP[EP_KIND]
     OB[3, 0], OB[3, 1], OB[3, 2] = 0.0, 0.0, 0.0
-    if kind == 1.0:  # PlaneWall
-        nx, ny, nz = EP[7], EP[8], EP[9]
-        delta = -(nx * (OB[0, 0] - EP[4]) + ny * (OB[0, 1] - EP[5]) + nz * (OB[0, 2] - EP[6]))
+    if kind == ENV_WALL:  # PlaneWall
+        nx, ny, nz = EP[EP_WALL_NORMAL], EP[EP_WALL_NORMAL + 1], EP[EP_WALL_NORMAL + 2]
+        delta = -(nx * (OB[0, 0] - EP[EP_WALL_POINT]) + ny * (OB[0, 1] - EP[EP_WALL_POINT + 1])
+                  + nz * (OB[0, 2] - EP[EP_WALL_POINT + 2]))
         if delta > 0.0:
             vn = nx * OB[1, 0] + ny * OB[1, 1] + nz * OB[1, 2]
-            push = _phi(EP[1], EP[2], delta) - EP[3] * vn
+            push = _phi(EP[EP_LAW], EP[EP_STIFFNESS], delta) - EP[EP_DAMPING] * vn
             if push > 0.0:
                 OB[3, 0], OB[3, 1], OB[3, 2] = -push * nx, -push * ny, -push * nz
-    elif kind == 2.0:  # Pole
+    elif kind == ENV_POLE:  # Pole
         z = OB[0, 2]
-        if z >= EP[13] and z <= EP[14]:
-            dx, dy = OB[0, 0] - EP[10], OB[0, 1] - EP[11]
+        if z >= EP[EP_POLE_Z_MIN] and z <= EP[EP_POLE_Z_MAX]:
+            dx, dy = OB[0, 0] - EP[EP_POLE_CENTER], OB[0, 1] - EP[EP_POLE_CENTER + 1]
             r = math.hypot(dx, dy)
-            delta = EP[12] - r
+            delta = EP[EP_POLE_REACH] - r
             if delta > 0.0:
                 if r > 0.0:
                     nx, ny = dx / r, dy / r
                 else:
                     nx, ny = 1.0, 0.0
                 approach = -(nx * OB[1, 0] + ny * OB[1, 1])
-                push = _phi(EP[1], EP[2], delta) + EP[3] * approach
+                push = _phi(EP[EP_LAW], EP[EP_STIFFNESS], delta) + EP[EP_DAMPING] * approach
                 if push > 0.0:
                     OB[3, 0], OB[3, 1] = -push * nx, -push * ny
-    elif kind == 3.0:
-        OB[3, 0], OB[3, 1], OB[3, 2] = EP[16], EP[17], EP[18]
-    if EP[24] != 0.0:  # the ground plane under the tool point (part of f_env: sensed)
-        push = _ground_push(EP, EP[25], OB[0, 2], OB[1, 2])
+    elif kind == ENV_GIVEN:
+        OB[3, 0], OB[3, 1], OB[3, 2] = EP[EP_F_GIVEN], EP[EP_F_GIVEN + 1], EP[EP_F_GIVEN + 2]
+    if EP[EP_GROUND_ON] != 0.0:  # the ground plane under the tool point (in f_env: sensed)
+        push = _ground_push(EP, EP[EP_GROUND_HEIGHT], OB[0, 2], OB[1, 2])
         if push > 0.0:
             OB[3, 2] -= push
     for r in range(3):
@@ -687,28 +720,28 @@ def observe_fk(KIN, FP, X, J, target, has_target, EP, act, OB, JF, ideal):
     chain_fk(KIN, X[0], oR, op)
     tool_from_fk(KIN, FP, oR, op, J, xw)
     observe_into(J, xw, X[1], target, has_target, EP, act, OB, JF, ideal)
-    if EP[24] != 0.0:
+    if EP[EP_GROUND_ON] != 0.0:
         ground_into(KIN, oR, op, X[1], EP, act, JF, ideal)
 
 
 @njit(cache=True)
 def ground_into(KIN, oR, op, v, EP, act, JF, ideal):
-    """The ground plane's push on the origins of chain joints ``EP[28]`` on (the elbow and
-    the wrist of a UR), added to ``JF[0] = Jᵀ f_true`` (the dynamics) and, with ``ideal``,
-    to the joint-space reading ``JF[1]``: the admittance feels a body contact as a robot
+    """The ground plane's push on the origins of chain joints ``EP[EP_GROUND_FIRST_ROW]`` on
+    (the elbow and the wrist of a UR), added to ``JF[0] = Jᵀ f_true`` (the dynamics) and, with
+    ``ideal``, to the joint-space reading ``JF[1]``: the admittance feels a body contact as a robot
     with joint-torque sensing would (a wrist sensor alone would not see it).
 
     Point c: ``J_c[:, i] = ω_i × (p_c − p_i)`` for the chain joints i before c; only the
     vertical row is needed (the ground's normal is +z, its force robot -> ground ``−N e_z``).
     """
     nc = KIN.shape[0]
-    for c in range(int(EP[28]), nc):
+    for c in range(int(EP[EP_GROUND_FIRST_ROW]), nc):
         vz = 0.0
         for i in range(c):
             w0 = oR[i, 0, 0] * KIN[i, 15] + oR[i, 0, 1] * KIN[i, 16] + oR[i, 0, 2] * KIN[i, 17]
             w1 = oR[i, 1, 0] * KIN[i, 15] + oR[i, 1, 1] * KIN[i, 16] + oR[i, 1, 2] * KIN[i, 17]
             vz += (w0 * (op[c, 1] - op[i, 1]) - w1 * (op[c, 0] - op[i, 0])) * v[int(KIN[i, 1])]
-        push = _ground_push(EP, EP[29], op[c, 2], vz)
+        push = _ground_push(EP, EP[EP_GROUND_LINK_HEIGHT], op[c, 2], vz)
         if push <= 0.0:
             continue
         for i in range(c):
@@ -723,6 +756,10 @@ def ground_into(KIN, oR, op, v, EP, act, JF, ideal):
                         JF[1, a] += tq
 
 
+# numba's cache checks only this file; the buffers' named indices are compiled in as constants,
+# so a change of plants.arm_buffers must make the cache stale too (plants/_numba_cache.py).
+_numba_cache.depends_on(_numba_cache.kernels_of(sys.modules[__name__]), plants.arm_buffers)
+
 #: Rough CPU seconds to compile these kernels on a cold cache (app/run/warm.py's progress).
 WARM_UP_COLD_S = 15.0
 
@@ -734,30 +771,12 @@ def warm_up() -> float:
     if not AVAILABLE:
         return 0.0
     nv = 2
-    PP = np.zeros((6, 8))
-    PP[0, :nv] = 1e-3
-    PP[2, :nv], PP[3, :nv] = -1.0, 1.0
-    PP[5, 0] = 1e-3
-    act = np.arange(nv)
-    X = np.zeros((4, nv))
-    Xn = np.empty_like(X)
-    M = np.eye(nv)
-    JF = np.zeros((2, nv))
+    b = dummy_plant_buffers(nv)
+    PP, act, X, Xn, M, JF = b["PP"], b["act"], b["X"], b["Xn"], b["M"], b["JF"]
+    KIN, FP, J, EP, OB = b["KIN"], b["FP"], b["J"], b["EP"], b["OB"]
     dynamics_into(PP, act, X, Xn, M, np.zeros(nv), np.zeros(nv), JF[0])
-    PP[4, :nv] = act
-    KIN = np.zeros((nv, 18))
-    KIN[:, 0] = np.arange(nv) - 1
-    KIN[:, 1] = act
-    KIN[:, 2] = 2.0
-    KIN[:, 3:12] = np.eye(3).reshape(9)
-    KIN[:, 17] = 1.0
-    FP = np.zeros(12)
-    FP[:9] = np.eye(3).reshape(9)
-    J = np.empty((3, nv))
-    EP = np.zeros(32)
-    OB = np.empty((6, 3))
     observe_fk(KIN, FP, X, J, np.zeros(3), False, EP, act, OB, JF, True)
-    EP[24], EP[28] = 1.0, 1.0
+    EP[EP_GROUND_ON], EP[EP_GROUND_FIRST_ROW] = 1.0, 1.0
     observe_fk(KIN, FP, X, J, np.zeros(3), False, EP, act, OB, JF, True)
     observe_into(np.zeros((6, nv)), np.zeros(3), np.zeros(nv), np.zeros(3), False, EP, act, OB,
                  JF, True)  # chains with other joints, environments called from Python

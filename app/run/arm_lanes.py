@@ -20,6 +20,10 @@ from app.run import joint_servo_kernel as _kernel
 from app.run.loop import DivergedError, Lane, StepSample, Trace
 from controllers import LABELS, SPID, Admittance, Gains, make_controller, psmc2_coefficients
 from plants.arm import Arm, ArmParams
+from plants.arm_buffers import (
+    ENV_GIVEN,
+    EP_KIND,
+)
 from plants.hand import HandParams, SpringHand
 from plants.sensor import ForceSensor, SensorParams
 
@@ -346,9 +350,9 @@ class ArmLane(Lane):
 
     def _fk_ok(self, arm) -> bool:
         """:func:`app.run.joint_servo_kernel.lane_sample` applies: a revolute chain, an ideal sensor
-        and an environment the kernel knows (``EP[0] != 3``)."""
+        and an environment the kernel knows (``EP[EP_KIND] != ENV_GIVEN``)."""
         EP = arm._interaction_params()
-        return arm._KIN is not None and EP[0] != 3.0 and arm._read is None
+        return arm._KIN is not None and EP[EP_KIND] != ENV_GIVEN and arm._read is None
 
     def step(self, t: float) -> StepSample:
         """Steps 1-4 of :mod:`app.run.loop` with the fused kernel."""

@@ -35,8 +35,15 @@ import time
 
 import numpy as np
 
+import plants.arm_buffers
 import plants.arm_physics
 from plants import _numba_cache
+from plants.arm_buffers import (
+    EP_HAND_ON,
+    N_EP,
+    PP_ACTIVE,
+    dummy_plant_buffers,
+)
 from plants.arm_physics import AVAILABLE, dynamics_ws, dynamics_ws_size, njit, observe_fk
 from plants.arm_physics import warm_up as _warm_up_plant
 
@@ -170,10 +177,10 @@ def lane_step_ws(CP, CS, f_d, out, sat, PP, act, X, Xn, M, nle, JF, ws):
 @njit(cache=True)
 def lane_step_fk(CP, CS, f_d, out, sat, PP, X, Xn, M, nle, JF, KIN, FP, target, EP, OB, JFn, J):
     """:func:`lane_step`, then :func:`observe_fk` at the new state (ideal sensor; the hand
-    acts while ``EP[19]`` is 1): the whole closed-loop sample in one call."""
-    act = PP[4, : CP.shape[1]].astype(np.int64)
+    acts while ``EP[EP_HAND_ON]`` is 1): the whole closed-loop sample in one call."""
+    act = PP[PP_ACTIVE, : CP.shape[1]].astype(np.int64)
     status = lane_step(CP, CS, f_d, out, sat, PP, act, X, Xn, M, nle, JF)
-    observe_fk(KIN, FP, Xn, J, target, EP[19] != 0.0, EP, act, OB, JFn, True)
+    observe_fk(KIN, FP, Xn, J, target, EP[EP_HAND_ON] != 0.0, EP, act, OB, JFn, True)
     return status
 
 
@@ -216,7 +223,7 @@ def lane_sample(C, A, M, nle, target, has_target, out):
     n = C.shape[1]
     CP = C[:N_CP]
     CS = C[N_CP : N_CP + N_CS]
-    act = PP[4, :n].astype(np.int64)
+    act = PP[PP_ACTIVE, :n].astype(np.int64)
     status = lane_step_ws(CP, CS, C[N_CP + N_CS], out, out[7], PP, act, X, Xn, M, nle, JF, WS)
     observe_fk(KIN, FP, Xn, J, target, has_target, EP, act, OB, JF, True)
     X[:, :] = Xn
@@ -224,8 +231,10 @@ def lane_sample(C, A, M, nle, target, has_target, out):
 
 
 # numba's cache checks only this file; these kernels compile plants.arm_physics's in, so its
-# changes must make their cache stale too (plants/_numba_cache.py).
-_numba_cache.depends_on(_numba_cache.kernels_of(sys.modules[__name__]), plants.arm_physics)
+# changes must make their cache stale too (plants/_numba_cache.py); so must the buffers' named
+# indices (plants.arm_buffers), compiled in as constants.
+_numba_cache.depends_on(_numba_cache.kernels_of(sys.modules[__name__]), plants.arm_physics,
+                        plants.arm_buffers)
 
 #: Rough CPU seconds to compile this module's own kernels on a cold cache (app/run/warm.py).
 WARM_UP_COLD_S = 5.0
@@ -239,15 +248,9 @@ def warm_up() -> float:
         return 0.0
     _warm_up_plant()
     nv = 2
-    PP = np.zeros((6, 8))
-    PP[0, :nv] = 1e-3
-    PP[2, :nv], PP[3, :nv] = -1.0, 1.0
-    PP[5, 0] = 1e-3
-    act = np.arange(nv)
-    X = np.zeros((4, nv))
-    Xn = np.empty_like(X)
-    M = np.eye(nv)
-    JF = np.zeros((2, nv))
+    b = dummy_plant_buffers(nv)
+    PP, act, X, Xn, M, JF = b["PP"], b["act"], b["X"], b["Xn"], b["M"], b["JF"]
+    KIN, FP, J = b["KIN"], b["FP"], b["J"]
     CP = np.zeros((N_CP, nv))
     CP[43], CP[44], CP[45] = -np.inf, np.inf, np.inf
     CS = np.zeros((N_CS, nv))
@@ -255,19 +258,9 @@ def warm_up() -> float:
     sat = np.empty(nv, np.bool_)  # JointControl.step's flags; the lanes use out[7]
     lane_step(CP, CS, np.zeros(nv), out, out[7], PP, act, X, Xn, M, np.zeros(nv), JF)
     control_into(CP, CS, np.zeros(nv), np.zeros(nv), np.zeros(nv), out, sat)
-    PP[4, :nv] = act
-    KIN = np.zeros((nv, 18))
-    KIN[:, 0] = np.arange(nv) - 1
-    KIN[:, 1] = act
-    KIN[:, 2] = 2.0
-    KIN[:, 3:12] = np.eye(3).reshape(9)
-    KIN[:, 17] = 1.0
-    FP = np.zeros(12)
-    FP[:9] = np.eye(3).reshape(9)
-    J = np.empty((3, nv))
     lane_step_fk(CP, CS, np.zeros(nv), out, out[7], PP, X, Xn, M, np.zeros(nv), JF, KIN, FP,
-                 np.zeros(3), np.zeros(32), np.empty((6, 3)), np.empty((2, nv)), J)
-    n_ep = 32  # at least the plant's EP (its length does not change the compiled types)
+                 np.zeros(3), b["EP"], b["OB"], np.empty((2, nv)), J)
+    n_ep = N_EP  # at least the plant's EP (its length does not change the compiled types)
     lay = arm_layout(nv, nv, nv, n_ep)
     A = np.zeros(lay["size"][0])
     A[:N_HEAD] = nv, nv, nv, n_ep

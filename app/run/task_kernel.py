@@ -46,6 +46,7 @@ import time
 import numpy as np
 
 import app.run.joint_servo_kernel
+import plants.arm_buffers
 import plants.arm_physics
 from app.run.joint_servo_kernel import (
     AVAILABLE,
@@ -56,6 +57,16 @@ from app.run.joint_servo_kernel import (
     shift_history,
 )
 from plants import _numba_cache
+from plants.arm_buffers import (
+    EP_HAND_ON,
+    N_EP,
+    N_PP,
+    PP_ACTIVE,
+    PP_LOWER,
+    PP_SCALARS,
+    PP_UPPER,
+    PS_H,
+)
 from plants.arm_physics import (
     chain_fk,
     chol_solve_into,
@@ -456,14 +467,14 @@ def task_lane_step(CP, CS, TP, JL, TS, QD, PQ, JQ, wd, out, sat, PP, X, Xn, M, n
     ``JF`` of sample k, then the arm's step and its observation at k+1 into ``OBn``, ``JFn``,
     ``J``. Returns the dynamics status."""
     nv = X.shape[1]
-    act = PP[4, :nv].astype(np.int64)
+    act = PP[PP_ACTIVE, :nv].astype(np.int64)
     p = X[0].copy()
     f = OB[5].copy()
     fj = JF[1, :nv].copy()
     task_control(CP, CS, TP, JL, TS, QD, PQ, JQ, KIN, FP, p, fj, f, wd, out, sat)
     tau = out[2].copy()
     status = dynamics_into(PP, act, X, Xn, M, nle, tau, JF[0])
-    observe_fk(KIN, FP, Xn, J, target, EP[19] != 0.0, EP, act, OBn, JFn, True)
+    observe_fk(KIN, FP, Xn, J, target, EP[EP_HAND_ON] != 0.0, EP, act, OBn, JFn, True)
     return status
 
 
@@ -519,7 +530,7 @@ def task_lane_sample(C, T, A, M, nle, target, has_target, out):
     CP = C[:N_CP]
     CS = C[N_CP : N_CP + N_CS]
     nv = X.shape[1]
-    act = PP[4, :nv].astype(np.int64)
+    act = PP[PP_ACTIVE, :nv].astype(np.int64)
     p = X[0].copy()
     f = OB[5].copy()
     fj = JF[1, :nv].copy()
@@ -532,8 +543,9 @@ def task_lane_sample(C, T, A, M, nle, target, has_target, out):
 
 
 # numba's cache checks only this file; task_lane_step compiles plants.arm_physics's kernels in.
+# The buffers' named indices (plants.arm_buffers) are compiled in as constants.
 _numba_cache.depends_on(_numba_cache.kernels_of(sys.modules[__name__]), plants.arm_physics,
-                        app.run.joint_servo_kernel)
+                        app.run.joint_servo_kernel, plants.arm_buffers)
 
 
 #: Rough CPU seconds to compile these kernels on a cold cache (app/run/warm.py).
@@ -575,22 +587,22 @@ def warm_up() -> float:
     CS = np.zeros((joint_servo_kernel.N_CS, nv))
     out = np.empty((7, nv))
     sat = np.empty(nv, np.bool_)
-    PP = np.zeros((6, 8))
-    PP[2, :nv], PP[3, :nv] = -1.0, 1.0
-    PP[4, :nv] = np.arange(nv)
-    PP[5, 0] = 1e-3
+    PP = np.zeros((N_PP, 8))
+    PP[PP_LOWER, :nv], PP[PP_UPPER, :nv] = -1.0, 1.0
+    PP[PP_ACTIVE, :nv] = np.arange(nv)
+    PP[PP_SCALARS, PS_H] = 1e-3
     X = np.zeros((4, nv))
     X[0] = QD
     task_lane_step(CP, CS, TP, JL, TS, QD, PQ, JQ, np.zeros(6), out, sat, PP, X,
                    np.empty_like(X), np.eye(nv), np.zeros(nv), np.zeros((2, nv)),
-                   np.zeros((6, 3)), KIN, FP, np.zeros(3), np.zeros(32), np.empty((6, 3)),
+                   np.zeros((6, 3)), KIN, FP, np.zeros(3), np.zeros(N_EP), np.empty((6, 3)),
                    np.empty((2, nv)), np.empty((3, nv)))
     task_control(CP, CS, TP, JL, TS, QD, PQ, JQ, KIN, FP, X[0].copy(), np.zeros(nv),
                  np.zeros(3), np.zeros(6), out, sat)
     # the packed form the lanes run: buffers as TaskSpaceLane builds them
-    lay = joint_servo_kernel.arm_layout(nv, nv, nv, 32)
+    lay = joint_servo_kernel.arm_layout(nv, nv, nv, N_EP)
     A = np.zeros(lay["size"][0])
-    A[: joint_servo_kernel.N_HEAD] = nv, nv, nv, 32
+    A[: joint_servo_kernel.N_HEAD] = nv, nv, nv, N_EP
     for name, arr in (("PP", PP), ("X", X), ("KIN", KIN), ("FP", FP)):
         o, shape = lay[name]
         A[o : o + arr.size] = arr.reshape(-1)

@@ -53,6 +53,10 @@ from controllers import (
     torque_about_tool,
 )
 from plants.arm import Arm, ArmParams
+from plants.arm_buffers import (
+    ENV_GIVEN,
+    EP_KIND,
+)
 from plants.hand import HandParams, SpringHand
 from plants.sensor import ForceSensor, SensorParams
 
@@ -220,7 +224,7 @@ class TaskSpaceLane(ArmLane):
         key = arm._ep_key
         EP = (arm._EP if key[0] is arm.environment and key[1] is arm.hand.params
               else arm._interaction_params())
-        if self._fused and EP[0] != 3.0 and arm._read is None:
+        if self._fused and EP[EP_KIND] != ENV_GIVEN and arm._read is None:
             return self._step_fused(arm, wd, EP)
         return self._step_reference(arm, wd)
 

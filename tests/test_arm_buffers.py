@@ -1,0 +1,54 @@
+"""The arm's kernel buffers are indexed by name (plants.arm_buffers), never by a bare number."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+
+from plants import arm_buffers as ab
+
+ROOT = Path(__file__).resolve().parents[1]
+#: The modules that read or write the arm's ``PP`` and ``EP`` buffers.
+USERS = ("plants/arm.py", "plants/arm_physics.py", "app/run/joint_servo_kernel.py",
+         "app/run/task_kernel.py", "app/run/arm_lanes.py", "app/run/task_space.py")
+BARE = re.compile(r"\b(EP\[\s*\d|PP\[\s*\d)")
+
+
+def _names(prefix: str) -> dict[str, int]:
+    return {k: v for k, v in vars(ab).items() if k.startswith(prefix) and isinstance(v, int)}
+
+
+def test_slots_are_distinct_and_inside_the_buffers():
+    ep = _names("EP_")
+    wide = {"EP_WALL_POINT": 3, "EP_WALL_NORMAL": 3, "EP_POLE_CENTER": 2, "EP_F_GIVEN": 3}
+    used = [s for name, o in ep.items() for s in range(o, o + wide.get(name, 1))]
+    assert len(used) == len(set(used)), "two EP names share a slot"
+    assert max(used) < ab.N_EP
+    pp = _names("PP_")
+    assert sorted(pp.values()) == list(range(ab.N_PP))
+    ps = _names("PS_")
+    assert len(set(ps.values())) == len(ps) and max(ps.values()) < 8  # PP has >= 8 columns
+
+
+def test_no_bare_integer_index_into_pp_or_ep():
+    bad = []
+    for rel in USERS:
+        for i, line in enumerate((ROOT / rel).read_text().splitlines(), 1):
+            if BARE.search(line):
+                bad.append(f"{rel}:{i}: {line.strip()}")
+    assert not bad, "index PP / EP by the names of plants.arm_buffers:\n" + "\n".join(bad)
+
+
+def test_the_scan_sees_a_bare_index():
+    assert BARE.search("    push = EP[26] * delta") and BARE.search("PP[5, 0] = h")
+    assert not BARE.search("EP[EP_GROUND_STIFFNESS] * delta")
+
+
+def test_dummy_buffers_are_a_valid_small_plant():
+    b = ab.dummy_plant_buffers(3)
+    assert b["PP"].shape == (ab.N_PP, 8) and b["EP"].shape == (ab.N_EP,)
+    np.testing.assert_array_equal(b["PP"][ab.PP_ACTIVE, :3], b["act"])
+    assert np.all(b["PP"][ab.PP_LOWER, :3] < b["PP"][ab.PP_UPPER, :3])
+    assert b["PP"][ab.PP_SCALARS, ab.PS_H] > 0.0
