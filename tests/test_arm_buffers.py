@@ -1,4 +1,5 @@
-"""The arm's kernel buffers are indexed by name (plants.arm_buffers), never by a bare number."""
+"""The kernels' buffers are indexed by name (plants.arm_buffers, app.run.servo_buffers), never by
+a bare number."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ ROOT = Path(__file__).resolve().parents[1]
 #: The modules that read or write the arm's ``PP`` and ``EP`` buffers.
 USERS = ("plants/arm.py", "plants/arm_physics.py", "app/run/joint_servo_kernel.py",
          "app/run/task_kernel.py", "app/run/arm_lanes.py", "app/run/task_space.py")
-BARE = re.compile(r"\b(EP\[\s*\d|PP\[\s*\d)")
+BARE = re.compile(r"\b(EP|PP|CP|CS)\[\s*\d")
 
 
 def _names(prefix: str) -> dict[str, int]:
@@ -38,12 +39,27 @@ def test_no_bare_integer_index_into_pp_or_ep():
         for i, line in enumerate((ROOT / rel).read_text().splitlines(), 1):
             if BARE.search(line):
                 bad.append(f"{rel}:{i}: {line.strip()}")
-    assert not bad, "index PP / EP by the names of plants.arm_buffers:\n" + "\n".join(bad)
+    assert not bad, ("index PP / EP / CP / CS by the names of plants.arm_buffers and "
+                     "app.run.servo_buffers:\n" + "\n".join(bad))
 
 
 def test_the_scan_sees_a_bare_index():
     assert BARE.search("    push = EP[26] * delta") and BARE.search("PP[5, 0] = h")
+    assert BARE.search("vd = CP[39, j] * CS[12, j]")
     assert not BARE.search("EP[EP_GROUND_STIFFNESS] * delta")
+    assert not BARE.search("CP[CP_C_A, j] * CS[CS_V_D, j]")
+
+
+def test_servo_rows_are_distinct_and_fill_the_buffers():
+    from app.run import servo_buffers as sb
+
+    cp = [v for k, v in vars(sb).items() if k.startswith("CP_") and k not in
+          ("CP_TAU_STAR", "CP_SIGMA", "CP_A")]
+    blocks = [r for o in (sb.CP_TAU_STAR, sb.CP_SIGMA, sb.CP_A) for r in range(o, o + sb.N_HIST)]
+    assert sorted(cp + blocks) == list(range(sb.N_CP))
+    cs = [r for o in (sb.CS_A, sb.CS_PD, sb.CS_E) for r in range(o, o + sb.N_LAGS)] + [sb.CS_V_D]
+    assert sorted(cs) == list(range(sb.N_CS))
+    assert sb.N_C == sb.N_CP + sb.N_CS + 1
 
 
 def test_dummy_buffers_are_a_valid_small_plant():

@@ -18,6 +18,27 @@ import pinocchio as pin
 
 from app.run import joint_servo_kernel as _kernel
 from app.run.loop import DivergedError, Lane, StepSample, Trace
+from app.run.servo_buffers import (
+    CP_C_A,
+    CP_C_B,
+    CP_F,
+    CP_F_SAT,
+    CP_GAMMA,
+    CP_NEG_F,
+    CP_P_MAX,
+    CP_P_MIN,
+    CP_T,
+    CP_V_MAX,
+    CS_V_D,
+    G_A,
+    G_E,
+    G_PD,
+    N_HIST,
+    N_LAGS,
+    O_A,
+    O_SIGMA,
+    O_TAU_STAR,
+)
 from controllers import LABELS, SPID, Admittance, Gains, make_controller, psmc2_coefficients
 from plants.arm import Arm, ArmParams
 from plants.arm_buffers import (
@@ -53,7 +74,7 @@ class JointControl:
     ``τ*``, ``σ`` and the new ``a`` are one multiply-and-sum with a coefficient tensor and
     the history shift is one slice copy. ``H`` and ``v_d`` are views of ``CS`` (13, dof), and the
     coefficients are also laid out in ``CP`` (46, dof), the arrays the numba kernels read
-    (rows in :func:`app.run.joint_servo_kernel.control_into`); ``CP``, ``CS`` and the desired force
+    (rows named in :mod:`app.run.servo_buffers`); ``CP``, ``CS`` and the desired force
     row ``fd`` are views of one array ``C``, the control buffer of
     :func:`app.run.joint_servo_kernel.lane_sample`.
 
@@ -80,14 +101,14 @@ class JointControl:
         # desired force fd, views of one array C (what app.run.joint_servo_kernel.lane_sample reads)
         self.C = np.zeros((_kernel.N_C, self.dof))
         self.CP = self.C[: _kernel.N_CP]
-        self.CP[42] = self.dt
+        self.CP[CP_T] = self.dt
         self.CS = self.C[_kernel.N_CP : _kernel.N_CP + _kernel.N_CS]
         self.fd = self.C[_kernel.N_CP + _kernel.N_CS]
         # the lanes' output block (app.run.joint_servo_kernel.lane_sample)
         self.out_shape = (8, self.dof)
-        self.H = self.CS[:12].reshape(3, 4, self.dof)  # views of CS
-        self._flat = self.CS[:12]
-        self.vd = self.CS[12]
+        self.H = self.CS[:N_HIST].reshape(3, N_LAGS, self.dof)  # views of CS
+        self._flat = self.CS[:N_HIST]
+        self.vd = self.CS[CS_V_D]
         self._views = None
         self._res = (None,) * 7  # the last step's rows: p_d 1, sigma 5, tau_star 6
         self.load()
@@ -110,35 +131,35 @@ class JointControl:
         T, d = self.dt, self.dof
         K, B, L, M, H, J, F = (np.broadcast_to(np.asarray(getattr(g, n), float), (d,))
                                for n in ("K", "B", "L", "M", "H", "J", "F"))
-        C = np.zeros((3, 3, 4, d))  # [output: tau*, sigma, a_new][group][lag]
+        C = np.zeros((3, 3, N_LAGS, d))  # [output: tau*, sigma, a_new][group][lag]
         M_T2 = M / T**2
-        tau_f = np.zeros((3, 4, d))
-        tau_f[1, 0], tau_f[1, 1], tau_f[1, 2] = M_T2, -2 * M_T2, M_T2  # (36a)
+        tau_f = np.zeros((3, N_LAGS, d))
+        tau_f[G_PD, 0], tau_f[G_PD, 1], tau_f[G_PD, 2] = M_T2, -2 * M_T2, M_T2  # (36a)
         if self.spid:
             B_T = B / T
-            C[0] = tau_f
-            C[0, 2, 0] += B_T + K + L * T
-            C[0, 2, 1] -= B_T
-            C[0, 0, 1] += L
-            C[1, 2, 0] = 1.0
-            C[2, 0, 1], C[2, 2, 0] = 1.0, T  # I(k) = I(k-1) + T e(k)
+            C[O_TAU_STAR] = tau_f
+            C[O_TAU_STAR, G_E, 0] += B_T + K + L * T
+            C[O_TAU_STAR, G_E, 1] -= B_T
+            C[O_TAU_STAR, G_A, 1] += L
+            C[O_SIGMA, G_E, 0] = 1.0
+            C[O_A, G_A, 1], C[O_A, G_E, 0] = 1.0, T  # I(k) = I(k-1) + T e(k)
             gamma = np.zeros(d)
         else:
             Cs, C1, C2, C3, D = psmc2_coefficients(K, B, L, H, J, T)
             s0, s1, s2 = 1 + H / T + J / T**2, -(H / T + 2 * J / T**2), J / T**2
-            C[1, 2, 0], C[1, 2, 1], C[1, 2, 2] = s0, s1, s2  # (36b)
-            C[0] = tau_f + Cs * C[1]  # (36c)
-            C[0, 0, 1], C[0, 0, 2], C[0, 0, 3] = C1, -C2, C3
+            C[O_SIGMA, G_E, 0], C[O_SIGMA, G_E, 1], C[O_SIGMA, G_E, 2] = s0, s1, s2  # (36b)
+            C[O_TAU_STAR] = tau_f + Cs * C[O_SIGMA]  # (36c)
+            C[O_TAU_STAR, G_A, 1], C[O_TAU_STAR, G_A, 2], C[O_TAU_STAR, G_A, 3] = C1, -C2, C3
             gamma = T * T / D  # (36e)
-            C[2] = -gamma * tau_f
-            C[2, 0, 1], C[2, 0, 2] = (2 * B + K * T) / D, -B / D
-        self._C = C.reshape(3, 12, d).copy()
+            C[O_A] = -gamma * tau_f
+            C[O_A, G_A, 1], C[O_A, G_A, 2] = (2 * B + K * T) / D, -B / D
+        self._C = C.reshape(3, N_HIST, d).copy()
         self._gamma = gamma
         self._F, self._mF = F.copy(), -F
         self._F_sat = F * (1 - 1e-12)
         CP = self.CP
-        CP[:36] = self._C.reshape(36, d)
-        CP[36], CP[37], CP[38], CP[41] = gamma, self._F, self._mF, self._F_sat
+        CP[:CP_GAMMA] = self._C.reshape(CP_GAMMA, d)
+        CP[CP_GAMMA], CP[CP_F], CP[CP_NEG_F], CP[CP_F_SAT] = gamma, self._F, self._mF, self._F_sat
         self._eg = g
 
     def _admittance_coefficients(self) -> None:
@@ -147,10 +168,10 @@ class JointControl:
         b = np.broadcast_to(np.asarray(adm.b, float), (self.dof,))
         den = m + b * self.dt
         self._ca, self._cb = m / den, self.dt / den
-        self.CP[39], self.CP[40] = self._ca, self._cb
+        self.CP[CP_C_A], self.CP[CP_C_B] = self._ca, self._cb
         self._lo, self._hi, self._vmax = adm.limits  # the virtual object's own limits
         self._limited = adm.has_position_limits or adm.has_speed_limit
-        self.CP[43], self.CP[44], self.CP[45] = adm.limits
+        self.CP[CP_P_MIN], self.CP[CP_P_MAX], self.CP[CP_V_MAX] = adm.limits
         self._adm_params = (adm.m, adm.b, adm.limits)
 
     # -- state -------------------------------------------------------------------------
@@ -159,12 +180,12 @@ class JointControl:
         s, adm, H = self.servo, self.adm, self.H
         H[:] = 0.0
         if self.spid:
-            H[0, 0] = s.integral
-            H[2, 0] = s.e1
+            H[G_A, 0] = s.integral
+            H[G_E, 0] = s.e1
         else:
-            H[0, 0], H[0, 1], H[0, 2] = s.a1, s.a2, s.a3
-            H[2, 0], H[2, 1] = s.e1, s.e2
-        H[1, 0], H[1, 1] = s.pd1, s.pd2
+            H[G_A, 0], H[G_A, 1], H[G_A, 2] = s.a1, s.a2, s.a3
+            H[G_E, 0], H[G_E, 1] = s.e1, s.e2
+        H[G_PD, 0], H[G_PD, 1] = s.pd1, s.pd2
         self.vd[:] = adm.v_d
         self._export()
 
@@ -176,12 +197,12 @@ class JointControl:
         """
         s, adm, H = self.servo, self.adm, self.H
         if self.spid:
-            s.integral, s.e1 = H[0, 0], H[2, 0]
+            s.integral, s.e1 = H[G_A, 0], H[G_E, 0]
         else:
-            s.a1, s.a2, s.a3 = H[0, 0], H[0, 1], H[0, 2]
-            s.e1, s.e2 = H[2, 0], H[2, 1]
-        s.pd1, s.pd2 = H[1, 0], H[1, 1]
-        adm.p_d, adm.v_d = H[1, 0], self.vd
+            s.a1, s.a2, s.a3 = H[G_A, 0], H[G_A, 1], H[G_A, 2]
+            s.e1, s.e2 = H[G_E, 0], H[G_E, 1]
+        s.pd1, s.pd2 = H[G_PD, 0], H[G_PD, 1]
+        adm.p_d, adm.v_d = H[G_PD, 0], self.vd
         self._views = (s.pd1, adm.v_d)
 
     def _adm_changed(self) -> bool:
@@ -227,18 +248,18 @@ class JointControl:
         vd -= self._cb * (f - f_d)  # (40a)
         if self._limited:  # the virtual object's own limits (controllers.admittance)
             np.clip(vd, -self._vmax, self._vmax, out=vd)
-        np.add(H[1, 1], self.dt * vd, out=H[1, 0])  # (40b): p_d(k)
+        np.add(H[G_PD, 1], self.dt * vd, out=H[G_PD, 0])  # (40b): p_d(k)
         if self._limited:
-            pd = H[1, 0]
+            pd = H[G_PD, 0]
             over, under = pd >= self._hi, pd <= self._lo
             np.clip(pd, self._lo, self._hi, out=pd)
             vd[(over & (vd > 0.0)) | (under & (vd < 0.0))] = 0.0
-        np.subtract(H[1, 0], p, out=H[2, 0])  # e(k)
+        np.subtract(H[G_PD, 0], p, out=H[G_E, 0])  # e(k)
         R = (self._C * self._flat).sum(axis=1)  # τ*, σ, a(k) without its τ term
         tau = np.minimum(np.maximum(R[0], self._mF), self._F)  # (36d)
-        np.multiply(self._gamma, tau, out=H[0, 0])
-        H[0, 0] += R[2]  # (36e)
-        self._res = (None, H[1, 0].copy(), None, None, None, R[1], R[0])
+        np.multiply(self._gamma, tau, out=H[G_A, 0])
+        H[G_A, 0] += R[2]  # (36e)
+        self._res = (None, H[G_PD, 0].copy(), None, None, None, R[1], R[0])
         s = self.servo
         s.sigma, s.tau_star = R[1], R[0]
         return tau

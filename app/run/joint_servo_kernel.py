@@ -15,8 +15,8 @@ The physics kernels it calls (:func:`plants.arm_physics.dynamics_into`,
   place (what :class:`app.run.arm_lanes.ArmLane` calls once per sample: few arguments, so the
   call's dispatch stays small next to the physics).
 
-``CP`` (46, n) servo + admittance coefficients, ``CS`` (13, n) their state (rows documented in
-:func:`control_into`). Other layouts: :mod:`plants.arm_physics`.
+``CP`` (46, n) servo + admittance coefficients, ``CS`` (13, n) their state (rows named in
+:mod:`app.run.servo_buffers`). Other layouts: :mod:`plants.arm_physics`, :mod:`plants.arm_buffers`.
 
 A lane's buffers for :func:`lane_sample`:
 
@@ -35,8 +35,33 @@ import time
 
 import numpy as np
 
+import app.run.servo_buffers
 import plants.arm_buffers
 import plants.arm_physics
+from app.run.servo_buffers import (
+    CP_A,
+    CP_C_A,
+    CP_C_B,
+    CP_F,
+    CP_F_SAT,
+    CP_GAMMA,
+    CP_NEG_F,
+    CP_P_MAX,
+    CP_P_MIN,
+    CP_SIGMA,
+    CP_T,
+    CP_TAU_STAR,
+    CP_V_MAX,
+    CS_A,
+    CS_E,
+    CS_PD,
+    CS_V_D,
+    N_C,
+    N_CP,
+    N_CS,
+    N_HIST,
+    N_LAGS,
+)
 from plants import _numba_cache
 from plants.arm_buffers import (
     EP_HAND_ON,
@@ -47,9 +72,6 @@ from plants.arm_buffers import (
 from plants.arm_physics import AVAILABLE, dynamics_ws, dynamics_ws_size, njit, observe_fk
 from plants.arm_physics import warm_up as _warm_up_plant
 
-N_CP = 46  # rows of CP: 36 coefficients, gamma, F, -F, c_a, c_b, F_sat, T, p_min, p_max, v_max
-N_CS = 13  # rows of CS: 12 history rows H[group, lag], v_d
-N_C = N_CP + N_CS + 1  # rows of a lane's control buffer C: CP, CS, f_d
 N_HEAD = 4  # header of a lane's plant buffer A: nv, n, nc, len(EP)
 #: The sections of A after its header, in order, and their shapes.
 ARM_SECTIONS = ("PP", "X", "Xn", "JF", "J", "EP", "OB", "KIN", "FP", "WS")
@@ -74,25 +96,25 @@ def arm_layout(nv: int, n: int, nc: int, n_ep: int) -> dict[str, tuple[int, tupl
 def shift_history(CS, j):
     """Age joint ``j``'s history one sample: ``H[group, lag] <- H[group, lag - 1]``."""
     for g in range(3):
-        for lag in range(3, 0, -1):
-            CS[g * 4 + lag, j] = CS[g * 4 + lag - 1, j]
+        for lag in range(N_LAGS - 1, 0, -1):
+            CS[g * N_LAGS + lag, j] = CS[g * N_LAGS + lag - 1, j]
 
 
 @njit(inline="always")
 def servo_outputs(CP, CS, j):
     """(36)/(7) for joint ``j`` once its history holds p_d(k) and e(k): the weighted sums,
-    τ by (36d) and a(k) by (36e) into ``CS[0, j]``. Returns (τ, τ*, σ). Shared by
+    τ by (36d) and a(k) by (36e) into ``CS[CS_A, j]``. Returns (τ, τ*, σ). Shared by
     :func:`control_into` and the task-space servo (:mod:`app.run.task_kernel`)."""
     r0 = 0.0
     r1 = 0.0
     r2 = 0.0
-    for i in range(12):
+    for i in range(N_HIST):
         x = CS[i, j]
-        r0 += CP[i, j] * x
-        r1 += CP[12 + i, j] * x
-        r2 += CP[24 + i, j] * x
-    tau = min(max(r0, CP[38, j]), CP[37, j])  # (36d)
-    CS[0, j] = CP[36, j] * tau + r2  # (36e)
+        r0 += CP[CP_TAU_STAR + i, j] * x
+        r1 += CP[CP_SIGMA + i, j] * x
+        r2 += CP[CP_A + i, j] * x
+    tau = min(max(r0, CP[CP_NEG_F, j]), CP[CP_F, j])  # (36d)
+    CS[CS_A, j] = CP[CP_GAMMA, j] * tau + r2  # (36e)
     return tau, r0, r1
 
 
@@ -101,43 +123,38 @@ def control_into(CP, CS, p, f, f_d, out, sat):
     """(40) then (36)/(7) for every joint; ``out`` rows: p, p_d, τ, f, f_d, σ, τ*; ``sat``
     the saturation flags (bools, or 1.0 / 0.0 in a float row: the lanes pass ``out[7]``).
 
-    ``CS[g*4 + lag]`` is the history ``H[group, lag]`` (groups: a or SPID's integral, p_d,
-    e), ``CS[12]`` the virtual object's velocity ``v_d``; ``CP[o*12 + g*4 + lag]`` the
-    coefficient of that history entry in output ``o`` (τ*, σ, a(k) without its τ term), then
-    ``CP[36]`` γ, 37 F, 38 -F, 39 c_a, 40 c_b, 41 F(1 - 1e-12), 42 T, and the virtual
-    object's limits (:mod:`controllers.admittance`; ``∓inf`` / ``inf`` for none) 43 lower,
-    44 upper position, 45 speed ``v_max``.
+    The rows of ``CP`` and ``CS`` are named in :mod:`app.run.servo_buffers`.
     """
     n = p.shape[0]
     for j in range(n):
         shift_history(CS, j)
-        vd = CP[39, j] * CS[12, j]
-        vd -= CP[40, j] * (f[j] - f_d[j])  # (40a)
-        if vd > CP[45, j]:  # the limits on the virtual object's state (not in the paper)
-            vd = CP[45, j]
-        elif vd < -CP[45, j]:
-            vd = -CP[45, j]
-        pd = CS[5, j] + CP[42, j] * vd  # (40b): p_d(k)
-        if pd >= CP[44, j]:  # an inelastic end stop: outward velocity zeroed
-            pd = CP[44, j]
+        vd = CP[CP_C_A, j] * CS[CS_V_D, j]
+        vd -= CP[CP_C_B, j] * (f[j] - f_d[j])  # (40a)
+        if vd > CP[CP_V_MAX, j]:  # the limits on the virtual object's state (not in the paper)
+            vd = CP[CP_V_MAX, j]
+        elif vd < -CP[CP_V_MAX, j]:
+            vd = -CP[CP_V_MAX, j]
+        pd = CS[CS_PD + 1, j] + CP[CP_T, j] * vd  # (40b): p_d(k)
+        if pd >= CP[CP_P_MAX, j]:  # an inelastic end stop: outward velocity zeroed
+            pd = CP[CP_P_MAX, j]
             if vd > 0.0:
                 vd = 0.0
-        elif pd <= CP[43, j]:
-            pd = CP[43, j]
+        elif pd <= CP[CP_P_MIN, j]:
+            pd = CP[CP_P_MIN, j]
             if vd < 0.0:
                 vd = 0.0
-        CS[12, j] = vd
-        CS[4, j] = pd
-        CS[8, j] = CS[4, j] - p[j]  # e(k)
+        CS[CS_V_D, j] = vd
+        CS[CS_PD, j] = pd
+        CS[CS_E, j] = CS[CS_PD, j] - p[j]  # e(k)
         tau, r0, r1 = servo_outputs(CP, CS, j)
         out[0, j] = p[j]
-        out[1, j] = CS[4, j]
+        out[1, j] = CS[CS_PD, j]
         out[2, j] = tau
         out[3, j] = f[j]
         out[4, j] = f_d[j]
         out[5, j] = r1
         out[6, j] = r0
-        sat[j] = abs(tau) >= CP[41, j]
+        sat[j] = abs(tau) >= CP[CP_F_SAT, j]
 
 
 @njit(cache=True)
@@ -232,9 +249,9 @@ def lane_sample(C, A, M, nle, target, has_target, out):
 
 # numba's cache checks only this file; these kernels compile plants.arm_physics's in, so its
 # changes must make their cache stale too (plants/_numba_cache.py); so must the buffers' named
-# indices (plants.arm_buffers), compiled in as constants.
+# indices (plants.arm_buffers, app.run.servo_buffers), compiled in as constants.
 _numba_cache.depends_on(_numba_cache.kernels_of(sys.modules[__name__]), plants.arm_physics,
-                        plants.arm_buffers)
+                        plants.arm_buffers, app.run.servo_buffers)
 
 #: Rough CPU seconds to compile this module's own kernels on a cold cache (app/run/warm.py).
 WARM_UP_COLD_S = 5.0
@@ -252,7 +269,7 @@ def warm_up() -> float:
     PP, act, X, Xn, M, JF = b["PP"], b["act"], b["X"], b["Xn"], b["M"], b["JF"]
     KIN, FP, J = b["KIN"], b["FP"], b["J"]
     CP = np.zeros((N_CP, nv))
-    CP[43], CP[44], CP[45] = -np.inf, np.inf, np.inf
+    CP[CP_P_MIN], CP[CP_P_MAX], CP[CP_V_MAX] = -np.inf, np.inf, np.inf
     CS = np.zeros((N_CS, nv))
     out = np.empty((8, nv))
     sat = np.empty(nv, np.bool_)  # JointControl.step's flags; the lanes use out[7]
@@ -268,7 +285,7 @@ def warm_up() -> float:
         o, shape = lay[name]
         A[o : o + arr.size] = arr.ravel()
     C = np.zeros((N_C, nv))
-    C[43], C[44], C[45] = -np.inf, np.inf, np.inf
+    C[CP_P_MIN], C[CP_P_MAX], C[CP_V_MAX] = -np.inf, np.inf, np.inf
     lane_sample(C, A, M, np.zeros(nv), np.zeros(3), False, out)
     return time.perf_counter() - t0
 

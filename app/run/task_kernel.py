@@ -46,6 +46,7 @@ import time
 import numpy as np
 
 import app.run.joint_servo_kernel
+import app.run.servo_buffers
 import plants.arm_buffers
 import plants.arm_physics
 from app.run.joint_servo_kernel import (
@@ -55,6 +56,13 @@ from app.run.joint_servo_kernel import (
     arm_views,
     servo_outputs,
     shift_history,
+)
+from app.run.servo_buffers import (
+    CP_F_SAT,
+    CP_T,
+    CS_E,
+    CS_PD,
+    CS_V_D,
 )
 from plants import _numba_cache
 from plants.arm_buffers import (
@@ -397,16 +405,16 @@ def servo_into(CP, CS, p, p_d, out, sat):
     n = p.shape[0]
     for j in range(n):
         shift_history(CS, j)
-        CS[12, j] = (p_d[j] - CS[5, j]) / CP[42, j]  # q̇_d, for the record
-        CS[4, j] = p_d[j]
-        CS[8, j] = p_d[j] - p[j]  # e(k)
+        CS[CS_V_D, j] = (p_d[j] - CS[CS_PD + 1, j]) / CP[CP_T, j]  # q̇_d, for the record
+        CS[CS_PD, j] = p_d[j]
+        CS[CS_E, j] = p_d[j] - p[j]  # e(k)
         tau, r0, r1 = servo_outputs(CP, CS, j)
         out[0, j] = p[j]
         out[1, j] = p_d[j]
         out[2, j] = tau
         out[5, j] = r1
         out[6, j] = r0
-        sat[j] = abs(tau) >= CP[41, j]
+        sat[j] = abs(tau) >= CP[CP_F_SAT, j]
 
 
 @njit(cache=True)
@@ -545,7 +553,7 @@ def task_lane_sample(C, T, A, M, nle, target, has_target, out):
 # numba's cache checks only this file; task_lane_step compiles plants.arm_physics's kernels in.
 # The buffers' named indices (plants.arm_buffers) are compiled in as constants.
 _numba_cache.depends_on(_numba_cache.kernels_of(sys.modules[__name__]), plants.arm_physics,
-                        app.run.joint_servo_kernel, plants.arm_buffers)
+                        app.run.joint_servo_kernel, plants.arm_buffers, app.run.servo_buffers)
 
 
 #: Rough CPU seconds to compile these kernels on a cold cache (app/run/warm.py).
@@ -583,7 +591,7 @@ def warm_up() -> float:
     JQ = np.zeros((6, nv))
     pose_jacobian(KIN, FP, QD, PQ[:3], PQ[3:].reshape(3, 3), JQ)
     CP = np.zeros((joint_servo_kernel.N_CP, nv))
-    CP[42] = 1e-3
+    CP[CP_T] = 1e-3
     CS = np.zeros((joint_servo_kernel.N_CS, nv))
     out = np.empty((7, nv))
     sat = np.empty(nv, np.bool_)
