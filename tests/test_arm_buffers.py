@@ -1,4 +1,4 @@
-"""The kernels' buffers are indexed by name (plants.arm_buffers, app.run.servo_buffers), never by
+"""The kernels' buffers are indexed by name (plants.arm_buffers, app.run.kernel_buffers), never by
 a bare number."""
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parents[1]
 #: The modules that read or write the arm's ``PP`` and ``EP`` buffers.
 USERS = ("plants/arm.py", "plants/arm_physics.py", "app/run/joint_servo_kernel.py",
          "app/run/task_kernel.py", "app/run/arm_lanes.py", "app/run/task_space.py")
-BARE = re.compile(r"\b(EP|PP|CP|CS)\[\s*\d")
+BARE = re.compile(r"\b(EP|PP|CP|CS|TP|TS)\[\s*(\d|:\d|a\])")
 
 
 def _names(prefix: str) -> dict[str, int]:
@@ -39,19 +39,20 @@ def test_no_bare_integer_index_into_pp_or_ep():
         for i, line in enumerate((ROOT / rel).read_text().splitlines(), 1):
             if BARE.search(line):
                 bad.append(f"{rel}:{i}: {line.strip()}")
-    assert not bad, ("index PP / EP / CP / CS by the names of plants.arm_buffers and "
-                     "app.run.servo_buffers:\n" + "\n".join(bad))
+    assert not bad, ("index PP / EP / CP / CS / TP / TS by the names of plants.arm_buffers and "
+                     "app.run.kernel_buffers:\n" + "\n".join(bad))
 
 
 def test_the_scan_sees_a_bare_index():
     assert BARE.search("    push = EP[26] * delta") and BARE.search("PP[5, 0] = h")
     assert BARE.search("vd = CP[39, j] * CS[12, j]")
+    assert BARE.search("TS[:3] = x") and BARE.search("TS[a] += T * v")
     assert not BARE.search("EP[EP_GROUND_STIFFNESS] * delta")
     assert not BARE.search("CP[CP_C_A, j] * CS[CS_V_D, j]")
 
 
 def test_servo_rows_are_distinct_and_fill_the_buffers():
-    from app.run import servo_buffers as sb
+    from app.run import kernel_buffers as sb
 
     cp = [v for k, v in vars(sb).items() if k.startswith("CP_") and k not in
           ("CP_TAU_STAR", "CP_SIGMA", "CP_A")]
@@ -60,6 +61,17 @@ def test_servo_rows_are_distinct_and_fill_the_buffers():
     cs = [r for o in (sb.CS_A, sb.CS_PD, sb.CS_E) for r in range(o, o + sb.N_LAGS)] + [sb.CS_V_D]
     assert sorted(cs) == list(range(sb.N_CS))
     assert sb.N_C == sb.N_CP + sb.N_CS + 1
+
+
+def test_task_slots_are_distinct_and_inside_the_buffers():
+    from app.run import kernel_buffers as kb
+
+    wide = {"TP_C_A": 6, "TP_C_B": 6, "TP_GRASP": 3, "TS_X_D": 3, "TS_R_D": 9, "TS_V_D": 3,
+            "TS_W_D": 3, "TS_IK_VECTOR": 6}
+    for prefix, size in (("TP_", kb.N_TP), ("TS_", kb.N_TS)):
+        names = {k: v for k, v in vars(kb).items() if k.startswith(prefix)}
+        used = [s for k, o in names.items() for s in range(o, o + wide.get(k, 1))]
+        assert len(used) == len(set(used)) and max(used) < size, prefix
 
 
 def test_dummy_buffers_are_a_valid_small_plant():

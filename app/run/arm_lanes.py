@@ -17,8 +17,7 @@ import numpy as np
 import pinocchio as pin
 
 from app.run import joint_servo_kernel as _kernel
-from app.run.loop import DivergedError, Lane, StepSample, Trace
-from app.run.servo_buffers import (
+from app.run.kernel_buffers import (
     CP_C_A,
     CP_C_B,
     CP_F,
@@ -39,6 +38,7 @@ from app.run.servo_buffers import (
     O_SIGMA,
     O_TAU_STAR,
 )
+from app.run.loop import DivergedError, Lane, StepSample, Trace
 from controllers import LABELS, SPID, Admittance, Gains, make_controller, psmc2_coefficients
 from plants.arm import Arm, ArmParams
 from plants.arm_buffers import (
@@ -74,7 +74,7 @@ class JointControl:
     ``τ*``, ``σ`` and the new ``a`` are one multiply-and-sum with a coefficient tensor and
     the history shift is one slice copy. ``H`` and ``v_d`` are views of ``CS`` (13, dof), and the
     coefficients are also laid out in ``CP`` (46, dof), the arrays the numba kernels read
-    (rows named in :mod:`app.run.servo_buffers`); ``CP``, ``CS`` and the desired force
+    (rows named in :mod:`app.run.kernel_buffers`); ``CP``, ``CS`` and the desired force
     row ``fd`` are views of one array ``C``, the control buffer of
     :func:`app.run.joint_servo_kernel.lane_sample`.
 

@@ -16,7 +16,7 @@ The physics kernels it calls (:func:`plants.arm_physics.dynamics_into`,
   call's dispatch stays small next to the physics).
 
 ``CP`` (46, n) servo + admittance coefficients, ``CS`` (13, n) their state (rows named in
-:mod:`app.run.servo_buffers`). Other layouts: :mod:`plants.arm_physics`, :mod:`plants.arm_buffers`.
+:mod:`app.run.kernel_buffers`). Other layouts: :mod:`plants.arm_physics`, :mod:`plants.arm_buffers`.
 
 A lane's buffers for :func:`lane_sample`:
 
@@ -35,10 +35,10 @@ import time
 
 import numpy as np
 
-import app.run.servo_buffers
+import app.run.kernel_buffers
 import plants.arm_buffers
 import plants.arm_physics
-from app.run.servo_buffers import (
+from app.run.kernel_buffers import (
     CP_A,
     CP_C_A,
     CP_C_B,
@@ -123,7 +123,7 @@ def control_into(CP, CS, p, f, f_d, out, sat):
     """(40) then (36)/(7) for every joint; ``out`` rows: p, p_d, τ, f, f_d, σ, τ*; ``sat``
     the saturation flags (bools, or 1.0 / 0.0 in a float row: the lanes pass ``out[7]``).
 
-    The rows of ``CP`` and ``CS`` are named in :mod:`app.run.servo_buffers`.
+    The rows of ``CP`` and ``CS`` are named in :mod:`app.run.kernel_buffers`.
     """
     n = p.shape[0]
     for j in range(n):
@@ -249,9 +249,9 @@ def lane_sample(C, A, M, nle, target, has_target, out):
 
 # numba's cache checks only this file; these kernels compile plants.arm_physics's in, so its
 # changes must make their cache stale too (plants/_numba_cache.py); so must the buffers' named
-# indices (plants.arm_buffers, app.run.servo_buffers), compiled in as constants.
+# indices (plants.arm_buffers, app.run.kernel_buffers), compiled in as constants.
 _numba_cache.depends_on(_numba_cache.kernels_of(sys.modules[__name__]), plants.arm_physics,
-                        plants.arm_buffers, app.run.servo_buffers)
+                        plants.arm_buffers, app.run.kernel_buffers)
 
 #: Rough CPU seconds to compile this module's own kernels on a cold cache (app/run/warm.py).
 WARM_UP_COLD_S = 5.0

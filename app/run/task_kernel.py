@@ -26,14 +26,9 @@ SVD). No SVD is needed per sample.
 
 Layouts (float64, C order; n joints):
 
-``TP`` (24,) parameters: 0:6 ``c_a``, 6:12 ``c_b`` of (40a) per axis (translation, then
-rotation), 12 ``T``, 13 ``λ_max``, 14 ``ε``, 15 hold tolerance [m], 16 hold tolerance
-[rad], 17:20 grasp offset ``r`` [m] in the object's axes, 20 and 21 the largest
-translation [m] and rotation [rad] error a step acts on.
+``TP`` (24,) parameters and ``TS`` (30,) state: their slots are named in
+:mod:`app.run.kernel_buffers`.
 ``JL`` (3, n): lower and upper position limits [rad], largest step ``v_max T`` [rad].
-``TS`` (30,) state: 0:3 ``x_d``, 3:12 ``R_d`` (row major), 12:15 ``v_d``, 15:18 ``ω_d``,
-18:24 inverse-iteration vector, 24 held (1/0), 25 velocity-scaled (1/0), 26 ``λ``,
-27 ``σ_min`` estimate, 28 joints on a limit, 29 ``‖residual‖``.
 ``QD`` (n,) ``q_d``; ``PQ`` (12,) its tool pose (x, R row major); ``JQ`` (6, n) its Jacobian.
 """
 
@@ -46,7 +41,7 @@ import time
 import numpy as np
 
 import app.run.joint_servo_kernel
-import app.run.servo_buffers
+import app.run.kernel_buffers
 import plants.arm_buffers
 import plants.arm_physics
 from app.run.joint_servo_kernel import (
@@ -57,12 +52,35 @@ from app.run.joint_servo_kernel import (
     servo_outputs,
     shift_history,
 )
-from app.run.servo_buffers import (
+from app.run.kernel_buffers import (
     CP_F_SAT,
     CP_T,
     CS_E,
     CS_PD,
     CS_V_D,
+    N_TP,
+    N_TS,
+    TP_C_A,
+    TP_C_B,
+    TP_EPS,
+    TP_GRASP,
+    TP_HOLD_ROTATION,
+    TP_HOLD_TRANSLATION,
+    TP_LAMBDA_MAX,
+    TP_MAX_ROTATION,
+    TP_MAX_TRANSLATION,
+    TP_T,
+    TS_HELD,
+    TS_IK_VECTOR,
+    TS_LAMBDA,
+    TS_N_LIMITED,
+    TS_R_D,
+    TS_RESIDUAL,
+    TS_SCALED,
+    TS_SIGMA_MIN,
+    TS_V_D,
+    TS_W_D,
+    TS_X_D,
 )
 from plants import _numba_cache
 from plants.arm_buffers import (
@@ -86,8 +104,6 @@ from plants.arm_physics import (
     tool_from_fk,
 )
 
-N_TP = 24
-N_TS = 30
 _SMALL = 1e-6  # as controllers.cartesian
 
 
@@ -301,9 +317,9 @@ def ik_step(KIN, FP, TP, JL, TS, QD, PQ, JQ, xt, Rt):
     nr = math.sqrt(e[3] * e[3] + e[4] * e[4] + e[5] * e[5])
     sc = 1.0
     if nt > 0.0:
-        sc = min(sc, TP[20] / nt)
+        sc = min(sc, TP[TP_MAX_TRANSLATION] / nt)
     if nr > 0.0:
-        sc = min(sc, TP[21] / nr)
+        sc = min(sc, TP[TP_MAX_ROTATION] / nr)
     if sc < 1.0:
         for a in range(6):
             e[a] *= sc
@@ -315,7 +331,7 @@ def ik_step(KIN, FP, TP, JL, TS, QD, PQ, JQ, xt, Rt):
     for i in range(nv):
         lo[i] = min(JL[0, i] - QD[i], 0.0)
         hi[i] = max(JL[1, i] - QD[i], 0.0)
-    u = TS[18:24]
+    u = TS[TS_IK_VECTOR : TS_IK_VECTOR + 6]
     info = np.empty(2)
     rest = np.empty(6)
     n_lim = 0
@@ -326,7 +342,7 @@ def ik_step(KIN, FP, TP, JL, TS, QD, PQ, JQ, xt, Rt):
                 if not free[i]:
                     s -= JQ[a, i] * dq[i]
             rest[a] = s
-        dls_into(JQ, rest, free, TP[13], TP[14], u, sol, info)
+        dls_into(JQ, rest, free, TP[TP_LAMBDA_MAX], TP[TP_EPS], u, sol, info)
         over = False
         for i in range(nv):
             if free[i]:
@@ -358,10 +374,10 @@ def ik_step(KIN, FP, TP, JL, TS, QD, PQ, JQ, xt, Rt):
         r2 += d * d
     _rot_error(Rt, R, w)
     rr2 = w[0] * w[0] + w[1] * w[1] + w[2] * w[2]
-    TS[25] = 1.0 if scaled else 0.0
-    TS[26], TS[27], TS[28] = info[0], info[1], n_lim
-    TS[29] = math.sqrt(r2 + rr2)
-    return math.sqrt(r2) <= TP[15] and math.sqrt(rr2) <= TP[16]
+    TS[TS_SCALED] = 1.0 if scaled else 0.0
+    TS[TS_LAMBDA], TS[TS_SIGMA_MIN], TS[TS_N_LIMITED] = info[0], info[1], n_lim
+    TS[TS_RESIDUAL] = math.sqrt(r2 + rr2)
+    return math.sqrt(r2) <= TP[TP_HOLD_TRANSLATION] and math.sqrt(rr2) <= TP[TP_HOLD_ROTATION]
 
 
 # ---------------------------------------------------------------------------------------
@@ -373,22 +389,22 @@ def ik_step(KIN, FP, TP, JL, TS, QD, PQ, JQ, xt, Rt):
 def object_step(TP, TS, f, wd):
     """:meth:`controllers.CartesianAdmittance.step` on ``TS`` with force ``f`` and the
     torque ``(R_d r) × f`` of the grasp offset ``r``; ``wd`` (6,) the desired wrench."""
-    R = TS[3:12].reshape(3, 3)
-    r0 = R[0, 0] * TP[17] + R[0, 1] * TP[18] + R[0, 2] * TP[19]
-    r1 = R[1, 0] * TP[17] + R[1, 1] * TP[18] + R[1, 2] * TP[19]
-    r2 = R[2, 0] * TP[17] + R[2, 1] * TP[18] + R[2, 2] * TP[19]
+    R = TS[TS_R_D : TS_R_D + 9].reshape(3, 3)
+    r0 = R[0, 0] * TP[TP_GRASP] + R[0, 1] * TP[TP_GRASP + 1] + R[0, 2] * TP[TP_GRASP + 2]
+    r1 = R[1, 0] * TP[TP_GRASP] + R[1, 1] * TP[TP_GRASP + 1] + R[1, 2] * TP[TP_GRASP + 2]
+    r2 = R[2, 0] * TP[TP_GRASP] + R[2, 1] * TP[TP_GRASP + 1] + R[2, 2] * TP[TP_GRASP + 2]
     u = np.empty(6)
     u[0], u[1], u[2] = f[0], f[1], f[2]
     u[3] = r1 * f[2] - r2 * f[1]
     u[4] = r2 * f[0] - r0 * f[2]
     u[5] = r0 * f[1] - r1 * f[0]
-    T = TP[12]
+    T = TP[TP_T]
     for a in range(6):
-        TS[12 + a] = TP[a] * TS[12 + a] - TP[6 + a] * (u[a] - wd[a])  # (40a)
+        TS[TS_V_D + a] = TP[TP_C_A + a] * TS[TS_V_D + a] - TP[TP_C_B + a] * (u[a] - wd[a])  # (40a)
     for a in range(3):
-        TS[a] += T * TS[12 + a]  # (40b)
+        TS[TS_X_D + a] += T * TS[TS_V_D + a]  # (40b)
     E = np.empty((3, 3))
-    exp3_into(T * TS[15], T * TS[16], T * TS[17], E)
+    exp3_into(T * TS[TS_W_D], T * TS[TS_W_D + 1], T * TS[TS_W_D + 2], E)
     Rn = np.empty((3, 3))
     for a in range(3):
         for b in range(3):
@@ -426,37 +442,37 @@ def task_control(CP, CS, TP, JL, TS, QD, PQ, JQ, KIN, FP, p, f_joint, f, wd, out
     x_prev = PQ[:3].copy()
     R_prev = PQ[3:].reshape(3, 3).copy()
     object_step(TP, TS, f, wd)
-    xt = TS[:3].copy()
-    Rt = TS[3:12].reshape(3, 3).copy()
+    xt = TS[TS_X_D : TS_X_D + 3].copy()
+    Rt = TS[TS_R_D : TS_R_D + 9].reshape(3, 3).copy()
     ok = ik_step(KIN, FP, TP, JL, TS, QD, PQ, JQ, xt, Rt)
-    TS[24] = 0.0 if ok else 1.0
+    TS[TS_HELD] = 0.0 if ok else 1.0
     if not ok:  # hold the object at the reached pose, with the velocity achieved
-        T = TP[12]
+        T = TP[TP_T]
         w = np.empty(3)
         R = PQ[3:].reshape(3, 3)
         _rot_error(R, R_prev, w)
         for a in range(3):
-            TS[12 + a] = (PQ[a] - x_prev[a]) / T
-            TS[15 + a] = w[a] / T
+            TS[TS_V_D + a] = (PQ[a] - x_prev[a]) / T
+            TS[TS_W_D + a] = w[a] / T
         # as near the target as the tolerances allow (app.run.task_ik.hold_pose); a part
         # within its tolerance stays as object_step left it (TS holds xt, Rt)
         et = np.empty(3)
         for a in range(3):
             et[a] = xt[a] - PQ[a]
         n_t = math.sqrt(et[0] * et[0] + et[1] * et[1] + et[2] * et[2])
-        if n_t > TP[15]:
-            s_t = TP[15] / n_t
+        if n_t > TP[TP_HOLD_TRANSLATION]:
+            s_t = TP[TP_HOLD_TRANSLATION] / n_t
             for a in range(3):
-                TS[a] = PQ[a] + et[a] * s_t
+                TS[TS_X_D + a] = PQ[a] + et[a] * s_t
         _rot_error(Rt, R, w)
         n_r = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
-        if n_r > TP[16]:
-            s_r = TP[16] / n_r
+        if n_r > TP[TP_HOLD_ROTATION]:
+            s_r = TP[TP_HOLD_ROTATION] / n_r
             E = np.empty((3, 3))
             exp3_into(w[0] * s_r, w[1] * s_r, w[2] * s_r, E)
             for a in range(3):
                 for b in range(3):
-                    TS[3 + 3 * a + b] = (E[a, 0] * R[0, b] + E[a, 1] * R[1, b]
+                    TS[TS_R_D + 3 * a + b] = (E[a, 0] * R[0, b] + E[a, 1] * R[1, b]
                                          + E[a, 2] * R[2, b])
     servo_into(CP, CS, p, QD, out, sat)
     for j in range(nv):
@@ -553,7 +569,7 @@ def task_lane_sample(C, T, A, M, nle, target, has_target, out):
 # numba's cache checks only this file; task_lane_step compiles plants.arm_physics's kernels in.
 # The buffers' named indices (plants.arm_buffers) are compiled in as constants.
 _numba_cache.depends_on(_numba_cache.kernels_of(sys.modules[__name__]), plants.arm_physics,
-                        app.run.joint_servo_kernel, plants.arm_buffers, app.run.servo_buffers)
+                        app.run.joint_servo_kernel, plants.arm_buffers, app.run.kernel_buffers)
 
 
 #: Rough CPU seconds to compile these kernels on a cold cache (app/run/warm.py).
@@ -579,13 +595,13 @@ def warm_up() -> float:
     FP = np.zeros(12)
     FP[:9] = np.eye(3).reshape(9)
     TP = np.zeros(N_TP)
-    TP[:12] = 1.0
-    TP[12:17] = 1e-3, 0.1, 0.1, 1.0, 1.0
-    TP[20:22] = 0.01, 0.05
+    TP[TP_C_A : TP_C_B + 6] = 1.0
+    TP[TP_T : TP_HOLD_ROTATION + 1] = 1e-3, 0.1, 0.1, 1.0, 1.0
+    TP[TP_MAX_TRANSLATION : TP_MAX_ROTATION + 1] = 0.01, 0.05
     JL = np.zeros((3, nv))
     JL[0], JL[1], JL[2] = -1.0, 1.0, 1.0
     TS = np.zeros(N_TS)
-    TS[3:12] = np.eye(3).reshape(9)
+    TS[TS_R_D : TS_R_D + 9] = np.eye(3).reshape(9)
     QD = np.full(nv, 0.3)
     PQ = np.zeros(12)
     JQ = np.zeros((6, nv))

@@ -1,5 +1,7 @@
-"""The compiled joint servo's buffers by name: the rows of ``CP`` (coefficients) and ``CS``
-(state) that :mod:`app.run.joint_servo_kernel` and :mod:`app.run.task_kernel` read.
+"""The compiled kernels' buffers by name: the rows of the joint servo's ``CP`` (coefficients)
+and ``CS`` (state), read by :mod:`app.run.joint_servo_kernel` and :mod:`app.run.task_kernel`,
+and the slots of the task-space kernel's ``TP`` (parameters) and ``TS`` (state). The plant's
+buffers (``PP``, ``EP``) are named in :mod:`plants.arm_buffers`.
 
 The state of a lane's servo (36)/(7) and virtual object (40), per joint (one column each), is
 the history ``H[group, lag]`` of three groups at lags 0-3, stored in the rows
@@ -57,3 +59,31 @@ N_CP = CP_GAMMA + 10
 
 #: Rows of a lane's control buffer ``C``: CP, then CS, then the desired force f_d.
 N_C = N_CP + N_CS + 1
+
+# -- the task-space kernel (app.run.task_kernel): TP parameters, TS state ---------------------
+# TP (N_TP,): the virtual object's corrected (40a) per axis (translation x, y, z, then rotation),
+# the IK's damping and hold tolerances, the grasp offset and the largest errors a step acts on.
+TP_C_A = 0  # 6 slots: c_a of (40a) per axis
+TP_C_B = 6  # 6 slots: c_b of (40a) per axis
+TP_T = 12  # the sample time [s]
+TP_LAMBDA_MAX = 13  # the largest damping λ of the damped least squares
+TP_EPS = 14  # ε: the σ_min below which the damping grows
+TP_HOLD_TRANSLATION = 15  # hold tolerance [m]
+TP_HOLD_ROTATION = 16  # hold tolerance [rad]
+TP_GRASP = 17  # 3 slots: the grasp offset r [m] in the object's axes
+TP_MAX_TRANSLATION = 20  # the largest translation error [m] a step acts on
+TP_MAX_ROTATION = 21  # the largest rotation error [rad] a step acts on
+N_TP = 24
+# TS (N_TS,): the virtual object's pose and twist, the IK's warm start and its last figures.
+TS_X_D = 0  # 3 slots: x_d [m]
+TS_R_D = 3  # 9 slots: R_d, row major
+TS_V_D = 12  # 3 slots: v_d [m/s]
+TS_W_D = 15  # 3 slots: ω_d [rad/s], world axes
+TS_IK_VECTOR = 18  # 6 slots: the inverse iteration's vector (σ_min of J Jᵀ), warm start
+TS_HELD = 24  # 1 when the object was held this sample, else 0
+TS_SCALED = 25  # 1 when the IK step was velocity-scaled, else 0
+TS_LAMBDA = 26  # the damping λ used
+TS_SIGMA_MIN = 27  # the σ_min estimate
+TS_N_LIMITED = 28  # joints on a limit
+TS_RESIDUAL = 29  # ‖residual‖ of the IK
+N_TS = 30
