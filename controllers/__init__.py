@@ -11,6 +11,7 @@ import numpy as np
 from .admittance import Admittance
 from .base import RETUNE_MODES, Servo
 from .cartesian import CartesianAdmittance, exp3, log3, torque_about_tool
+from .errors import PsmcError
 from .gains import GAIN_FIELDS, GainError, Gains, GainWarning, check_dt
 from .psmc2 import PSMC, PSMC2, PSMC2AFF, PSMCAFF, PSMC2NoAFF, psmc2_coefficients
 from .spid import SPID, SPIDNoAFF
@@ -43,7 +44,7 @@ def make_controller(variant: str, gains: Gains, dt: float = 1e-3, dof: int = 1,
 
     Args:
         variant: one of :data:`VARIANTS`.
-        gains: the gains; the variant forces M and/or J to 0 as in ERRATA's table.
+        gains: the gains; the variant forces M and/or J to 0 as in docs/errata.md's table.
         dt: sample time T in [s].
         dof: number of joints (last axis of the state).
         retune: ``"paper"`` or ``"bumpless"``, what a live gain change does
@@ -84,6 +85,7 @@ __all__ = [
     "PSMC2AFF",
     "PSMC2NoAFF",
     "PSMCAFF",
+    "PsmcError",
     "RETUNE_MODES",
     "SPID",
     "SPIDNoAFF",

@@ -55,6 +55,8 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from controllers.errors import PsmcError
+
 #: Joint counts accepted from a file.
 MAX_JOINTS = 7
 #: Default effort limit [N·m or N] where the file gives none.
@@ -84,7 +86,7 @@ TOOL_FRAMES = {"ur5": "tool0", "ur10": "tool0", "ur3": "tool0", "panda": "panda_
 LOCKED_JOINTS = {"panda": ("panda_finger_joint1", "panda_finger_joint2")}
 
 
-class ArmParamError(ValueError):
+class ArmParamError(PsmcError, ValueError):
     """An arm parameter is out of its allowed range (the message names the field)."""
 
 

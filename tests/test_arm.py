@@ -267,7 +267,7 @@ def test_wall_contact_enters_dynamics_and_sensor():
     for _ in range(3000):
         arm.step(np.zeros(6))
     f_env, f_hand = arm.f_env, arm.f_hand
-    assert f_env[2] < -10.0  # robot pushes down on the wall (ERRATA sign)
+    assert f_env[2] < -10.0  # robot pushes down on the wall (docs/errata.md's sign)
     assert wall.depth(arm.tool_position()) > 0
     np.testing.assert_allclose(arm.f_sensor, f_env + f_hand)
     assert abs(np.linalg.norm(arm.xdot)) < 1e-2  # settled against the wall
@@ -328,7 +328,7 @@ def test_sensor_noise_is_seeded_and_filtered():
 
 @pytest.mark.parametrize("variant", ["psmc2+aff", "psmc", "spid+aff"])
 def test_fused_kernel_equals_the_lead_servo_and_admittance(variant):
-    """run_arm with ArmLane's JointSpaceKernel gives the traces of app.run.loop.run on a plain
+    """run_arm with ArmLane's JointControl gives the traces of app.run.loop.run on a plain
     Lane (controllers' servo.step and Admittance.step), through saturation, to rounding."""
     gains = Gains(K=np.full(6, 5000.0), B=np.full(6, 50.0), L=np.full(6, 1000.0), M=1.0,
                   H=0.2, J=0.01, F=np.array([5.0, 5.0, 3.0, 2.0, 2.0, 2.0]))

@@ -7,7 +7,7 @@ nanoseconds per joint-sample, next to the Python's.
 - **Python**: :meth:`controllers.PSMC2.step` on ``(6,)`` arrays, and ``step_scalar`` for
   one joint (plain floats);
 - **numba**: the arm lanes' compiled admittance + servo sample
-  (:class:`app.run.arm_lanes.JointSpaceKernel`, one call per sample from Python).
+  (:class:`app.run.arm_lanes.JointControl`, one call per sample from Python).
 
 The inputs are those of the 1-DOF section (a 1 Hz motion and 5 mm steps, about a quarter
 saturated), the same for every joint, with Table I's gains per joint. No target: printed
@@ -88,14 +88,14 @@ def c_reference_section(ctx: BenchContext) -> list[Row]:
              "py6": py6_loop, "py1": py1_loop}
     kernel = None
     try:
-        from app.run import arm_kernel
-        from app.run.arm_lanes import JointSpaceKernel
+        from app.run import joint_servo_kernel as arm_kernel
+        from app.run.arm_lanes import JointControl
 
         if arm_kernel.AVAILABLE:
             adm = Admittance(0.3, 0.3, DT, 6)
             servo = make_controller("psmc2+aff", g6, DT, 6)
             adm.reset(p6[0])
-            kernel = JointSpaceKernel(servo, adm, "numba")
+            kernel = JointControl(servo, adm, "numba")
 
             def numba_loop(m):
                 adm.reset(p6[0])
@@ -122,7 +122,7 @@ def c_reference_section(ctx: BenchContext) -> list[Row]:
     if "nb6" in ns:
         rows.append(Row(SECTION, "numba arm kernel (40)+(36), 6 joints", ns["nb6"] / 6,
                         "ns/joint-smp", note="one call per sample from Python "
-                        f"(JointSpaceKernel.step), {ns['nb6'] / ns['c6a']:.0f}x the C"))
+                        f"(JointControl.step), {ns['nb6'] / ns['c6a']:.0f}x the C"))
     else:
         rows.append(_na(SECTION, "numba arm kernel (40)+(36), 6 joints",
                         kernel if isinstance(kernel, str) else "numba unavailable"))

@@ -6,7 +6,7 @@ task-space lanes of :mod:`app.run.task_space` (tests hold both paths equal). Aft
 pinocchio's ``crba`` + ``nonLinearEffects`` one call does the whole closed-loop sample:
 :func:`task_lane_sample` on the lane's three buffers (what the lanes run: the servo's
 ``C``, the object's and the IK's ``T`` of :func:`task_layout`, the arm's ``A`` of
-:func:`app.run.arm_kernel.arm_layout`), or :func:`task_lane_step` on the same arrays passed
+:func:`app.run.joint_servo_kernel.arm_layout`), or :func:`task_lane_step` on the same arrays passed
 one by one (tested equal, bit for bit):
 
 1. the virtual object (40) per axis on the sensor force ``f`` and the torque
@@ -17,7 +17,7 @@ one by one (tested equal, bit for bit):
    the arm achieved;
 3. the six servos on ``q_d(k)``, unchanged (the joint-space lanes' coefficient rows ``CP``
    and state ``CS``; ``v_d`` there is left unused);
-4. the arm's dynamics and observation (:mod:`plants.arm_kernel`).
+4. the arm's dynamics and observation (:mod:`plants.arm_physics`).
 
 The smallest singular value that sets the damping is that of ``J`` at ``q_d(k−1)``,
 estimated by inverse iteration on ``J Jᵀ`` warm-started from the previous sample's
@@ -26,14 +26,9 @@ SVD). No SVD is needed per sample.
 
 Layouts (float64, C order; n joints):
 
-``TP`` (24,) parameters: 0:6 ``c_a``, 6:12 ``c_b`` of (40a) per axis (translation, then
-rotation), 12 ``T``, 13 ``λ_max``, 14 ``ε``, 15 hold tolerance [m], 16 hold tolerance
-[rad], 17:20 grasp offset ``r`` [m] in the object's axes, 20 and 21 the largest
-translation [m] and rotation [rad] error a step acts on.
+``TP`` (24,) parameters and ``TS`` (30,) state: their slots are named in
+:mod:`app.run.kernel_buffers`.
 ``JL`` (3, n): lower and upper position limits [rad], largest step ``v_max T`` [rad].
-``TS`` (30,) state: 0:3 ``x_d``, 3:12 ``R_d`` (row major), 12:15 ``v_d``, 15:18 ``ω_d``,
-18:24 inverse-iteration vector, 24 held (1/0), 25 velocity-scaled (1/0), 26 ``λ``,
-27 ``σ_min`` estimate, 28 joints on a limit, 29 ``‖residual‖``.
 ``QD`` (n,) ``q_d``; ``PQ`` (12,) its tool pose (x, R row major); ``JQ`` (6, n) its Jacobian.
 """
 
@@ -45,9 +40,11 @@ import time
 
 import numpy as np
 
-import app.run.arm_kernel
-import plants.arm_kernel
-from app.run.arm_kernel import (
+import app.run.joint_servo_kernel
+import app.run.kernel_buffers
+import plants.arm_buffers
+import plants.arm_physics
+from app.run.joint_servo_kernel import (
     AVAILABLE,
     N_CP,
     N_CS,
@@ -55,8 +52,48 @@ from app.run.arm_kernel import (
     servo_outputs,
     shift_history,
 )
+from app.run.kernel_buffers import (
+    CP_F_SAT,
+    CP_T,
+    CS_E,
+    CS_PD,
+    CS_V_D,
+    N_TP,
+    N_TS,
+    TP_C_A,
+    TP_C_B,
+    TP_EPS,
+    TP_GRASP,
+    TP_HOLD_ROTATION,
+    TP_HOLD_TRANSLATION,
+    TP_LAMBDA_MAX,
+    TP_MAX_ROTATION,
+    TP_MAX_TRANSLATION,
+    TP_T,
+    TS_HELD,
+    TS_IK_VECTOR,
+    TS_LAMBDA,
+    TS_N_LIMITED,
+    TS_R_D,
+    TS_RESIDUAL,
+    TS_SCALED,
+    TS_SIGMA_MIN,
+    TS_V_D,
+    TS_W_D,
+    TS_X_D,
+)
 from plants import _numba_cache
-from plants.arm_kernel import (
+from plants.arm_buffers import (
+    EP_HAND_ON,
+    N_EP,
+    N_PP,
+    PP_ACTIVE,
+    PP_LOWER,
+    PP_SCALARS,
+    PP_UPPER,
+    PS_H,
+)
+from plants.arm_physics import (
     chain_fk,
     chol_solve_into,
     cholesky_into,
@@ -67,8 +104,6 @@ from plants.arm_kernel import (
     tool_from_fk,
 )
 
-N_TP = 24
-N_TS = 30
 _SMALL = 1e-6  # as controllers.cartesian
 
 
@@ -152,7 +187,7 @@ def _rot_error(Rt, R, w):
 
 @njit(cache=True)
 def pose_jacobian(KIN, FP, q, x, R, J6):
-    """Forward kinematics on the chain of :func:`plants.arm_kernel.kinematic_chain`: the
+    """Forward kinematics on the chain of :func:`plants.arm_physics.kinematic_chain`: the
     tool point ``x``, rotation ``R`` and ``J6`` (6, nv): rows 0-2 ``ω_i × (x − p_i)``, rows
     3-5 ``ω_i`` (pinocchio's ``LOCAL_WORLD_ALIGNED``)."""
     nc = KIN.shape[0]
@@ -282,9 +317,9 @@ def ik_step(KIN, FP, TP, JL, TS, QD, PQ, JQ, xt, Rt):
     nr = math.sqrt(e[3] * e[3] + e[4] * e[4] + e[5] * e[5])
     sc = 1.0
     if nt > 0.0:
-        sc = min(sc, TP[20] / nt)
+        sc = min(sc, TP[TP_MAX_TRANSLATION] / nt)
     if nr > 0.0:
-        sc = min(sc, TP[21] / nr)
+        sc = min(sc, TP[TP_MAX_ROTATION] / nr)
     if sc < 1.0:
         for a in range(6):
             e[a] *= sc
@@ -296,7 +331,7 @@ def ik_step(KIN, FP, TP, JL, TS, QD, PQ, JQ, xt, Rt):
     for i in range(nv):
         lo[i] = min(JL[0, i] - QD[i], 0.0)
         hi[i] = max(JL[1, i] - QD[i], 0.0)
-    u = TS[18:24]
+    u = TS[TS_IK_VECTOR : TS_IK_VECTOR + 6]
     info = np.empty(2)
     rest = np.empty(6)
     n_lim = 0
@@ -307,7 +342,7 @@ def ik_step(KIN, FP, TP, JL, TS, QD, PQ, JQ, xt, Rt):
                 if not free[i]:
                     s -= JQ[a, i] * dq[i]
             rest[a] = s
-        dls_into(JQ, rest, free, TP[13], TP[14], u, sol, info)
+        dls_into(JQ, rest, free, TP[TP_LAMBDA_MAX], TP[TP_EPS], u, sol, info)
         over = False
         for i in range(nv):
             if free[i]:
@@ -339,10 +374,10 @@ def ik_step(KIN, FP, TP, JL, TS, QD, PQ, JQ, xt, Rt):
         r2 += d * d
     _rot_error(Rt, R, w)
     rr2 = w[0] * w[0] + w[1] * w[1] + w[2] * w[2]
-    TS[25] = 1.0 if scaled else 0.0
-    TS[26], TS[27], TS[28] = info[0], info[1], n_lim
-    TS[29] = math.sqrt(r2 + rr2)
-    return math.sqrt(r2) <= TP[15] and math.sqrt(rr2) <= TP[16]
+    TS[TS_SCALED] = 1.0 if scaled else 0.0
+    TS[TS_LAMBDA], TS[TS_SIGMA_MIN], TS[TS_N_LIMITED] = info[0], info[1], n_lim
+    TS[TS_RESIDUAL] = math.sqrt(r2 + rr2)
+    return math.sqrt(r2) <= TP[TP_HOLD_TRANSLATION] and math.sqrt(rr2) <= TP[TP_HOLD_ROTATION]
 
 
 # ---------------------------------------------------------------------------------------
@@ -354,22 +389,22 @@ def ik_step(KIN, FP, TP, JL, TS, QD, PQ, JQ, xt, Rt):
 def object_step(TP, TS, f, wd):
     """:meth:`controllers.CartesianAdmittance.step` on ``TS`` with force ``f`` and the
     torque ``(R_d r) × f`` of the grasp offset ``r``; ``wd`` (6,) the desired wrench."""
-    R = TS[3:12].reshape(3, 3)
-    r0 = R[0, 0] * TP[17] + R[0, 1] * TP[18] + R[0, 2] * TP[19]
-    r1 = R[1, 0] * TP[17] + R[1, 1] * TP[18] + R[1, 2] * TP[19]
-    r2 = R[2, 0] * TP[17] + R[2, 1] * TP[18] + R[2, 2] * TP[19]
+    R = TS[TS_R_D : TS_R_D + 9].reshape(3, 3)
+    r0 = R[0, 0] * TP[TP_GRASP] + R[0, 1] * TP[TP_GRASP + 1] + R[0, 2] * TP[TP_GRASP + 2]
+    r1 = R[1, 0] * TP[TP_GRASP] + R[1, 1] * TP[TP_GRASP + 1] + R[1, 2] * TP[TP_GRASP + 2]
+    r2 = R[2, 0] * TP[TP_GRASP] + R[2, 1] * TP[TP_GRASP + 1] + R[2, 2] * TP[TP_GRASP + 2]
     u = np.empty(6)
     u[0], u[1], u[2] = f[0], f[1], f[2]
     u[3] = r1 * f[2] - r2 * f[1]
     u[4] = r2 * f[0] - r0 * f[2]
     u[5] = r0 * f[1] - r1 * f[0]
-    T = TP[12]
+    T = TP[TP_T]
     for a in range(6):
-        TS[12 + a] = TP[a] * TS[12 + a] - TP[6 + a] * (u[a] - wd[a])  # (40a)
+        TS[TS_V_D + a] = TP[TP_C_A + a] * TS[TS_V_D + a] - TP[TP_C_B + a] * (u[a] - wd[a])  # (40a)
     for a in range(3):
-        TS[a] += T * TS[12 + a]  # (40b)
+        TS[TS_X_D + a] += T * TS[TS_V_D + a]  # (40b)
     E = np.empty((3, 3))
-    exp3_into(T * TS[15], T * TS[16], T * TS[17], E)
+    exp3_into(T * TS[TS_W_D], T * TS[TS_W_D + 1], T * TS[TS_W_D + 2], E)
     Rn = np.empty((3, 3))
     for a in range(3):
         for b in range(3):
@@ -381,21 +416,21 @@ def object_step(TP, TS, f, wd):
 
 @njit(cache=True)
 def servo_into(CP, CS, p, p_d, out, sat):
-    """(36)/(7) for every joint on a given ``p_d`` (:func:`app.run.arm_kernel.control_into`
+    """(36)/(7) for every joint on a given ``p_d`` (:func:`app.run.joint_servo_kernel.control_into`
     without its virtual object); ``out`` rows p, p_d, τ, (3, 4 left), σ, τ*."""
     n = p.shape[0]
     for j in range(n):
         shift_history(CS, j)
-        CS[12, j] = (p_d[j] - CS[5, j]) / CP[42, j]  # q̇_d, for the record
-        CS[4, j] = p_d[j]
-        CS[8, j] = p_d[j] - p[j]  # e(k)
+        CS[CS_V_D, j] = (p_d[j] - CS[CS_PD + 1, j]) / CP[CP_T, j]  # q̇_d, for the record
+        CS[CS_PD, j] = p_d[j]
+        CS[CS_E, j] = p_d[j] - p[j]  # e(k)
         tau, r0, r1 = servo_outputs(CP, CS, j)
         out[0, j] = p[j]
         out[1, j] = p_d[j]
         out[2, j] = tau
         out[5, j] = r1
         out[6, j] = r0
-        sat[j] = abs(tau) >= CP[41, j]
+        sat[j] = abs(tau) >= CP[CP_F_SAT, j]
 
 
 @njit(cache=True)
@@ -407,37 +442,37 @@ def task_control(CP, CS, TP, JL, TS, QD, PQ, JQ, KIN, FP, p, f_joint, f, wd, out
     x_prev = PQ[:3].copy()
     R_prev = PQ[3:].reshape(3, 3).copy()
     object_step(TP, TS, f, wd)
-    xt = TS[:3].copy()
-    Rt = TS[3:12].reshape(3, 3).copy()
+    xt = TS[TS_X_D : TS_X_D + 3].copy()
+    Rt = TS[TS_R_D : TS_R_D + 9].reshape(3, 3).copy()
     ok = ik_step(KIN, FP, TP, JL, TS, QD, PQ, JQ, xt, Rt)
-    TS[24] = 0.0 if ok else 1.0
+    TS[TS_HELD] = 0.0 if ok else 1.0
     if not ok:  # hold the object at the reached pose, with the velocity achieved
-        T = TP[12]
+        T = TP[TP_T]
         w = np.empty(3)
         R = PQ[3:].reshape(3, 3)
         _rot_error(R, R_prev, w)
         for a in range(3):
-            TS[12 + a] = (PQ[a] - x_prev[a]) / T
-            TS[15 + a] = w[a] / T
+            TS[TS_V_D + a] = (PQ[a] - x_prev[a]) / T
+            TS[TS_W_D + a] = w[a] / T
         # as near the target as the tolerances allow (app.run.task_ik.hold_pose); a part
         # within its tolerance stays as object_step left it (TS holds xt, Rt)
         et = np.empty(3)
         for a in range(3):
             et[a] = xt[a] - PQ[a]
         n_t = math.sqrt(et[0] * et[0] + et[1] * et[1] + et[2] * et[2])
-        if n_t > TP[15]:
-            s_t = TP[15] / n_t
+        if n_t > TP[TP_HOLD_TRANSLATION]:
+            s_t = TP[TP_HOLD_TRANSLATION] / n_t
             for a in range(3):
-                TS[a] = PQ[a] + et[a] * s_t
+                TS[TS_X_D + a] = PQ[a] + et[a] * s_t
         _rot_error(Rt, R, w)
         n_r = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
-        if n_r > TP[16]:
-            s_r = TP[16] / n_r
+        if n_r > TP[TP_HOLD_ROTATION]:
+            s_r = TP[TP_HOLD_ROTATION] / n_r
             E = np.empty((3, 3))
             exp3_into(w[0] * s_r, w[1] * s_r, w[2] * s_r, E)
             for a in range(3):
                 for b in range(3):
-                    TS[3 + 3 * a + b] = (E[a, 0] * R[0, b] + E[a, 1] * R[1, b]
+                    TS[TS_R_D + 3 * a + b] = (E[a, 0] * R[0, b] + E[a, 1] * R[1, b]
                                          + E[a, 2] * R[2, b])
     servo_into(CP, CS, p, QD, out, sat)
     for j in range(nv):
@@ -456,14 +491,14 @@ def task_lane_step(CP, CS, TP, JL, TS, QD, PQ, JQ, wd, out, sat, PP, X, Xn, M, n
     ``JF`` of sample k, then the arm's step and its observation at k+1 into ``OBn``, ``JFn``,
     ``J``. Returns the dynamics status."""
     nv = X.shape[1]
-    act = PP[4, :nv].astype(np.int64)
+    act = PP[PP_ACTIVE, :nv].astype(np.int64)
     p = X[0].copy()
     f = OB[5].copy()
     fj = JF[1, :nv].copy()
     task_control(CP, CS, TP, JL, TS, QD, PQ, JQ, KIN, FP, p, fj, f, wd, out, sat)
     tau = out[2].copy()
     status = dynamics_into(PP, act, X, Xn, M, nle, tau, JF[0])
-    observe_fk(KIN, FP, Xn, J, target, EP[19] != 0.0, EP, act, OBn, JFn, True)
+    observe_fk(KIN, FP, Xn, J, target, EP[EP_HAND_ON] != 0.0, EP, act, OBn, JFn, True)
     return status
 
 
@@ -508,9 +543,9 @@ def task_views(T):
 @njit(cache=True)
 def task_lane_sample(C, T, A, M, nle, target, has_target, out):
     """:func:`task_lane_step` on one lane's three buffers, in place (as
-    :func:`app.run.arm_kernel.lane_sample` for the joint-space lanes): ``C`` the servo's
+    :func:`app.run.joint_servo_kernel.lane_sample` for the joint-space lanes): ``C`` the servo's
     (CP, CS), ``T`` the object's and the IK's (:func:`task_layout`), ``A`` the arm's
-    (:func:`app.run.arm_kernel.arm_layout`). The new state goes to ``A``'s scratch, then
+    (:func:`app.run.joint_servo_kernel.arm_layout`). The new state goes to ``A``'s scratch, then
     over ``X``; ``JF``, ``OB`` and ``J`` are overwritten after the control has read them.
     ``out`` (8, n): rows p, q_d, τ, Jᵀf, Jᵀw_d, σ, τ*, then the saturation flags as
     1.0 / 0.0. Returns the dynamics status."""
@@ -519,7 +554,7 @@ def task_lane_sample(C, T, A, M, nle, target, has_target, out):
     CP = C[:N_CP]
     CS = C[N_CP : N_CP + N_CS]
     nv = X.shape[1]
-    act = PP[4, :nv].astype(np.int64)
+    act = PP[PP_ACTIVE, :nv].astype(np.int64)
     p = X[0].copy()
     f = OB[5].copy()
     fj = JF[1, :nv].copy()
@@ -531,9 +566,10 @@ def task_lane_sample(C, T, A, M, nle, target, has_target, out):
     return status
 
 
-# numba's cache checks only this file; task_lane_step compiles plants.arm_kernel's kernels in.
-_numba_cache.depends_on(_numba_cache.kernels_of(sys.modules[__name__]), plants.arm_kernel,
-                        app.run.arm_kernel)
+# numba's cache checks only this file; task_lane_step compiles plants.arm_physics's kernels in.
+# The buffers' named indices (plants.arm_buffers) are compiled in as constants.
+_numba_cache.depends_on(_numba_cache.kernels_of(sys.modules[__name__]), plants.arm_physics,
+                        app.run.joint_servo_kernel, plants.arm_buffers, app.run.kernel_buffers)
 
 
 #: Rough CPU seconds to compile these kernels on a cold cache (app/run/warm.py).
@@ -545,9 +581,8 @@ def warm_up() -> float:
     t0 = time.perf_counter()
     if not AVAILABLE:
         return 0.0
-    from app.run import arm_kernel
-
-    arm_kernel.warm_up()
+    from app.run import joint_servo_kernel
+    joint_servo_kernel.warm_up()
     nv = 6
     KIN = np.zeros((nv, 18))
     KIN[:, 0] = np.arange(nv) - 1
@@ -560,38 +595,38 @@ def warm_up() -> float:
     FP = np.zeros(12)
     FP[:9] = np.eye(3).reshape(9)
     TP = np.zeros(N_TP)
-    TP[:12] = 1.0
-    TP[12:17] = 1e-3, 0.1, 0.1, 1.0, 1.0
-    TP[20:22] = 0.01, 0.05
+    TP[TP_C_A : TP_C_B + 6] = 1.0
+    TP[TP_T : TP_HOLD_ROTATION + 1] = 1e-3, 0.1, 0.1, 1.0, 1.0
+    TP[TP_MAX_TRANSLATION : TP_MAX_ROTATION + 1] = 0.01, 0.05
     JL = np.zeros((3, nv))
     JL[0], JL[1], JL[2] = -1.0, 1.0, 1.0
     TS = np.zeros(N_TS)
-    TS[3:12] = np.eye(3).reshape(9)
+    TS[TS_R_D : TS_R_D + 9] = np.eye(3).reshape(9)
     QD = np.full(nv, 0.3)
     PQ = np.zeros(12)
     JQ = np.zeros((6, nv))
     pose_jacobian(KIN, FP, QD, PQ[:3], PQ[3:].reshape(3, 3), JQ)
-    CP = np.zeros((arm_kernel.N_CP, nv))
-    CP[42] = 1e-3
-    CS = np.zeros((arm_kernel.N_CS, nv))
+    CP = np.zeros((joint_servo_kernel.N_CP, nv))
+    CP[CP_T] = 1e-3
+    CS = np.zeros((joint_servo_kernel.N_CS, nv))
     out = np.empty((7, nv))
     sat = np.empty(nv, np.bool_)
-    PP = np.zeros((6, 8))
-    PP[2, :nv], PP[3, :nv] = -1.0, 1.0
-    PP[4, :nv] = np.arange(nv)
-    PP[5, 0] = 1e-3
+    PP = np.zeros((N_PP, 8))
+    PP[PP_LOWER, :nv], PP[PP_UPPER, :nv] = -1.0, 1.0
+    PP[PP_ACTIVE, :nv] = np.arange(nv)
+    PP[PP_SCALARS, PS_H] = 1e-3
     X = np.zeros((4, nv))
     X[0] = QD
     task_lane_step(CP, CS, TP, JL, TS, QD, PQ, JQ, np.zeros(6), out, sat, PP, X,
                    np.empty_like(X), np.eye(nv), np.zeros(nv), np.zeros((2, nv)),
-                   np.zeros((6, 3)), KIN, FP, np.zeros(3), np.zeros(32), np.empty((6, 3)),
+                   np.zeros((6, 3)), KIN, FP, np.zeros(3), np.zeros(N_EP), np.empty((6, 3)),
                    np.empty((2, nv)), np.empty((3, nv)))
     task_control(CP, CS, TP, JL, TS, QD, PQ, JQ, KIN, FP, X[0].copy(), np.zeros(nv),
                  np.zeros(3), np.zeros(6), out, sat)
     # the packed form the lanes run: buffers as TaskSpaceLane builds them
-    lay = arm_kernel.arm_layout(nv, nv, nv, 32)
+    lay = joint_servo_kernel.arm_layout(nv, nv, nv, N_EP)
     A = np.zeros(lay["size"][0])
-    A[: arm_kernel.N_HEAD] = nv, nv, nv, 32
+    A[: joint_servo_kernel.N_HEAD] = nv, nv, nv, N_EP
     for name, arr in (("PP", PP), ("X", X), ("KIN", KIN), ("FP", FP)):
         o, shape = lay[name]
         A[o : o + arr.size] = arr.reshape(-1)
@@ -601,8 +636,8 @@ def warm_up() -> float:
     for name, arr in (("TP", TP), ("TS", TS), ("PQ", PQ), ("QD", QD), ("JL", JL), ("JQ", JQ)):
         o, shape = tl[name]
         T[o : o + arr.size] = arr.reshape(-1)
-    C = np.zeros((arm_kernel.N_C, nv))
-    C[: arm_kernel.N_CP] = CP
+    C = np.zeros((joint_servo_kernel.N_C, nv))
+    C[: joint_servo_kernel.N_CP] = CP
     task_lane_sample(C, T, A, np.eye(nv), np.zeros(nv), np.zeros(3), False, np.empty((8, nv)))
     return time.perf_counter() - t0
 

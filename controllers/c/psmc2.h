@@ -237,7 +237,7 @@ static inline int psmc2_set_gains(psmc2_servo *s, const psmc2_gains *g, size_t *
     return PSMC2_OK;
 }
 
-/* Start at rest (ERRATA): past p_d equal p_d0, past errors p_d0 - p0, a = 0. */
+/* Start at rest (docs/errata.md, (36)): past p_d equal p_d0, past errors p_d0 - p0, a = 0. */
 static inline void psmc2_reset(psmc2_servo *s, const double *p_d0, const double *p0)
 {
     size_t i;

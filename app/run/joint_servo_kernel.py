@@ -1,22 +1,22 @@
 """The compiled closed-loop arm sample: admittance (40) + servo (36)/(7), then the arm's physics.
 
 The control laws live in :mod:`controllers`; this is their compiled copy for the arm's lanes
-(:class:`app.run.arm_lanes.JointSpaceKernel` builds the coefficient rows from
+(:class:`app.run.arm_lanes.JointControl` builds the coefficient rows from
 ``servo.effective_gains`` and the admittance's ``m, b``; tests pin both to :mod:`controllers`).
-The physics kernels it calls (:func:`plants.arm_kernel.dynamics_into`,
-:func:`plants.arm_kernel.observe_fk`) stay in :mod:`plants`, which knows no controller.
+The physics kernels it calls (:func:`plants.arm_physics.dynamics_into`,
+:func:`plants.arm_physics.observe_fk`) stay in :mod:`plants`, which knows no controller.
 
 * :func:`control_into` - the virtual object (40) and the servo (36) (PSMC2 family) or (7)
   (SPID) for all joints;
-* :func:`lane_step` - :func:`control_into` then :func:`plants.arm_kernel.dynamics_into`;
-* :func:`lane_step_fk` - :func:`lane_step` then :func:`plants.arm_kernel.observe_fk`: the whole
+* :func:`lane_step` - :func:`control_into` then :func:`plants.arm_physics.dynamics_into`;
+* :func:`lane_step_fk` - :func:`lane_step` then :func:`plants.arm_physics.observe_fk`: the whole
   closed-loop sample in one call;
 * :func:`lane_sample` - :func:`lane_step_fk` on a lane's two preallocated buffers, updated in
   place (what :class:`app.run.arm_lanes.ArmLane` calls once per sample: few arguments, so the
   call's dispatch stays small next to the physics).
 
-``CP`` (46, n) servo + admittance coefficients, ``CS`` (13, n) their state (rows documented in
-:func:`control_into`). Other layouts: :mod:`plants.arm_kernel`.
+``CP`` (46, n) servo + admittance coefficients, ``CS`` (13, n) their state (rows named in
+:mod:`app.run.kernel_buffers`). Other layouts: :mod:`plants.arm_physics`, :mod:`plants.arm_buffers`.
 
 A lane's buffers for :func:`lane_sample`:
 
@@ -35,14 +35,43 @@ import time
 
 import numpy as np
 
-import plants.arm_kernel
+import app.run.kernel_buffers
+import plants.arm_buffers
+import plants.arm_physics
+from app.run.kernel_buffers import (
+    CP_A,
+    CP_C_A,
+    CP_C_B,
+    CP_F,
+    CP_F_SAT,
+    CP_GAMMA,
+    CP_NEG_F,
+    CP_P_MAX,
+    CP_P_MIN,
+    CP_SIGMA,
+    CP_T,
+    CP_TAU_STAR,
+    CP_V_MAX,
+    CS_A,
+    CS_E,
+    CS_PD,
+    CS_V_D,
+    N_C,
+    N_CP,
+    N_CS,
+    N_HIST,
+    N_LAGS,
+)
 from plants import _numba_cache
-from plants.arm_kernel import AVAILABLE, dynamics_ws, dynamics_ws_size, njit, observe_fk
-from plants.arm_kernel import warm_up as _warm_up_plant
+from plants.arm_buffers import (
+    EP_HAND_ON,
+    N_EP,
+    PP_ACTIVE,
+    dummy_plant_buffers,
+)
+from plants.arm_physics import AVAILABLE, dynamics_ws, dynamics_ws_size, njit, observe_fk
+from plants.arm_physics import warm_up as _warm_up_plant
 
-N_CP = 46  # rows of CP: 36 coefficients, gamma, F, -F, c_a, c_b, F_sat, T, p_min, p_max, v_max
-N_CS = 13  # rows of CS: 12 history rows H[group, lag], v_d
-N_C = N_CP + N_CS + 1  # rows of a lane's control buffer C: CP, CS, f_d
 N_HEAD = 4  # header of a lane's plant buffer A: nv, n, nc, len(EP)
 #: The sections of A after its header, in order, and their shapes.
 ARM_SECTIONS = ("PP", "X", "Xn", "JF", "J", "EP", "OB", "KIN", "FP", "WS")
@@ -67,25 +96,25 @@ def arm_layout(nv: int, n: int, nc: int, n_ep: int) -> dict[str, tuple[int, tupl
 def shift_history(CS, j):
     """Age joint ``j``'s history one sample: ``H[group, lag] <- H[group, lag - 1]``."""
     for g in range(3):
-        for lag in range(3, 0, -1):
-            CS[g * 4 + lag, j] = CS[g * 4 + lag - 1, j]
+        for lag in range(N_LAGS - 1, 0, -1):
+            CS[g * N_LAGS + lag, j] = CS[g * N_LAGS + lag - 1, j]
 
 
 @njit(inline="always")
 def servo_outputs(CP, CS, j):
     """(36)/(7) for joint ``j`` once its history holds p_d(k) and e(k): the weighted sums,
-    τ by (36d) and a(k) by (36e) into ``CS[0, j]``. Returns (τ, τ*, σ). Shared by
+    τ by (36d) and a(k) by (36e) into ``CS[CS_A, j]``. Returns (τ, τ*, σ). Shared by
     :func:`control_into` and the task-space servo (:mod:`app.run.task_kernel`)."""
     r0 = 0.0
     r1 = 0.0
     r2 = 0.0
-    for i in range(12):
+    for i in range(N_HIST):
         x = CS[i, j]
-        r0 += CP[i, j] * x
-        r1 += CP[12 + i, j] * x
-        r2 += CP[24 + i, j] * x
-    tau = min(max(r0, CP[38, j]), CP[37, j])  # (36d)
-    CS[0, j] = CP[36, j] * tau + r2  # (36e)
+        r0 += CP[CP_TAU_STAR + i, j] * x
+        r1 += CP[CP_SIGMA + i, j] * x
+        r2 += CP[CP_A + i, j] * x
+    tau = min(max(r0, CP[CP_NEG_F, j]), CP[CP_F, j])  # (36d)
+    CS[CS_A, j] = CP[CP_GAMMA, j] * tau + r2  # (36e)
     return tau, r0, r1
 
 
@@ -94,43 +123,38 @@ def control_into(CP, CS, p, f, f_d, out, sat):
     """(40) then (36)/(7) for every joint; ``out`` rows: p, p_d, τ, f, f_d, σ, τ*; ``sat``
     the saturation flags (bools, or 1.0 / 0.0 in a float row: the lanes pass ``out[7]``).
 
-    ``CS[g*4 + lag]`` is the history ``H[group, lag]`` (groups: a or SPID's integral, p_d,
-    e), ``CS[12]`` the virtual object's velocity ``v_d``; ``CP[o*12 + g*4 + lag]`` the
-    coefficient of that history entry in output ``o`` (τ*, σ, a(k) without its τ term), then
-    ``CP[36]`` γ, 37 F, 38 -F, 39 c_a, 40 c_b, 41 F(1 - 1e-12), 42 T, and the virtual
-    object's limits (:mod:`controllers.admittance`; ``∓inf`` / ``inf`` for none) 43 lower,
-    44 upper position, 45 speed ``v_max``.
+    The rows of ``CP`` and ``CS`` are named in :mod:`app.run.kernel_buffers`.
     """
     n = p.shape[0]
     for j in range(n):
         shift_history(CS, j)
-        vd = CP[39, j] * CS[12, j]
-        vd -= CP[40, j] * (f[j] - f_d[j])  # (40a)
-        if vd > CP[45, j]:  # the limits on the virtual object's state (not in the paper)
-            vd = CP[45, j]
-        elif vd < -CP[45, j]:
-            vd = -CP[45, j]
-        pd = CS[5, j] + CP[42, j] * vd  # (40b): p_d(k)
-        if pd >= CP[44, j]:  # an inelastic end stop: outward velocity zeroed
-            pd = CP[44, j]
+        vd = CP[CP_C_A, j] * CS[CS_V_D, j]
+        vd -= CP[CP_C_B, j] * (f[j] - f_d[j])  # (40a)
+        if vd > CP[CP_V_MAX, j]:  # the limits on the virtual object's state (not in the paper)
+            vd = CP[CP_V_MAX, j]
+        elif vd < -CP[CP_V_MAX, j]:
+            vd = -CP[CP_V_MAX, j]
+        pd = CS[CS_PD + 1, j] + CP[CP_T, j] * vd  # (40b): p_d(k)
+        if pd >= CP[CP_P_MAX, j]:  # an inelastic end stop: outward velocity zeroed
+            pd = CP[CP_P_MAX, j]
             if vd > 0.0:
                 vd = 0.0
-        elif pd <= CP[43, j]:
-            pd = CP[43, j]
+        elif pd <= CP[CP_P_MIN, j]:
+            pd = CP[CP_P_MIN, j]
             if vd < 0.0:
                 vd = 0.0
-        CS[12, j] = vd
-        CS[4, j] = pd
-        CS[8, j] = CS[4, j] - p[j]  # e(k)
+        CS[CS_V_D, j] = vd
+        CS[CS_PD, j] = pd
+        CS[CS_E, j] = CS[CS_PD, j] - p[j]  # e(k)
         tau, r0, r1 = servo_outputs(CP, CS, j)
         out[0, j] = p[j]
-        out[1, j] = CS[4, j]
+        out[1, j] = CS[CS_PD, j]
         out[2, j] = tau
         out[3, j] = f[j]
         out[4, j] = f_d[j]
         out[5, j] = r1
         out[6, j] = r0
-        sat[j] = abs(tau) >= CP[41, j]
+        sat[j] = abs(tau) >= CP[CP_F_SAT, j]
 
 
 @njit(cache=True)
@@ -170,10 +194,10 @@ def lane_step_ws(CP, CS, f_d, out, sat, PP, act, X, Xn, M, nle, JF, ws):
 @njit(cache=True)
 def lane_step_fk(CP, CS, f_d, out, sat, PP, X, Xn, M, nle, JF, KIN, FP, target, EP, OB, JFn, J):
     """:func:`lane_step`, then :func:`observe_fk` at the new state (ideal sensor; the hand
-    acts while ``EP[19]`` is 1): the whole closed-loop sample in one call."""
-    act = PP[4, : CP.shape[1]].astype(np.int64)
+    acts while ``EP[EP_HAND_ON]`` is 1): the whole closed-loop sample in one call."""
+    act = PP[PP_ACTIVE, : CP.shape[1]].astype(np.int64)
     status = lane_step(CP, CS, f_d, out, sat, PP, act, X, Xn, M, nle, JF)
-    observe_fk(KIN, FP, Xn, J, target, EP[19] != 0.0, EP, act, OB, JFn, True)
+    observe_fk(KIN, FP, Xn, J, target, EP[EP_HAND_ON] != 0.0, EP, act, OB, JFn, True)
     return status
 
 
@@ -216,16 +240,18 @@ def lane_sample(C, A, M, nle, target, has_target, out):
     n = C.shape[1]
     CP = C[:N_CP]
     CS = C[N_CP : N_CP + N_CS]
-    act = PP[4, :n].astype(np.int64)
+    act = PP[PP_ACTIVE, :n].astype(np.int64)
     status = lane_step_ws(CP, CS, C[N_CP + N_CS], out, out[7], PP, act, X, Xn, M, nle, JF, WS)
     observe_fk(KIN, FP, Xn, J, target, has_target, EP, act, OB, JF, True)
     X[:, :] = Xn
     return status
 
 
-# numba's cache checks only this file; these kernels compile plants.arm_kernel's in, so its
-# changes must make their cache stale too (plants/_numba_cache.py).
-_numba_cache.depends_on(_numba_cache.kernels_of(sys.modules[__name__]), plants.arm_kernel)
+# numba's cache checks only this file; these kernels compile plants.arm_physics's in, so its
+# changes must make their cache stale too (plants/_numba_cache.py); so must the buffers' named
+# indices (plants.arm_buffers, app.run.kernel_buffers), compiled in as constants.
+_numba_cache.depends_on(_numba_cache.kernels_of(sys.modules[__name__]), plants.arm_physics,
+                        plants.arm_buffers, app.run.kernel_buffers)
 
 #: Rough CPU seconds to compile this module's own kernels on a cold cache (app/run/warm.py).
 WARM_UP_COLD_S = 5.0
@@ -239,35 +265,19 @@ def warm_up() -> float:
         return 0.0
     _warm_up_plant()
     nv = 2
-    PP = np.zeros((6, 8))
-    PP[0, :nv] = 1e-3
-    PP[2, :nv], PP[3, :nv] = -1.0, 1.0
-    PP[5, 0] = 1e-3
-    act = np.arange(nv)
-    X = np.zeros((4, nv))
-    Xn = np.empty_like(X)
-    M = np.eye(nv)
-    JF = np.zeros((2, nv))
+    b = dummy_plant_buffers(nv)
+    PP, act, X, Xn, M, JF = b["PP"], b["act"], b["X"], b["Xn"], b["M"], b["JF"]
+    KIN, FP, J = b["KIN"], b["FP"], b["J"]
     CP = np.zeros((N_CP, nv))
-    CP[43], CP[44], CP[45] = -np.inf, np.inf, np.inf
+    CP[CP_P_MIN], CP[CP_P_MAX], CP[CP_V_MAX] = -np.inf, np.inf, np.inf
     CS = np.zeros((N_CS, nv))
     out = np.empty((8, nv))
-    sat = np.empty(nv, np.bool_)  # JointSpaceKernel.step's flags; the lanes use out[7]
+    sat = np.empty(nv, np.bool_)  # JointControl.step's flags; the lanes use out[7]
     lane_step(CP, CS, np.zeros(nv), out, out[7], PP, act, X, Xn, M, np.zeros(nv), JF)
     control_into(CP, CS, np.zeros(nv), np.zeros(nv), np.zeros(nv), out, sat)
-    PP[4, :nv] = act
-    KIN = np.zeros((nv, 18))
-    KIN[:, 0] = np.arange(nv) - 1
-    KIN[:, 1] = act
-    KIN[:, 2] = 2.0
-    KIN[:, 3:12] = np.eye(3).reshape(9)
-    KIN[:, 17] = 1.0
-    FP = np.zeros(12)
-    FP[:9] = np.eye(3).reshape(9)
-    J = np.empty((3, nv))
     lane_step_fk(CP, CS, np.zeros(nv), out, out[7], PP, X, Xn, M, np.zeros(nv), JF, KIN, FP,
-                 np.zeros(3), np.zeros(32), np.empty((6, 3)), np.empty((2, nv)), J)
-    n_ep = 32  # at least the plant's EP (its length does not change the compiled types)
+                 np.zeros(3), b["EP"], b["OB"], np.empty((2, nv)), J)
+    n_ep = N_EP  # at least the plant's EP (its length does not change the compiled types)
     lay = arm_layout(nv, nv, nv, n_ep)
     A = np.zeros(lay["size"][0])
     A[:N_HEAD] = nv, nv, nv, n_ep
@@ -275,7 +285,7 @@ def warm_up() -> float:
         o, shape = lay[name]
         A[o : o + arr.size] = arr.ravel()
     C = np.zeros((N_C, nv))
-    C[43], C[44], C[45] = -np.inf, np.inf, np.inf
+    C[CP_P_MIN], C[CP_P_MAX], C[CP_V_MAX] = -np.inf, np.inf, np.inf
     lane_sample(C, A, M, np.zeros(nv), np.zeros(3), False, out)
     return time.perf_counter() - t0
 

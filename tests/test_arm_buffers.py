@@ -1,0 +1,82 @@
+"""The kernels' buffers are indexed by name (plants.arm_buffers, app.run.kernel_buffers), never by
+a bare number."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+
+from plants import arm_buffers as ab
+
+ROOT = Path(__file__).resolve().parents[1]
+#: The modules that read or write the arm's ``PP`` and ``EP`` buffers.
+USERS = ("plants/arm.py", "plants/arm_physics.py", "app/run/joint_servo_kernel.py",
+         "app/run/task_kernel.py", "app/run/arm_lanes.py", "app/run/task_space.py")
+BARE = re.compile(r"\b(EP|PP|CP|CS|TP|TS)\[\s*(\d|:\d|a\])")
+
+
+def _names(prefix: str) -> dict[str, int]:
+    return {k: v for k, v in vars(ab).items() if k.startswith(prefix) and isinstance(v, int)}
+
+
+def test_slots_are_distinct_and_inside_the_buffers():
+    ep = _names("EP_")
+    wide = {"EP_WALL_POINT": 3, "EP_WALL_NORMAL": 3, "EP_POLE_CENTER": 2, "EP_F_GIVEN": 3}
+    used = [s for name, o in ep.items() for s in range(o, o + wide.get(name, 1))]
+    assert len(used) == len(set(used)), "two EP names share a slot"
+    assert max(used) < ab.N_EP
+    pp = _names("PP_")
+    assert sorted(pp.values()) == list(range(ab.N_PP))
+    ps = _names("PS_")
+    assert len(set(ps.values())) == len(ps) and max(ps.values()) < 8  # PP has >= 8 columns
+
+
+def test_no_bare_integer_index_into_pp_or_ep():
+    bad = []
+    for rel in USERS:
+        for i, line in enumerate((ROOT / rel).read_text().splitlines(), 1):
+            if BARE.search(line):
+                bad.append(f"{rel}:{i}: {line.strip()}")
+    assert not bad, ("index PP / EP / CP / CS / TP / TS by the names of plants.arm_buffers and "
+                     "app.run.kernel_buffers:\n" + "\n".join(bad))
+
+
+def test_the_scan_sees_a_bare_index():
+    assert BARE.search("    push = EP[26] * delta") and BARE.search("PP[5, 0] = h")
+    assert BARE.search("vd = CP[39, j] * CS[12, j]")
+    assert BARE.search("TS[:3] = x") and BARE.search("TS[a] += T * v")
+    assert not BARE.search("EP[EP_GROUND_STIFFNESS] * delta")
+    assert not BARE.search("CP[CP_C_A, j] * CS[CS_V_D, j]")
+
+
+def test_servo_rows_are_distinct_and_fill_the_buffers():
+    from app.run import kernel_buffers as sb
+
+    cp = [v for k, v in vars(sb).items() if k.startswith("CP_") and k not in
+          ("CP_TAU_STAR", "CP_SIGMA", "CP_A")]
+    blocks = [r for o in (sb.CP_TAU_STAR, sb.CP_SIGMA, sb.CP_A) for r in range(o, o + sb.N_HIST)]
+    assert sorted(cp + blocks) == list(range(sb.N_CP))
+    cs = [r for o in (sb.CS_A, sb.CS_PD, sb.CS_E) for r in range(o, o + sb.N_LAGS)] + [sb.CS_V_D]
+    assert sorted(cs) == list(range(sb.N_CS))
+    assert sb.N_C == sb.N_CP + sb.N_CS + 1
+
+
+def test_task_slots_are_distinct_and_inside_the_buffers():
+    from app.run import kernel_buffers as kb
+
+    wide = {"TP_C_A": 6, "TP_C_B": 6, "TP_GRASP": 3, "TS_X_D": 3, "TS_R_D": 9, "TS_V_D": 3,
+            "TS_W_D": 3, "TS_IK_VECTOR": 6}
+    for prefix, size in (("TP_", kb.N_TP), ("TS_", kb.N_TS)):
+        names = {k: v for k, v in vars(kb).items() if k.startswith(prefix)}
+        used = [s for k, o in names.items() for s in range(o, o + wide.get(k, 1))]
+        assert len(used) == len(set(used)) and max(used) < size, prefix
+
+
+def test_dummy_buffers_are_a_valid_small_plant():
+    b = ab.dummy_plant_buffers(3)
+    assert b["PP"].shape == (ab.N_PP, 8) and b["EP"].shape == (ab.N_EP,)
+    np.testing.assert_array_equal(b["PP"][ab.PP_ACTIVE, :3], b["act"])
+    assert np.all(b["PP"][ab.PP_LOWER, :3] < b["PP"][ab.PP_UPPER, :3])
+    assert b["PP"][ab.PP_SCALARS, ab.PS_H] > 0.0
