@@ -7,6 +7,8 @@ Subcommands:
     bench             print the performance figures
     map               a stability map over two parameters (map.png, map.json)
     preset ...        list, show, check, convert presets
+    log ...           show, record (CSV + MCAP), replay robot logs
+    fit               fit the preset's plant to a log (fitted.toml, fit.json, fit.png)
     warm              compile the numba kernels into numba's cache (done by .ci/setup)
 """
 
@@ -134,6 +136,10 @@ def main(argv: list[str] | None = None) -> int:
         from app.bench import main as bench_main
 
         return bench_main(argv[1:]) or 0
+    if argv[0] in ("log", "fit"):  # logs: read, record, replay; fit the plant (app/logs)
+        from app.logs.cli import main as logs_main
+
+        return logs_main(argv[1:], argv[0])
     if argv[0] == "map":  # its own parser (options first, as for bench)
         from app.map.cli import main as map_main
 

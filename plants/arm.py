@@ -797,6 +797,16 @@ class Arm:
             OB[5], JF[1] = self._O[5], self._JF[1]
         self._O, self._JF = OB, JF
 
+    def set_coulomb(self, coulomb) -> None:
+        """Change the Coulomb bounds F_c per joint [N·m] from the next step (``params`` keeps
+        the original): lets a caller drive a velocity-dependent law such as Stribeck's
+        (:mod:`app.logs.record`)."""
+        self.coulomb = _per_joint("coulomb", coulomb, self.nv, 0.0, 0.0)
+        self._c = self._h * self.coulomb[self.active]
+        self._frictionless = not self._c.any()
+        self._PP[0, : self.dof] = self._c
+        self._PP[5, 4] = float(self._frictionless)
+
     # -- the Plant protocol ------------------------------------------------------------------
     def position(self) -> np.ndarray:
         """Joint angles of the moving joints [rad], shape ``(dof,)`` (servo coordinates)."""

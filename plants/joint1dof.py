@@ -277,6 +277,16 @@ class Joint1DOF:
         n_d = math.ceil(self.dt * rate / 0.5)
         return max(1, n_w, n_d)
 
+    def set_coulomb(self, coulomb: float) -> None:
+        """Change the Coulomb bound F_c [N] from the next step (``params`` keeps the
+        original): lets a caller drive a velocity-dependent law such as Stribeck's
+        (:mod:`app.logs.record`). Every step path reads the bound from ``_c`` / ``_cw``."""
+        fc = _check("coulomb", coulomb)
+        self._hFc = self._h * fc
+        self._c = self._c[:2] + (self._hFc,) + self._c[3:]
+        if hasattr(self, "_cw"):
+            self._cw = self._cw[:2] + (self._hFc,) + self._cw[3:]
+
     # -- state ---------------------------------------------------------------------------
     def reset(self, p0: float = 0.0, v0: float = 0.0) -> None:
         """Place the robot (motor and link together, spring relaxed) at ``p0`` [m], ``v0`` [m/s].

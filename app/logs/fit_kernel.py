@@ -1,0 +1,70 @@
+"""The fit's compiled open-loop replay over windows (numba, cached like the plants' kernels).
+
+One step of the plants' law (``plants/joint1dof.py`` and ``plants/arm.py``), per window,
+starting from the log's state at the window's first sample::
+
+    (M_k + A + h D) v⁺ = (M_k + A) v + h u_k − λ,   |λ_i| ≤ h F_c,i  (λ_i = h F_c,i sgn v⁺_i
+                                                                        where v⁺_i ≠ 0)
+    q⁺ = q + h v⁺
+
+``M_k`` is the link inertia (pinocchio's ``crba``) and ``u_k = τ_k − f_k − n(q_k, v_k)`` the
+applied minus nonlinear forces, both evaluated once on the log's own trajectory (so a
+window's replay stays a few microseconds per step); ``A`` the armature (on the 1-DOF robot
+``M_k = 0`` and ``A = M_r``), ``D`` the viscous and ``F_c`` the Coulomb friction. The friction
+problem is the minimum of ``½ v⁺ᵀ S v⁺ − rᵀ v⁺ + Σ h F_c,i |v⁺_i|`` (``S`` the left matrix,
+``r`` the right side), solved by coordinate descent (exact in one sweep for one joint,
+otherwise until no velocity changes by more than 1e-13 of the largest, at most ``sweeps``
+sweeps, warm-started from ``v``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def replay_windows(Mlink, u, q_log, v_log, starts, W, A, D, Fc, h, sweeps, out_q, out_v):
+    n = A.shape[0]
+    for w in range(starts.shape[0]):
+        S = np.empty((n, n))
+        r = np.empty(n)
+        k0 = starts[w]
+        q = q_log[k0].copy()
+        v = v_log[k0].copy()
+        for j in range(W):
+            k = k0 + j
+            for a in range(n):
+                acc = 0.0
+                for b in range(n):
+                    m = Mlink[k, a, b]
+                    if a == b:
+                        m += A[a]
+                    S[a, b] = m
+                    acc += m * v[b]
+                r[a] = acc + h * u[k, a]
+                S[a, a] += h * D[a]
+            vn = v.copy()
+            for _ in range(sweeps if n > 1 else 1):
+                change = 0.0
+                for a in range(n):
+                    z = r[a]
+                    for b in range(n):
+                        if b != a:
+                            z -= S[a, b] * vn[b]
+                    bound = h * Fc[a]
+                    if z > bound:
+                        new = (z - bound) / S[a, a]
+                    elif z < -bound:
+                        new = (z + bound) / S[a, a]
+                    else:
+                        new = 0.0
+                    change = max(change, abs(new - vn[a]))
+                    vn[a] = new
+                if change <= 1e-13 * (1.0 + np.abs(vn).max()):
+                    break
+            for a in range(n):
+                q[a] += h * vn[a]
+                v[a] = vn[a]
+                out_q[w, j, a] = q[a]
+                out_v[w, j, a] = v[a]
