@@ -422,16 +422,18 @@ def _figure(prob: Problem, result: FitResult, path: Path, seconds: float = 4.0) 
     unit = "rad" if prob.arm else "m"
     for j in range(nj):
         ax = axes[j, 0]
-        ax.plot(t[:k_end], prob.log.q[:k_end, j], color="k", lw=1.2, label="log")
         for w, k0 in enumerate(res_fn.starts):
             tt = t[k0 + 1:k0 + res_fn.W + 1]
-            ax.plot(tt, q_pr[w, :, j], color="tab:red", lw=0.9, alpha=0.8,
+            q_log = prob.log.q[k0 + 1:k0 + res_fn.W + 1, j]
+            ax.plot(tt, q_pr[w, :, j] - q_log, color="tab:red", lw=0.9,
                     label="prior plant" if w == 0 else None)
-            ax.plot(tt, q_fit[w, :, j], color="tab:blue", lw=0.9, ls="--",
+            ax.plot(tt, q_fit[w, :, j] - q_log, color="tab:blue", lw=0.9,
                     label="fitted plant" if w == 0 else None)
+        ax.axhline(0.0, color="k", lw=0.8, label="log")
         ax.set_ylabel(f"{result.joints[j]} [{unit}]")
     axes[0, 0].legend(loc="upper right", fontsize=8, ncol=3)
-    axes[0, 0].set_title(f"{prob.log.source}: open-loop replay over {result.window:g} s windows")
+    axes[0, 0].set_title(f"{prob.log.source}: replay minus log, position, open loop from the "
+                         f"log's state every {result.window:g} s")
     axes[-1, 0].set_xlabel("t [s]")
     fig.tight_layout()
     fig.savefig(path, dpi=90)

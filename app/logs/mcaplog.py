@@ -101,7 +101,8 @@ def read_mcap(
     fd_topic: str | None = None,
 ) -> Log:
     """Read a ROS 2 bag into a :class:`Log` (time from the first joint state)."""
-    from mcap_ros2.reader import read_ros2_messages
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
 
     path = Path(path)
     src = path.name
@@ -110,10 +111,15 @@ def read_mcap(
     wt = _choose(topics, WRENCH, "--wrench-topic", wrench_topic, src, False)
     ft = _choose(topics, FLOAT64, "--fd-topic", fd_topic, src, False)
     t, q, v, e, names = [], [], [], [], None
+    fh = None
     wt_t, wt_f, fd_t, fd_v = [], [], [], []
     try:
-        for m in read_ros2_messages(str(path), topics=[x for x in (jt, wt, ft) if x]):
-            topic, msg = m.channel.topic, m.ros_msg
+        fh = open(path, "rb")
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        for _schema, channel, record, msg in reader.iter_decoded_messages(
+            topics=[x for x in (jt, wt, ft) if x], log_time_order=True
+        ):
+            topic = channel.topic
             if topic == jt:
                 if names is None:
                     names = list(msg.name)
@@ -125,21 +131,24 @@ def read_mcap(
                 n = len(msg.position)
                 if n == 0:
                     raise LogError(f"{src}: {jt} message {len(t)} has no positions")
-                t.append(_stamp(msg, m.log_time_ns))
+                t.append(_stamp(msg, record.log_time))
                 q.append(list(msg.position))
                 v.append(list(msg.velocity))
                 e.append(list(msg.effort))
             elif topic == wt:
-                wt_t.append(_stamp(msg, m.log_time_ns))
+                wt_t.append(_stamp(msg, record.log_time))
                 f = msg.wrench.force
                 wt_f.append((f.x, f.y, f.z))
             else:
-                fd_t.append(int(m.log_time_ns))
+                fd_t.append(int(record.log_time))
                 fd_v.append(msg.data)
     except LogError:
         raise
     except Exception as exc:  # noqa: BLE001 (a corrupt bag, whatever the decoder raises)
         raise LogError(f"{src}: cannot decode {jt}: {type(exc).__name__}: {exc}") from None
+    finally:
+        if fh is not None:
+            fh.close()
     if len(t) < 3:
         raise LogError(f"{src}: {jt} has {len(t)} messages, needs at least 3")
     nj = len(q[0])
