@@ -36,7 +36,7 @@ from typing import Callable, Sequence
 
 #: Modules imported (when they exist) so that their ``@register`` sections run, in this order.
 EXTENSION_MODULES: list[str] = ["app.bench.core", "app.bench.arm", "app.bench.task",
-                               "app.bench.server", "app.bench.batch"]
+                               "app.bench.server", "app.bench.batch", "app.bench.fit"]
 
 
 @dataclasses.dataclass(frozen=True)

@@ -245,41 +245,43 @@ def fit(prob: Problem, names: list[str], window: float = 0.2, bootstrap: int = 0
         seed: int = 0, delay: int | None = None) -> FitResult:
     """Fit ``names`` (see :func:`parse_params`) to the prepared log.
 
-    ``delay``: samples by which the measurements lag the logged τ; None estimates it: each
-    of 0..:data:`MAX_DELAY` is fitted on every eighth window and the one with the least
-    cost kept (a lag that the model ignores reads as less damping: an impedance
+    ``delay``: samples by which the measurements lag the logged τ; None estimates it: 0, 1,
+    ... :data:`MAX_DELAY` are fitted in turn on every eighth window (at most ~40 windows),
+    each from the previous one's optimum, until the cost rises; the least cost's is kept (a lag that the model ignores reads as less damping: an impedance
     ``M s + c`` seen through ``e^{-sT}`` has the real part ``c − M ω² T``).
     """
     from scipy.optimize import least_squares
 
     t0 = time.perf_counter()
-    if delay is None:
-        costs = []
-        for d in range(MAX_DELAY + 1):
-            trial = _Residual(prob, names, window, d)
-            trial.set_windows(trial.all_starts[::8])
-            th = np.concatenate([prob.prior[n] for n in names])
-            lo_t = np.array([1e-6 if n in ("mass", "rotor_inertia") else 0.0 for n in names
-                             for _ in range(trial.nj)])
-            r = least_squares(trial, np.maximum(th, lo_t + 1e-12), bounds=(lo_t, np.inf),
-                              x_scale=np.where(th > 0, th, 1.0), method="trf")
-            costs.append(r.cost)
-        delay = int(np.argmin(costs))
-    res_fn = _Residual(prob, names, window, delay)
-    nj = res_fn.nj
+    nj = prob.tau.shape[1]
     theta0 = np.concatenate([prob.prior[n] for n in names])
     scale = np.where(theta0 > 0, theta0, 1.0)
     lo = np.concatenate([np.full(nj, 1e-6 * max(prob.prior[n].max(), 1.0) if n in
                                  ("mass", "rotor_inertia") else 0.0) for n in names])
     hi = np.full_like(theta0, np.inf)
     x0 = np.clip(theta0, lo + 1e-12, None)
+    x_start = x0
+    if delay is None:
+        costs, sols = [], []
+        for d in range(MAX_DELAY + 1):  # each trial starts where the previous one ended
+            trial = _Residual(prob, names, window, d)
+            trial.set_windows(trial.all_starts[:: max(8, len(trial.all_starts) // 40)])
+            r = least_squares(trial, sols[-1] if sols else x0, bounds=(lo, hi),
+                              x_scale=scale, method="trf")
+            costs.append(r.cost)
+            sols.append(r.x)
+            if d and costs[-1] > costs[-2]:  # past the lag: the cost rises again
+                break
+        delay = int(np.argmin(costs))
+        x_start = sols[delay]
+    res_fn = _Residual(prob, names, window, delay)
 
     def solve(x_start, max_nfev=None):
         return least_squares(res_fn, x_start, bounds=(lo, hi), x_scale=scale, method="trf",
                              max_nfev=max_nfev)
 
     r0 = res_fn(x0)
-    sol = solve(x0)
+    sol = solve(x_start)
     m, p = sol.fun.size, sol.x.size
     if bootstrap > 0:
         rng = np.random.default_rng(seed)

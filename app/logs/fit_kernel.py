@@ -12,7 +12,8 @@ applied minus nonlinear forces, both evaluated once on the log's own trajectory 
 window's replay stays a few microseconds per step); ``A`` the armature (on the 1-DOF robot
 ``M_k = 0`` and ``A = M_r``), ``D`` the viscous and ``F_c`` the Coulomb friction. The friction
 problem is the minimum of ``½ v⁺ᵀ S v⁺ − rᵀ v⁺ + Σ h F_c,i |v⁺_i|`` (``S`` the left matrix,
-``r`` the right side), solved by coordinate descent (exact in one sweep for one joint,
+``r`` the right side), solved directly when every joint keeps sliding in the direction it moves (a Cholesky solve,
+checked: the common case), otherwise by coordinate descent (exact in one sweep for one joint,
 otherwise until no velocity changes by more than 1e-13 of the largest, at most ``sweeps``
 sweeps, warm-started from ``v``).
 """
@@ -24,11 +25,49 @@ from numba import njit
 
 
 @njit(cache=True)
+def _sliding_solve(S, r, v, h, Fc, L, x):
+    """The friction problem's solution if every joint keeps sliding the way it moves:
+    ``S x = r − h F_c sgn(v)`` (Cholesky), accepted when no joint is at rest and every
+    ``sgn(x_i) = sgn(v_i)`` (then it is the minimum, exactly); False otherwise."""
+    n = S.shape[0]
+    for a in range(n):
+        if v[a] == 0.0:
+            return False
+    for a in range(n):
+        for b in range(a + 1):
+            acc = S[a, b]
+            for c in range(b):
+                acc -= L[a, c] * L[b, c]
+            if a == b:
+                if acc <= 0.0:
+                    return False
+                L[a, a] = np.sqrt(acc)
+            else:
+                L[a, b] = acc / L[b, b]
+    for a in range(n):
+        acc = r[a] - h * Fc[a] * (1.0 if v[a] > 0.0 else -1.0)
+        for c in range(a):
+            acc -= L[a, c] * x[c]
+        x[a] = acc / L[a, a]
+    for a in range(n - 1, -1, -1):
+        acc = x[a]
+        for c in range(a + 1, n):
+            acc -= L[c, a] * x[c]
+        x[a] = acc / L[a, a]
+    for a in range(n):
+        if (x[a] > 0.0) != (v[a] > 0.0) or x[a] == 0.0:
+            return False
+    return True
+
+
+@njit(cache=True)
 def replay_windows(Mlink, u, q_log, v_log, starts, W, A, D, Fc, h, sweeps, out_q, out_v):
     n = A.shape[0]
+    S = np.empty((n, n))
+    r = np.empty(n)
+    L = np.empty((n, n))
+    x = np.empty(n)
     for w in range(starts.shape[0]):
-        S = np.empty((n, n))
-        r = np.empty(n)
         k0 = starts[w]
         q = q_log[k0].copy()
         v = v_log[k0].copy()
@@ -45,7 +84,13 @@ def replay_windows(Mlink, u, q_log, v_log, starts, W, A, D, Fc, h, sweeps, out_q
                 r[a] = acc + h * u[k, a]
                 S[a, a] += h * D[a]
             vn = v.copy()
-            for _ in range(sweeps if n > 1 else 1):
+            if n > 1 and _sliding_solve(S, r, v, h, Fc, L, x):
+                for a in range(n):
+                    vn[a] = x[a]
+                todo = 0
+            else:
+                todo = sweeps if n > 1 else 1
+            for _ in range(todo):
                 change = 0.0
                 for a in range(n):
                     z = r[a]
