@@ -247,8 +247,9 @@ def fit(prob: Problem, names: list[str], window: float = 0.2, bootstrap: int = 0
 
     ``delay``: samples by which the measurements lag the logged τ; None estimates it: 0, 1,
     ... :data:`MAX_DELAY` are fitted in turn on every eighth window (at most ~40 windows),
-    each from the previous one's optimum, until the cost rises; the least cost's is kept (a lag that the model ignores reads as less damping: an impedance
-    ``M s + c`` seen through ``e^{-sT}`` has the real part ``c − M ω² T``).
+    each from the previous one's optimum, until the cost rises; the least cost's is kept
+    (a lag that the model ignores reads as less damping: an impedance ``M s + c`` seen
+    through ``e^{-sT}`` has the real part ``c − M ω² T``).
     """
     from scipy.optimize import least_squares
 

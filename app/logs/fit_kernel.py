@@ -12,8 +12,9 @@ applied minus nonlinear forces, both evaluated once on the log's own trajectory 
 window's replay stays a few microseconds per step); ``A`` the armature (on the 1-DOF robot
 ``M_k = 0`` and ``A = M_r``), ``D`` the viscous and ``F_c`` the Coulomb friction. The friction
 problem is the minimum of ``½ v⁺ᵀ S v⁺ − rᵀ v⁺ + Σ h F_c,i |v⁺_i|`` (``S`` the left matrix,
-``r`` the right side), solved directly when every joint keeps sliding in the direction it moves (a Cholesky solve,
-checked: the common case), otherwise by coordinate descent (exact in one sweep for one joint,
+``r`` the right side), solved directly when every joint keeps sliding the way it moves (a
+Cholesky solve, checked: the common case), otherwise by coordinate descent (exact in one
+sweep for one joint,
 otherwise until no velocity changes by more than 1e-13 of the largest, at most ``sweeps``
 sweeps, warm-started from ``v``).
 """
