@@ -200,6 +200,10 @@ class PanelMixin:
             from app.server.map_tab import MapTab
 
             self.map_tab = MapTab(self)
+        with tabs.add_tab("Logs"):  # load a log, replay, fit plant (app/server/logs_tab.py)
+            from app.server.logs_tab import LogsTab
+
+            self.logs_tab = LogsTab(self)
         self.tabs = tabs
         # Live signals in their own window (bottom left, movable), so plots stay in view
         # while the controls are edited.
