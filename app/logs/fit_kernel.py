@@ -114,3 +114,17 @@ def replay_windows(Mlink, u, q_log, v_log, starts, W, A, D, Fc, h, sweeps, out_q
                 v[a] = vn[a]
                 out_q[w, j, a] = q[a]
                 out_v[w, j, a] = v[a]
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the kernels: one joint and two (``psmc-tuner warm``)."""
+    for n in (1, 2):
+        N, W = 4, 2
+        M = np.zeros((N, n, n))
+        u = np.ones((N, n))
+        q = np.zeros((N, n))
+        v = np.full((N, n), 0.1)
+        oq = np.empty((1, W, n))
+        ov = np.empty((1, W, n))
+        replay_windows(M, u, q, v, np.zeros(1, np.int64), W, np.ones(n), np.ones(n),
+                       np.ones(n), 1e-3, 5, oq, ov)
