@@ -141,3 +141,22 @@ def test_ur5_fit_per_joint_on_a_real_looking_log(real_ur5_logs, fmt, tmp_path):
         assert 0.0 <= lo < 1.0 < hi
     np.testing.assert_allclose(data["plant"]["rotor_inertia"], rot)
     assert "armature" not in data["plant"]
+
+
+def test_window_clustered_sigma_agrees_with_the_bootstrap_and_margin_widens(real_1dof_logs,
+                                                                             tmp_path):
+    """Two independent estimates of the same spread: the sandwich over windows and refits
+    on resampled windows agree within a factor of 2 (the plain s²(JᵀJ)⁻¹ is ~20x smaller)."""
+    prior, paths = real_1dof_logs
+    prob = prepare(read_log(paths["csv"]), prior)
+    names = ["mass", "coulomb", "viscous"]
+    jac = fit(prob, names, delay=1)
+    boot = fit(prob, names, delay=1, bootstrap=16, seed=2)
+    for n in names:
+        ratio = jac.sigma[n][0] / boot.sigma[n][0]
+        assert 0.5 < ratio < 2.0, (n, ratio)
+    out = write_outputs(prob, jac, tmp_path, figure=False, margin=0.15)
+    unc = tomllib.loads(out["toml"].read_text())["uncertainty"]
+    for n in names:
+        est = jac.estimate[n][0]
+        assert unc[n] == pytest.approx([0.85 * est, 1.15 * est])  # 15 % > 2σ here

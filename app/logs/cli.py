@@ -49,6 +49,9 @@ def _log_parser() -> argparse.ArgumentParser:
     r.add_argument("--stribeck", default=None, metavar="RATIO:VS",
                    help="Stribeck friction: breakaway RATIO·F_c, falling to F_c above VS")
     r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--plant-set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a [plant] value of the preset (repeatable), e.g. mass=7.3 "
+                   "or coulomb=3.6,5,2.4,0.8,1.2,0.9: the 'real robot' the log comes from")
     r.add_argument("--out", default="out/log", help="folder for log.csv and log.mcap")
     rp = sub.add_parser("replay", help="replay a log through a preset; .rrd, figure, RMS")
     rp.add_argument("file")
@@ -74,6 +77,9 @@ def _fit_parser() -> argparse.ArgumentParser:
                    help="samples the measurements lag τ: auto (default, 0..3 tried) or N")
     p.add_argument("--bootstrap", type=int, default=0,
                    help="σ from N refits on resampled windows (default: from the Jacobian)")
+    p.add_argument("--margin", type=float, default=0.0, metavar="PERCENT",
+                   help="[uncertainty] at least ± PERCENT of each estimate (model error the "
+                   "± 2σ of the noise does not cover; default 0)")
     p.add_argument("--no-figure", action="store_true")
     p.add_argument("--out", default="out/fit")
     _topic_args(p)
@@ -116,13 +122,32 @@ def _record(args) -> int:
         raise ValueError(f"--amplitude {args.amplitude!r}: allowed (0, 10)")
     if not (0 <= args.delay <= 100):
         raise ValueError(f"--delay {args.delay}: allowed 0..100 samples")
-    preset = _preset(args.preset)
+    preset = _with_plant(_preset(args.preset), args.plant_set)
     log = record(preset, RecordOptions(args.duration, args.amplitude, args.noise_q,
                                        args.noise_v, args.delay, stribeck, args.seed))
     out = Path(args.out)
     for path in (write_csv(log, out / "log.csv"), write_mcap(log, out / "log.mcap")):
         print(f"wrote {path}")
     return 0
+
+
+def _with_plant(preset, settings):
+    """``preset`` with ``KEY=VALUE`` overrides of its plant, validated by the preset loader."""
+    if not settings:
+        return preset
+    plant = dict(preset.plant)
+    for item in settings:
+        key, sep, text = item.partition("=")
+        if not sep or not key.strip():
+            raise ValueError(f"--plant-set {item!r}: give KEY=VALUE, e.g. mass=7.3")
+        try:
+            values = [float(x) for x in text.split(",")]
+        except ValueError:
+            value = {"true": True, "false": False}.get(text.strip().lower(), text.strip())
+        else:
+            value = values[0] if len(values) == 1 else values
+        plant[key.strip()] = value
+    return preset.replace(plant=plant)
 
 
 def log_main(argv) -> int:
@@ -161,6 +186,8 @@ def fit_main(argv) -> int:
             raise ValueError(f"--delay {args.delay!r}: auto or 0..{MAX_DELAY}") from None
         if not (0 <= delay <= 100):
             raise ValueError(f"--delay {delay}: allowed 0..100 samples")
+    if not (0 <= args.margin <= 100):
+        raise ValueError(f"--margin {args.margin!r}: allowed 0..100 %")
     if not (0 <= args.bootstrap <= 1000):
         raise ValueError(f"--bootstrap {args.bootstrap}: allowed 0..1000")
     preset = _preset(args.preset)
@@ -169,7 +196,9 @@ def fit_main(argv) -> int:
     prob = prepare(log, preset)
     result = fit(prob, names, window=args.window, bootstrap=args.bootstrap, delay=delay)
     print(result.table())
-    for path in write_outputs(prob, result, Path(args.out), figure=not args.no_figure).values():
+    paths = write_outputs(prob, result, Path(args.out), figure=not args.no_figure,
+                          margin=args.margin / 100.0)
+    for path in paths.values():
         print(f"wrote {path}")
     return 0
 
@@ -180,6 +209,8 @@ def main(argv, command: str) -> int:
         return (log_main if command == "log" else fit_main)(list(argv))
     except _Exit as exc:
         return exc.code
+    except BrokenPipeError:  # stdout closed early (| head): nothing more to say
+        return 0
     except ValueError as exc:
         print(f"psmc-tuner {command}: {exc}", file=sys.stderr)
         return 2

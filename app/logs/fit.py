@@ -17,13 +17,17 @@ each joint's divided by that signal's standard deviation over the log.
 ``scipy.optimize.least_squares`` (trust-region reflective) minimises it within bounds
 (mass, armature > 0, friction ≥ 0), starting from the preset's values.
 
-**Uncertainty.** From the Jacobian at the optimum: ``cov = s² (JᵀJ)⁻¹`` with
-``s² = Σ r² / (m − p)``. Samples within a window are correlated (the model's errors are not
-white noise), so this σ is optimistic; ``bootstrap = B`` instead refits on B resamplings of
-the windows (with replacement) and takes the spread of the estimates.
+**Uncertainty.** From the Jacobian at the optimum, clustered by window
+(:func:`window_covariance`): the samples of one window share its start state and its model
+error, so they are not independent; the windows are. (The plain ``s² (JᵀJ)⁻¹`` would be
+about 20 times too small here.) ``bootstrap = B`` instead refits on B resamplings of the
+windows (with replacement) and takes the spread. Either covers the noise and what varies
+from window to window, **not** a bias of the model itself: on the test logs, Stribeck
+friction that the model does not have biases viscous friction by up to 13 % (README).
 
 **Outputs** (``write_outputs``): ``fitted.toml`` (the preset with the fitted plant, then an
-``[uncertainty]`` table of ``name = [lo, hi]``, estimate ± 2σ: on the 1-DOF robot absolute
+``[uncertainty]`` table of ``name = [lo, hi]``, estimate ± 2σ, or ± ``margin`` of the
+estimate where that is wider: on the 1-DOF robot absolute
 SI values ``mass``, ``coulomb``, ``viscous``; on an arm dimensionless scales on the written
 per-joint values ``rotor_inertia``, ``coulomb``, ``viscous``, the widest over the joints),
 ``fit.json`` and ``fit.png`` (the log against the replay with the prior and the fitted
@@ -241,6 +245,22 @@ class _Residual:
         return np.concatenate([rq.ravel(), rv.ravel()])
 
 
+def window_covariance(J: np.ndarray, r: np.ndarray, n_windows: int, p: int) -> np.ndarray:
+    """The sandwich ``(JᵀJ)⁻¹ (Σ_w g_w g_wᵀ) (JᵀJ)⁻¹ · G/(G−1)`` with ``g_w = J_wᵀ r_w`` summed
+    over each window's rows (the residual's layout: positions of all windows, then their
+    velocities): the covariance of the estimates when the residuals are correlated within a
+    window but not across windows (cluster-robust, the G windows as clusters)."""
+    half = r.size // 2
+    rows = half // n_windows
+    bread = np.linalg.pinv(J.T @ J)
+    meat = np.zeros((p, p))
+    for w in range(n_windows):
+        sl = [slice(w * rows, (w + 1) * rows), slice(half + w * rows, half + (w + 1) * rows)]
+        g = sum(J[s_].T @ r[s_] for s_ in sl)
+        meat += np.outer(g, g)
+    return bread @ meat @ bread * (n_windows / max(n_windows - 1, 1))
+
+
 def fit(prob: Problem, names: list[str], window: float = 0.2, bootstrap: int = 0,
         seed: int = 0, delay: int | None = None) -> FitResult:
     """Fit ``names`` (see :func:`parse_params`) to the prepared log.
@@ -283,7 +303,7 @@ def fit(prob: Problem, names: list[str], window: float = 0.2, bootstrap: int = 0
 
     r0 = res_fn(x0)
     sol = solve(x_start)
-    m, p = sol.fun.size, sol.x.size
+    p = sol.x.size
     if bootstrap > 0:
         rng = np.random.default_rng(seed)
         draws = []
@@ -294,11 +314,9 @@ def fit(prob: Problem, names: list[str], window: float = 0.2, bootstrap: int = 0
         sig = np.std(np.array(draws), axis=0, ddof=1)
         method = f"bootstrap over windows ({bootstrap} refits)"
     else:
-        J = sol.jac
-        s2 = float(sol.fun @ sol.fun) / max(m - p, 1)
-        cov = s2 * np.linalg.pinv(J.T @ J)
+        cov = window_covariance(np.asarray(sol.jac), sol.fun, len(res_fn.starts), p)
         sig = np.sqrt(np.clip(np.diag(cov), 0.0, None))
-        method = "the Jacobian at the optimum"
+        method = "the Jacobian at the optimum, clustered by window"
     est = {n: sol.x[i * nj:(i + 1) * nj].copy() for i, n in enumerate(names)}
     sigma = {n: sig[i * nj:(i + 1) * nj].copy() for i, n in enumerate(names)}
     return FitResult(
@@ -338,11 +356,13 @@ def fitted_plant(prob: Problem, result: FitResult) -> dict:
     return plant
 
 
-def uncertainty_table(result: FitResult) -> dict[str, list[float]]:
-    """``name -> [lo, hi]``: estimate ± 2σ (1-DOF: absolute SI; arm: scales, widest joint)."""
+def uncertainty_table(result: FitResult, margin: float = 0.0) -> dict[str, list[float]]:
+    """``name -> [lo, hi]``: estimate ± max(2σ, ``margin`` · estimate) (1-DOF: absolute SI;
+    arm: scales on the written values, the widest joint's)."""
     out = {}
     for n in result.names:
-        est, s = result.estimate[n], result.sigma[n]
+        est = result.estimate[n]
+        s = np.maximum(result.sigma[n], 0.5 * margin * np.abs(est))
         if not result.arm:
             lo = float(est[0] - 2 * s[0])
             lo = max(lo, 0.0) if n != "mass" else max(lo, 1e-3 * float(est[0]))
@@ -358,7 +378,8 @@ def _toml_value(v) -> str:
     return "[" + ", ".join(repr(float(x)) for x in v) + "]"
 
 
-def write_outputs(prob: Problem, result: FitResult, out: Path, figure: bool = True) -> dict:
+def write_outputs(prob: Problem, result: FitResult, out: Path, figure: bool = True,
+                  margin: float = 0.0) -> dict:
     """fitted.toml (+ [uncertainty]), fit.json, fit.png in ``out``; returns the paths."""
     from app.io.presets import preset_to_toml
 
@@ -368,10 +389,12 @@ def write_outputs(prob: Problem, result: FitResult, out: Path, figure: bool = Tr
         description=f"{prob.preset.name} with the plant fitted to {prob.log.source}",
         plant=fitted_plant(prob, result),
     )
-    unc = uncertainty_table(result)
+    unc = uncertainty_table(result, margin)
     text = preset_to_toml(preset).rstrip("\n") + "\n\n"
     kind = "scales on the per-joint values above" if prob.arm else "absolute SI values"
-    text += f"# fit: estimate ± 2σ ({kind}); read by the robust tuner\n[uncertainty]\n"
+    wide = f", at least ± {100 * margin:g} %" if margin else " (noise only, no model error)"
+    text += (f"# fit of {prob.log.source}: estimate ± 2σ{wide}; {kind}; read by the robust "
+             "tuner\n[uncertainty]\n")
     text += "".join(f"{n} = {_toml_value(v)}\n" for n, v in unc.items())
     paths = {"toml": out / "fitted.toml", "json": out / "fit.json"}
     paths["toml"].write_text(text)
@@ -391,6 +414,7 @@ def write_outputs(prob: Problem, result: FitResult, out: Path, figure: bool = Tr
         "estimate": {n: si(n, result.estimate[n]) for n in result.names},
         "sigma": {n: si(n, result.sigma[n]) for n in result.names},
         "uncertainty": unc,
+        "margin": margin,
         "rms_prior": result.rms_prior,
         "rms_fit": result.rms_fit,
         "windows": result.n_windows,
