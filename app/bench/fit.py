@@ -38,7 +38,7 @@ def _one(preset_name: str, duration: float, target_s: float, quick: bool, label:
     wall, cpu = time.perf_counter() - w0, time.process_time() - c0
     est = res.estimate[names[0]][0]
     note = f"CPU {cpu:.1f} s; {res.n_windows} windows, delay {res.delay}; {names[0]}[0] {est:.4g}"
-    if quick:
+    if quick or duration != 60.0:
         return Row("fit", f"{label}, {duration:g} s log (--quick)", wall, "s", note=note)
     return Row("fit", f"{label}, {duration:g} s log", wall, "s", target=f"<= {target_s:g} s",
                status="PASS" if wall <= target_s else "MISS", note=note)
@@ -46,7 +46,7 @@ def _one(preset_name: str, duration: float, target_s: float, quick: bool, label:
 
 @register
 def fit_section(ctx: BenchContext) -> list[Row]:
-    duration = 12.0 if ctx.quick else 60.0
+    duration = max(2.0, (12.0 if ctx.quick else 60.0) * ctx.scale)
     return [
         _one("exp1-pole", duration, 10.0, ctx.quick, "1-DOF mass, coulomb, viscous"),
         _one("default", duration, 60.0, ctx.quick, "UR5 rotor inertia, coulomb, viscous x6"),
