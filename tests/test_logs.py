@@ -261,6 +261,10 @@ def test_cli_record_show_replay_and_bad_logs(tmp_path):
     assert r.returncode == 0, r.stderr
     r = _run("log", "show", str(tmp_path / "rec" / "log.mcap"))
     assert r.returncode == 0 and "1000 samples" in r.stdout
+    r = _run("log", "show", str(tmp_path / "rec" / "log.csv"), "--preset", "default")
+    assert r.returncode == 2
+    assert r.stderr.strip() == ("psmc-tuner log: log.csv: the log has 1 joint(s), "
+                                "default's plant has 6"), r.stderr
     r = _run("log", "replay", str(tmp_path / "rec" / "log.csv"), "--preset", "exp1-pole",
              "--out", str(tmp_path / "rp"))
     assert r.returncode == 0, r.stderr

@@ -36,6 +36,8 @@ def _log_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="cmd")
     s = sub.add_parser("show", help="check a log and print what it holds")
     s.add_argument("file")
+    s.add_argument("--preset", default=None,
+                   help="also check the log against this preset's plant (joints, units)")
     _topic_args(s)
     r = sub.add_parser("record", help="record an identification log from the simulator "
                        "(CSV and MCAP)")
@@ -159,6 +161,12 @@ def log_main(argv) -> int:
         return _record(args)
     log = _read(args)
     if args.cmd == "show":
+        if args.preset:
+            from app.logs.log import check_against
+
+            preset = _preset(args.preset)
+            unit = "rad" if preset.plant.get("kind") == "arm" else "m"
+            check_against(log, preset.dof, unit, f"{preset.name}'s plant")
         print(log.summary())
         return 0
     from app.logs.replay import replay, write_outputs
