@@ -39,7 +39,7 @@ from app.bench.rows import Row
 #: Modules imported (when they exist) so that their ``@register`` sections run, in this order.
 EXTENSION_MODULES: list[str] = ["app.bench.core", "app.bench.arm", "app.bench.task",
                                "app.bench.server", "app.bench.batch", "app.bench.c_step",
-                               "app.bench.robust"]
+                               "app.bench.robust", "app.bench.fit"]
 
 
 @dataclasses.dataclass
