@@ -18,6 +18,7 @@ import numpy as np
 
 import controllers
 from controllers import GAIN_FIELDS, GainError
+from controllers.errors import PsmcError
 
 C_DIR = Path(controllers.__file__).resolve().parent / "c"  # shipped as package data
 HEADER = C_DIR / "psmc2.h"
@@ -92,7 +93,7 @@ class CVO(ctypes.Structure):
     _fields_ = [(n, ctypes.c_double) for n in ("m", "b", "lower", "upper", "v_max")]
 
 
-class CompileError(RuntimeError):
+class CompileError(PsmcError, RuntimeError):
     """No C compiler, or the reference does not compile (the message says which)."""
 
 

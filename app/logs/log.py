@@ -20,8 +20,10 @@ import dataclasses
 
 import numpy as np
 
+from controllers.errors import PsmcError
 
-class LogError(ValueError):
+
+class LogError(PsmcError, ValueError):
     """A log cannot be read or replayed; the message is one line: what and where."""
 
 

@@ -43,6 +43,7 @@ import numpy as np
 from app.io.presets import Preset, PresetError, preset_to_toml
 from app.robust import uncertainty as unc
 from app.robust.compute import compute_robust, with_overrides
+from controllers.errors import PsmcError
 
 TUNABLE = ("K", "B", "L", "M", "H", "J", "F", "m", "b")
 UNSTABLE_WEIGHT = 10.0
@@ -50,7 +51,7 @@ ERROR_CAP = 10.0
 HOLDOUT_SEED_OFFSET = 1_000_003
 
 
-class TuneError(ValueError):
+class TuneError(PsmcError, ValueError):
     """Bad tuner input: one line for the user."""
 
 

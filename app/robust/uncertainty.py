@@ -33,6 +33,7 @@ from app.io.presets import (
     check_uncertainty,
     uncertainty_names,
 )
+from controllers.errors import PsmcError
 
 #: Names in the table's format that no plant models yet.
 NOT_SIMULATED = {"delay": "the force sensor has no delay model",
@@ -41,7 +42,7 @@ MAX_SAMPLES = 4096
 MAX_CORNER_DIMS = 10
 
 
-class UncertaintyError(ValueError):
+class UncertaintyError(PsmcError, ValueError):
     """A bad ``--vary`` / ``--samples`` / box: one line for the user."""
 
 

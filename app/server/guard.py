@@ -45,6 +45,8 @@ import time
 import traceback
 from typing import Any, Callable
 
+from controllers.errors import PsmcError
+
 log = logging.getLogger(__name__)
 
 #: Longest text a client may put in a text field [characters].
@@ -95,7 +97,7 @@ EDITABLE = ("GuiCheckboxHandle", "GuiTextHandle", "GuiNumberHandle", "GuiSliderH
 _INT64 = (-(2**63), 2**63 - 1)
 
 
-class Refused(ValueError):
+class Refused(PsmcError, ValueError):
     """A client value the server does not accept (the message is the reason)."""
 
 

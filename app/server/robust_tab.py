@@ -113,8 +113,10 @@ class RobustTab:
                          "1-DOF robot); factors on the nominal plant, equal = not varied.")
         self.from_numbers, self.to_numbers = {}, {}
         for name, (label, (lo, hi)) in FACTORS.items():
-            self.from_numbers[name] = gui.add_number(f"{label} from ×", lo, step=0.05, min=0.01)
-            self.to_numbers[name] = gui.add_number(f"{label} to ×", hi, step=0.05, min=0.01)
+            self.from_numbers[name] = gui.add_number(f"{label} from ×", lo, step=0.05,
+                                                     min=0.01, max=100.0)
+            self.to_numbers[name] = gui.add_number(f"{label} to ×", hi, step=0.05,
+                                                   min=0.01, max=100.0)
         self.reload_button = gui.add_button("ranges from the preset",
                                             hint="the loaded preset's [uncertainty] table")
         self.samples_number = gui.add_number("samples", 32, step=1, min=1, max=512,
