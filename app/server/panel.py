@@ -171,6 +171,9 @@ class PanelMixin:
         gui = self.server.gui
         gui.configure_theme(control_width="large", dark_mode=False, show_logo=False)
         self.status = gui.add_markdown("starting…")
+        from app.server.number_entry import install as install_number_entry
+
+        self.number_entry = install_number_entry(gui)  # number boxes commit on Enter / blur
         self.play_button = gui.add_button("play", color="green")
         self.pause_button = gui.add_button("pause")
         self.step_button = gui.add_button("single step", hint="pause and advance one sample (1 ms)")

@@ -1,0 +1,130 @@
+// Number boxes of the panel commit on Enter or when they lose focus, never per keystroke.
+//
+// viser's number inputs (Mantine NumberInput, also the box beside every slider) send a
+// value to the server on every keystroke: typing 100000 applies 1, 10, 100, ... on the
+// way, and the box drops an "e", so 1e5 cannot be typed. This script (installed once per
+// page by app/server/number_entry.py) listens in the capture phase on the window, before
+// React's own listeners on the page root, and keeps the typing to itself:
+//
+// - "input" and key events of a number box do not reach React (the text is edited
+//   natively: partial values are never sent, "1e5" and "-" can be typed);
+// - Enter, or leaving the box, parses the text (scientific notation, a Unicode minus,
+//   spaces and "_" as digit separators) and hands React the plain decimal digits in one
+//   "input" event, which viser sends to the server as one value; the server applies or
+//   refuses it (a refusal puts the previous value back and says why);
+// - text that is not a number puts the previous value back and says so beside the box;
+// - Escape puts the previous value back; ArrowUp / ArrowDown keep stepping as before.
+(function () {
+  if (window.__psmcNumberEntry) return;
+  const PASS = "__psmcCommit";
+  const state = new WeakMap(); // input -> {before: text shown when focused}
+  window.__psmcNumberEntry = { commits: 0 };
+
+  function isNumberBox(el) {
+    return (
+      el instanceof HTMLInputElement &&
+      !!el.closest(".mantine-NumberInput-root") &&
+      !el.closest(".psmc-live-entry")
+    );
+  }
+
+  function parse(text) {
+    const s = text.trim().replace(/\u2212/g, "-").replace(/[\s_]/g, "");
+    if (!/^[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$/.test(s)) return null;
+    const v = Number(s);
+    return Number.isFinite(v) ? v : null;
+  }
+
+  function digits(v) {
+    // plain decimal digits (no exponent) that Mantine's number format keeps as they are
+    return v.toLocaleString("en-US", { useGrouping: false, maximumFractionDigits: 20 });
+  }
+
+  const setNative = Object.getOwnPropertyDescriptor(HTMLInputElement.prototype, "value").set;
+
+  function say(el, text) {
+    const r = el.getBoundingClientRect();
+    const note = document.createElement("div");
+    note.className = "psmc-entry-note";
+    note.textContent = text;
+    note.style.cssText =
+      "position:fixed;z-index:10000;background:#fff3bf;color:#5c3c00;border:1px solid #f08c00;" +
+      "border-radius:4px;padding:2px 6px;font:12px sans-serif;max-width:320px;" +
+      `left:${Math.max(4, r.right - 320)}px;top:${r.bottom + 4}px`;
+    document.body.appendChild(note);
+    setTimeout(() => note.remove(), 4000);
+  }
+
+  function restore(el) {
+    const st = state.get(el);
+    if (st) setNative.call(el, st.before);
+  }
+
+  function commit(el) {
+    const st = state.get(el);
+    const text = el.value;
+    if (!st || text === st.before) return;
+    const v = parse(text);
+    if (v === null) {
+      restore(el);
+      say(el, `not a number: "${text.trim()}"; kept ${st.before}`);
+      return;
+    }
+    st.before = digits(v);
+    setNative.call(el, st.before);
+    window.__psmcNumberEntry.commits += 1;
+    const ev = new Event("input", { bubbles: true });
+    ev[PASS] = true;
+    el.dispatchEvent(ev);
+  }
+
+  window.addEventListener(
+    "focusin",
+    (e) => {
+      if (isNumberBox(e.target)) state.set(e.target, { before: e.target.value });
+    },
+    true,
+  );
+  window.addEventListener(
+    "input",
+    (e) => {
+      if (isNumberBox(e.target) && !e[PASS]) e.stopPropagation();
+    },
+    true,
+  );
+  for (const type of ["keydown", "keypress", "keyup", "beforeinput"]) {
+    window.addEventListener(
+      type,
+      (e) => {
+        const el = e.target;
+        if (!isNumberBox(el)) return;
+        if (e.key === "ArrowUp" || e.key === "ArrowDown") {
+          if (type === "keydown") state.set(el, { before: el.value });
+          return; // stepping stays live (Mantine handles it)
+        }
+        e.stopPropagation();
+        if (type !== "keydown") return;
+        if (e.key === "Enter") {
+          e.preventDefault();
+          commit(el);
+        } else if (e.key === "Escape") {
+          restore(el);
+        }
+      },
+      true,
+    );
+  }
+  window.addEventListener(
+    "focusout",
+    (e) => {
+      const el = e.target;
+      if (!isNumberBox(el)) return;
+      commit(el);
+      // Mantine clamps to [min, max] on blur and would send the clamped value, a value
+      // nobody typed: the server's refusal (and its message) must win, so React does not
+      // see this blur.
+      e.stopPropagation();
+    },
+    true,
+  );
+})();
