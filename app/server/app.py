@@ -48,6 +48,7 @@ class TunerApp(PanelMixin):
     def __init__(self, server, sim: Simulation, start_thread: bool = True) -> None:
         self.server, self.sim = server, sim
         self.messages: list[tuple[str, str]] = []
+        self.lane_notices: dict[str, list] = {}  # lane -> its "diverged" notifications
         self.last_export: str | None = None
         self._syncing = False
         self._lock = threading.RLock()
@@ -93,14 +94,19 @@ class TunerApp(PanelMixin):
         color: str | None = None,
         auto_close: float | None = 6.0,
     ) -> None:
-        """Show a notification to ``client`` (or every connected tab); remember it."""
+        """Show a notification to ``client`` (or every connected tab); remember it.
+        Returns the notifications' handles (one per tab reached)."""
         self.messages.append((title, body))
         targets = [client] if client is not None else list(self.server.get_clients().values())
+        handles = []
         for c in targets:
             try:
-                c.add_notification(title, body, color=color, auto_close_seconds=auto_close)
+                handles.append(
+                    c.add_notification(title, body, color=color, auto_close_seconds=auto_close)
+                )
             except Exception:  # noqa: BLE001 - a gone client must not break the others
                 pass
+        return handles
 
     # ------------------------------------------------------------------ clients
     def _on_connect(self, client) -> None:
@@ -288,10 +294,14 @@ class TunerApp(PanelMixin):
             self._stop.wait(max(0.0, period - (time.perf_counter() - t0)))
 
     def _notify_event(self, ev) -> None:
-        title = {"diverged": "Lane diverged", "warning": "Note"}.get(ev.kind, "Simulation")
+        title = {"diverged": "Lane diverged", "warning": "Note",
+                 "finished": "Scenario finished"}.get(ev.kind, "Simulation")
         color = {"diverged": "red", "error": "red", "warning": "yellow"}.get(ev.kind)
         sticky = ev.kind in ("diverged", "error")
-        self.notify(title, ev.message, color=color, auto_close=None if sticky else 6.0)
+        handles = self.notify(title, ev.message, color=color,
+                              auto_close=None if sticky else 10.0)
+        if ev.kind == "diverged" and ev.lane is not None:  # closed when the lane is reset
+            self.lane_notices.setdefault(ev.lane, []).extend(handles)
         self.sync_rerun_line()  # rerun stopped, say: its line says why
 
     def close(self) -> None:

@@ -253,11 +253,12 @@ class MapTab:
         res = self.result
         if res is None:
             raise ValueError("compute a map first")
-        gains, vo = {}, {}
+        gains, vo, said = {}, {}, []
         for ax, i in ((res.x, ix), (res.y, iy)):
             if not 0 <= i < ax.count:
                 raise ValueError(f"cell {i} is not on the {ax.name} axis (0..{ax.count - 1})")
             value = ax.values[i] * self.factors.get(ax.name, 1.0)
+            said.append(self._loaded_text(ax.name, value, ax.values[i]))
             if ax.name in GAIN_AXES:
                 lo, hi, _ = GAIN_SLIDERS[ax.name]
                 if not lo <= value <= hi:
@@ -283,10 +284,32 @@ class MapTab:
                     arr[0] = value
                     new[key] = arr
             self.sim.set_virtual_object(**new)
+        where = "the base joint"
+        if joint is not None:  # the sliders show what was loaded: joint 1's values
+            where = f"joint 1 ({self.sim.joint_names[0]})"
+            option = next((o for o in self.app.joint_dropdown.options if o.startswith("1 ")),
+                          None)
+            if option is not None:
+                self.app.joint_dropdown.value = option
         self.app.sync_panel()
-        self.app.notify("Map cell loaded", self.cell_text.content.split(":")[0] + " → sliders",
-                        auto_close=3.0)
+        self.app.notify("Map cell loaded",
+                        f"cell ({ix}, {iy}) into {where}: " + "; ".join(said)
+                        + (" (the sliders show joint 1; other joints unchanged)"
+                           if joint is not None else ""),
+                        auto_close=10.0)
         self._redraw(force=True)
+
+    def _loaded_text(self, name: str, value: float, map_value: float) -> str:
+        """"K 22 211 N·m/rad (57 860 N/m at the tool's arc)": the value set, in the slider's
+        unit, and the map's value, in the map's unit (what the arc radius converted)."""
+        from app.map.axes import AXES_1DOF
+        from app.server.panel import JOINT_UNITS
+
+        joint_unit = JOINT_UNITS.get(name, {"m": "kg·m²", "b": "N·m·s/rad"}.get(name, ""))
+        text = f"{name} {_grouped(value)} {joint_unit}"
+        if self.factors.get(name, 1.0) != 1.0:
+            text += f" ({_grouped(map_value)} {AXES_1DOF[name][1]} at the tool's arc)"
+        return text
 
     def close(self) -> None:
         self._stop.set()
@@ -295,3 +318,11 @@ class MapTab:
         if self._executor is not None:
             self._executor.close()
             self._executor = None
+
+
+def _grouped(x: float) -> str:
+    """``57860.2`` -> "57 860", ``0.0412`` -> "0.0412": four significant figures at least,
+    thousands grouped by a space."""
+    if abs(x) >= 1000:
+        return f"{x:,.0f}".replace(",", " ")
+    return f"{x:.4g}"

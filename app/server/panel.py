@@ -18,6 +18,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from app.server.plot_range import MIN_SPAN, y_range
 from controllers import GAIN_FIELDS, LABELS, VARIANTS
 
 log = logging.getLogger(__name__)
@@ -121,6 +122,26 @@ def env_defaults(kind: str, tool) -> dict:
     return {"center": [x, y - 0.05], "stiffness": 2e4}
 
 
+def _y_scale(rng: tuple[float, float]):
+    """A fixed uPlot y scale on ``rng`` (see :mod:`app.server.plot_range`)."""
+    import viser.uplot as up
+
+    return up.Scale(auto=False, range=(float(rng[0]), float(rng[1])))
+
+
+def gain_label(name: str) -> str:
+    """A gain slider's label: the name and its joint-space unit, "K [N·m/rad]"."""
+    return f"{name} [{JOINT_UNITS[name]}]"
+
+
+def gain_range_text(name: str) -> str:
+    """The one statement of a gain's ranges, shown in its hint and in its refusals: the
+    panel's (the slider and its box) and the controller's (what a preset file may hold)."""
+    lo, hi, _ = GAIN_SLIDERS[name]
+    return (f"the panel takes [{lo:g}, {hi:g}]; a preset file may set any value in "
+            f"{GAIN_FIELDS[name][0]}")
+
+
 def label_to_variant(label: str) -> str:
     """ "PSMC2+AFF" -> "psmc2+aff"."""
     for v, lab in LABELS.items():
@@ -174,8 +195,8 @@ class PanelMixin:
         from app.server.number_entry import install as install_number_entry
 
         self.number_entry = install_number_entry(gui)  # number boxes commit on Enter / blur
-        self.play_button = gui.add_button("play", color="green")
-        self.pause_button = gui.add_button("pause")
+        self.play_button = gui.add_button("play")  # the coloured one is the state in force
+        self.pause_button = gui.add_button("⏸ paused", color="orange")
         self.step_button = gui.add_button("single step", hint="pause and advance one sample (1 ms)")
         self.reset_button = gui.add_button("reset", hint="every lane back to rest at home")
         self.speed_dropdown = gui.add_dropdown(
@@ -211,9 +232,9 @@ class PanelMixin:
             self.plot_joint = gui.add_dropdown("plot joint", ("1",), initial_value="1")
             self.plots = {}
             for sig, title in (
-                ("tau", f"τ: servo output (last {PLOT_WINDOW:g} s)"),
-                ("f", "f: measured force"),
-                ("p", "p: joint position"),
+                ("tau", f"τ: servo output [N·m] (last {PLOT_WINDOW:g} s)"),
+                ("f", "f: measured force [N·m]"),
+                ("p", "p: joint position [rad]"),
             ):
                 self.plots[sig] = self._add_plot(title)
             self.readout = gui.add_markdown("")
@@ -266,8 +287,10 @@ class PanelMixin:
         for name, (lo, hi, step) in GAIN_SLIDERS.items():
             rng, meaning = GAIN_FIELDS[name]
             unit = meaning.split(",")[0]
-            hint = f"{meaning}; per joint: {JOINT_UNITS[name]}; allowed {rng}"
-            s = gui.add_slider(name, min=lo, max=hi, step=step, initial_value=lo, hint=hint)
+            hint = (f"{meaning.split(', ', 1)[1]} [{JOINT_UNITS[name]} per joint; {unit} in "
+                    f"the 1-DOF reading]; {gain_range_text(name)}")
+            s = gui.add_slider(gain_label(name), min=lo, max=hi, step=step, initial_value=lo,
+                               hint=hint)
             s._unit = unit  # type: ignore[attr-defined]
             self._on(s, functools.partial(self._on_gain, name))
             self.sliders[name] = s
@@ -278,14 +301,16 @@ class PanelMixin:
         self.revert_button = gui.add_button(
             "revert to preset", hint="gains and virtual object back to the loaded preset's"
         )
-        with gui.add_folder("Virtual object (6)"):
+        self.vo_folder = gui.add_folder("Virtual object (6)")  # joint-space modes only
+        with self.vo_folder:
             self.vo_numbers = {
                 "m": gui.add_number("m", 1.0, step=0.01, hint="virtual mass [kg or kg·m²], > 0"),
                 "b": gui.add_number(
                     "b", 1.0, step=0.01, hint="virtual damping [N·s/m or N·m·s/rad], ≥ 0"
                 ),
             }
-        with gui.add_folder("Task-space object (6)/(40)"):
+        self.task_folder = gui.add_folder("Task-space object (6)/(40)", visible=False)
+        with self.task_folder:
             self.task_sliders = {}
             for key, (lo, hi, step, hint) in TASK_SLIDERS.items():
                 h = gui.add_slider(key, min=lo, max=hi, step=step, initial_value=lo, hint=hint,
@@ -413,7 +438,7 @@ class PanelMixin:
             height=115,
             scales={
                 "x": up.Scale(time=False, auto=False, range=(-PLOT_WINDOW, 0.0)),
-                "y": up.Scale(auto=True),
+                "y": _y_scale((-0.5, 0.5)),  # set from the data (app.server.plot_range)
             },
             axes=(up.Axis(space=40), up.Axis(size=52, space=18)),
             legend=up.Legend(show=True),
@@ -490,6 +515,7 @@ class PanelMixin:
                 h.visible = task
             for h in self.vo_numbers.values():
                 h.visible = not task
+            self.task_folder.visible, self.vo_folder.visible = task, not task
             self.plant_note.content = self._plant_text()
             for key, value in self._hand_params().items():
                 self.hand_numbers[key].value = float(value)
@@ -542,12 +568,14 @@ class PanelMixin:
     def _on_gain(self, name: str, event) -> None:
         value = float(event.target.value)
         lo, hi, _ = GAIN_SLIDERS[name]
-        if not lo <= value <= hi:  # typed into the number box: refuse, do not clamp silently
-            raise ValueError(
-                f"{name} = {value:g} is outside the panel's range [{lo:g}, {hi:g}]; not applied "
-                "(a preset file may set larger values)"
-            )
         joint = self.selected_joint()
+        if not (math.isfinite(value) and lo <= value <= hi):  # refuse, never clamp silently
+            now = (self.sim.all_joints_view()[name][0] if joint is None
+                   else self.sim.joint_gains(joint)[name])
+            raise ValueError(
+                f"{name} = {value:g} {JOINT_UNITS[name]} not applied ({name} stays {now:g}): "
+                f"{gain_range_text(name)}"
+            )
         if joint is None:  # keep the per-joint ratios (Table I): scale, do not flatten
             self.sim.rescale_gains(**{name: value})
             self.sync_panel()
@@ -602,9 +630,16 @@ class PanelMixin:
         self.sync_panel()
 
     def _on_mode(self, event) -> None:
+        label = self.mode_dropdown.value
+        before = (self.sim.mode, self.sim.preset.name)
         self.notify("Rebuilding", "switching mode…", auto_close=2.0)
-        self.sim.set_mode(MODE_LABELS[self.mode_dropdown.value])
+        self.sim.set_mode(MODE_LABELS[label])
         self.sync_panel()
+        if (self.sim.mode, self.sim.preset.name) != before:
+            loaded = (f"; its setup is preset {self.sim.preset.name!r}"
+                      if self.sim.preset.name != before[1] else "")
+            self.notify("Mode switched", f"{label}: every lane restarted from rest at home, "
+                        f"t = 0{loaded}", auto_close=8.0)
 
     def _on_hand(self, key: str, event) -> None:
         self.sim.set_hand(**{key: float(event.target.value)})
@@ -755,11 +790,15 @@ class PanelMixin:
                 f"real-time factor ×{snap['realtime_factor']:.2f} (headroom "
                 f"×{snap['capacity']:.1f})"
             )
+        elif getattr(self.sim, "finished", False):
+            speed = f"**finished** (the scenario's {self.sim.scenario_end:g} s; play goes on)"
         else:
             speed = "paused"
         self.status.content = (
             f"**t** = {snap['t']:.2f} s · {speed} · missed samples {snap['missed_steps']}"
         )
+        self._show_play_state(bool(snap["playing"]))
+        self._close_lane_notices()
         lines = ["| lane | τ [N·m] | f [N·m] | saturated |", "|---|---|---|---|"]
         for i, lane in enumerate(snap["lanes"]):
             tau = " ".join(f"{x:+.1f}" for x in lane["tau"])
@@ -775,7 +814,59 @@ class PanelMixin:
         for b in self.lane_reset_buttons[len(snap["lanes"]) :]:
             if b.visible:
                 b.visible = False
-        self.readout.content = "\n".join(lines)
+        note = self._friction_note(snap)
+        self.readout.content = "\n".join(lines) + (f"\n\n<small>{note}</small>" if note else "")
+
+    def _friction_note(self, snap: dict) -> str:
+        """Say when a lane's τ is friction being held: at rest (every joint slower than
+        1 mrad/s) a nonzero τ within the joint's Coulomb bound is what the servo's integral
+        pushes against static friction, which holds it (nothing moves)."""
+        held = []
+        for sl, lane in zip(self.sim.lanes, snap["lanes"]):
+            c = np.ravel(getattr(sl.plant, "coulomb", np.zeros(0)))
+            active = np.ravel(getattr(sl.plant, "active", np.arange(c.size)))
+            tau = np.ravel(lane["tau"])
+            if c.size == 0 or active.size != tau.size or lane["diverged"]:
+                continue
+            bound = c[active]
+            v = np.ravel(getattr(sl.plant, "v", np.ones(c.size)))
+            at_rest = v.size == c.size and float(np.abs(v[active]).max()) < 1e-3  # rad/s
+            joints = [j for j in range(tau.size)
+                      if at_rest and 0.05 < abs(tau[j]) <= bound[j] + 1e-6]
+            if joints:
+                held.append((lane["name"], joints, bound))
+        if not held:
+            return ""
+        name, joints, bound = held[0]
+        which = ", ".join(str(j + 1) for j in joints)
+        limits = ", ".join(f"{bound[j]:g}" for j in joints)
+        return (f"At rest, τ of joint {which} ({name}) is friction being held: within the "
+                f"Coulomb bound ({limits} N·m), static friction holds what the integral term "
+                "wound up, and nothing moves.")
+
+    def _show_play_state(self, playing: bool) -> None:
+        """The button of the state in force is the coloured one and says so."""
+        want = (("▶ playing", "green"), ("pause", None)) if playing else (
+            ("play", None), ("⏸ paused", "orange"))
+        for b, (label, color) in zip((self.play_button, self.pause_button), want):
+            if b.label != label:
+                b.label = label
+            if b.color != color:
+                b.color = color
+
+    def _close_lane_notices(self) -> None:
+        """Close the "lane diverged" notifications of lanes that are no longer diverged
+        (reset, rebuilt, another preset)."""
+        notices = getattr(self, "lane_notices", None)
+        if not notices:
+            return
+        diverged = {sl.name for sl in self.sim.lanes if sl.diverged}
+        for name in [n for n in notices if n not in diverged]:
+            for h in notices.pop(name):
+                try:
+                    h.remove()
+                except Exception:  # noqa: BLE001 - the tab may be gone
+                    pass
 
     def update_plots(self, history: dict) -> None:
         """τ, f, p of the plotted joint for every lane, downsampled to ≤ 500 points."""
@@ -799,6 +890,12 @@ class PanelMixin:
                     ys.append(np.where(np.isfinite(a), a, np.nan))
                 else:
                     ys.append(np.full(t.shape, np.nan))
+            shown = [y for y, lane in zip(ys, range(3)) if lane < len(lanes)]
+            ranges = self.__dict__.setdefault("_y_ranges", {})
+            rng = y_range(shown, MIN_SPAN[sig], ranges.get(sig))
+            if rng != ranges.get(sig):  # a new y scale rebuilds the chart: only on a change
+                ranges[sig] = rng
+                plot.scales = {**plot.scales, "y": _y_scale(rng)}
             plot.data = (t, *ys)
             series = list(plot.series)
             changed = False

@@ -39,7 +39,7 @@ class SimInputError(ValueError):
 class SimEvent:
     """A user-facing message from the simulation (shown as a notification)."""
 
-    kind: str  # "diverged" | "info" | "error"
+    kind: str  # "diverged" | "finished" | "info" | "error"
     message: str
     lane: str | None = None
 
@@ -89,15 +89,22 @@ class RealTime:
         while n > 0:
             m = min(n, 100)
             with self._lock:
-                self._step_n(m)
+                done = self._step_n(m)
             n -= m
             self._log_rerun()
+            if done < m:  # the scenario finished: stop there, as playing does
+                return
 
-    def _step_n(self, n: int) -> None:
-        """Step every live lane ``n`` samples (lock held)."""
+    def _step_n(self, n: int) -> int:
+        """Step every live lane ``n`` samples (lock held); returns the samples stepped
+        (fewer when the scenario reaches its end, :meth:`_finish`)."""
         dt = self.dt
         scripted = self.scenario.hand_motion != "none"
-        for _ in range(n):
+        end = None if self.finished else self.scenario_end
+        for i in range(n):
+            if end is not None and self.t >= end - 0.5 * dt:
+                self._finish(end)
+                return i
             t = self.t
             if scripted:
                 d = self._script_displacement(t)
@@ -120,6 +127,19 @@ class RealTime:
                     self._diverge(sl, f"the virtual object ran away (|p_d| > {RUNAWAY_POSITION:g})")
             self.k += 1
             self.t = self.k * dt
+        return n
+
+    def _finish(self, end: float) -> None:
+        """The scenario ran its duration: pause once and say so (play goes on past it)."""
+        self.finished = True
+        self.playing = False
+        self.events.put(
+            SimEvent(
+                "finished",
+                f"scenario {self.scenario.kind} finished at t = {end:g} s (its duration); "
+                "press play to go on past it, or reset",
+            )
+        )
 
     def _diverge(self, sl: SimLane, reason: str) -> None:
         sl.diverged, sl.reason = True, reason

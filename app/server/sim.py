@@ -209,6 +209,7 @@ class Simulation(RealTime):
         self._motion = None
         self.t = 0.0
         self.k = 0
+        self.finished = False  # the scenario reached its duration (see scenario_end)
         self.realtime_factor = 0.0  # sim seconds per wall second while playing
         self.capacity = 0.0  # sim seconds per second of compute (how far above real time)
         self.missed_steps = 0  # samples dropped because the thread fell behind real time
@@ -814,8 +815,16 @@ class Simulation(RealTime):
                 if sl.name == lane:
                     self._reset_lane(sl)
 
+    @property
+    def scenario_end(self) -> float | None:
+        """Where an experiment's scenario ends [s]: its ``duration`` (the sim pauses there
+        once, :attr:`finished`); None for the free scenario, which plays for ever."""
+        sc = self.scenario
+        return None if sc.kind == "free" else float(sc.duration)
+
     def _reset_locked(self) -> None:
         self.t, self.k = 0.0, 0
+        self.finished = False
         for sl in self.lanes:
             self._reset_lane(sl)
         self._anchor = None
