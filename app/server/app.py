@@ -31,6 +31,8 @@ SCENE_HZ = 30.0
 READOUT_HZ = 4.0
 #: How often the display thread looks for a tab (and for events) while none is open [s].
 IDLE_PERIOD = 0.2
+#: Length of the hand gizmo's arrows on screen [px], in every mode and at any camera distance.
+GIZMO_PIXELS = 110.0
 
 
 class TunerApp(PanelMixin):
@@ -70,8 +72,11 @@ class TunerApp(PanelMixin):
             "/lights/sky", sky_color=(255, 255, 255), ground_color=(110, 110, 120), intensity=1.6
         )
         self._draw_ground()
+        # fixed: the gizmo's size is in screen pixels (drei's PivotControls), so it stays
+        # grabbable however far the camera pulls back (three arms side by side)
         self.handle = server.scene.add_transform_controls(
-            "/hand", scale=0.15, disable_rotations=True, depth_test=False, line_width=3.0
+            "/hand", scale=GIZMO_PIXELS, fixed=True, disable_rotations=True, depth_test=False,
+            line_width=3.0,
         )
         self.handle.on_update(self._on_handle)
         server.on_client_connect(self._on_connect)

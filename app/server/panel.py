@@ -832,7 +832,7 @@ class PanelMixin:
             v = np.ravel(getattr(sl.plant, "v", np.ones(c.size)))
             at_rest = v.size == c.size and float(np.abs(v[active]).max()) < 1e-3  # rad/s
             joints = [j for j in range(tau.size)
-                      if at_rest and 0.05 < abs(tau[j]) <= bound[j] + 1e-6]
+                      if at_rest and 0.05 < abs(tau[j]) <= bound[j] * (1 + 1e-3)]
             if joints:
                 held.append((lane["name"], joints, bound))
         if not held:
