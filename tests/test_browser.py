@@ -110,7 +110,8 @@ def test_harness_variance_tells_blank_from_drawn(page):
 #: view darker than DARK mean the arm is drawn. Measured on this scene (overlays hidden):
 #: ~6700 with the arm, ~150 with the arm's nodes hidden (the grid's darkest lines).
 DARK, ARM_DARK_PIXELS = 120, 2000
-GAIN_LABELS = ("K", "B", "L", "M", "H", "J", "F")
+GAIN_LABELS = ("K [N·m/rad]", "B [N·m·s/rad]", "L [N·m/(rad·s)]", "M [kg·m²]", "H [s]",
+               "J [s²]", "F [N·m]")
 
 
 @pytest.fixture(scope="module")
@@ -154,7 +155,7 @@ SLIDER_LABELS_JS = """() => Array.from(document.querySelectorAll('[role=slider]'
 
 
 def test_page_loads_with_the_gain_sliders(app_page):
-    label_row(app_page, "K").wait_for(state="visible")
+    label_row(app_page, "K [N·m/rad]").wait_for(state="visible")
     labels = app_page.evaluate(SLIDER_LABELS_JS)
     assert [x for x in labels if x in GAIN_LABELS] == list(GAIN_LABELS), labels
 
@@ -184,7 +185,7 @@ def test_slider_in_the_page_changes_the_gain_on_the_server(app_page, served):
         return np.broadcast_to(np.asarray(getattr(g, name), float), (sim.dof,)).copy()
 
     K0 = every_joint("K")
-    box = visible_input(label_row(app_page, "K"))
+    box = visible_input(label_row(app_page, "K [N·m/rad]"))
     box.fill("45000")
     box.press("Enter")
     wait_until(lambda: every_joint("K").max() == 45000.0, 20, "K = 45000 on the server")
@@ -194,7 +195,7 @@ def test_slider_in_the_page_changes_the_gain_on_the_server(app_page, served):
     F0 = every_joint("F")
     f_shown, step = served.sliders["F"].value, served.sliders["F"].step
     assert f_shown == F0.max()
-    thumb = label_row(app_page, "F").get_by_role("slider")
+    thumb = label_row(app_page, "F [N·m]").get_by_role("slider")
     thumb.focus()
     thumb.press("ArrowRight")  # one step up from the value shown
     wait_until(lambda: every_joint("F").max() == pytest.approx(f_shown + step), 20,

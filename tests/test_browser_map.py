@@ -88,7 +88,7 @@ def test_map_tab_computes_shows_the_heatmap_and_loads_a_cell(served):
         assert float(np.ravel(sim.gains.L)[0]) == pytest.approx(
             tab.result.y.values[2] * r * r)
         # the K slider in the page shows the loaded value
-        k_box = visible_input(label_row(page, "K"))
+        k_box = visible_input(label_row(page, "K [N·m/rad]"))
         page.get_by_role("tab", name="Controller").click()
         wait_until(lambda: abs(float(k_box.input_value()) - want_k) <= 100.0, 30,
                    "the K slider in the page", on_fail=lambda: k_box.input_value())

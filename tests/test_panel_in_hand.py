@@ -4,7 +4,8 @@
   y range of at least the signal's minimum span (uPlot's own auto range threw in its tick
   code and froze the plot), and the app's plots carry it.
 * exp4 stops at its duration: played (or advanced) for 300 s it pauses once at 12 s,
-  marked finished, no lane diverged; play goes on past it. The long-run finding the README
+  marked finished, no lane diverged; play goes on past it. Scenarios without a scripted
+  hand (free, Exp. I / II's force schedules) play on. The long-run finding the README
   states (the wrist drifts in the hand's null space until joint 3 saturates and its
   unlimited virtual object runs away) is checked too.
 * Notices and state: a diverged lane's notification is closed when the lane is reset; a
@@ -92,11 +93,13 @@ def test_exp4_played_for_300_s_stops_at_its_duration_without_diverging():
     assert not sim.finished and sim.t == 0.0
 
 
-def test_the_free_scenario_plays_on():
+@pytest.mark.parametrize("name", ["default", "exp1-pole"])
+def test_a_free_hand_or_a_force_schedule_plays_on(name):
+    from app.io.presets import for_robot
     from app.server.sim import Simulation
 
-    sim = Simulation()
-    assert sim.scenario.kind == "free" and sim.scenario_end is None
+    sim = Simulation(for_robot(load_preset(name), "ur5"))
+    assert sim.scenario.hand_motion == "none" and sim.scenario_end is None
     sim.advance(sim.scenario.duration + 0.5)
     assert not sim.finished
     assert sim.t == pytest.approx(sim.scenario.duration + 0.5)
@@ -180,7 +183,7 @@ def test_a_finished_scenario_says_so_in_the_status(tuner):
     from app.io.presets import for_robot
 
     sim = tuner.sim
-    sim.apply_preset(for_robot(load_preset("exp2-pole"), "ur5"))
+    sim.apply_preset(for_robot(load_preset("exp3"), "ur5"))
     sim.advance(sim.scenario.duration + 1.0)
     assert sim.finished
     tuner.update_readouts(sim.snapshot())

@@ -6,7 +6,7 @@
 // page by app/server/number_entry.py) listens in the capture phase on the window, before
 // React's own listeners on the page root, and keeps the typing to itself:
 //
-// - "input" and key events of a number box do not reach React (the text is edited
+// - "input", "change" and key events of a number box do not reach React (the text is edited
 //   natively: partial values are never sent, "1e5" and "-" can be typed);
 // - Enter, or leaving the box, parses the text (scientific notation, a Unicode minus,
 //   spaces and "_" as digit separators) and hands React the plain decimal digits in one
@@ -17,7 +17,13 @@
 (function () {
   if (window.__psmcNumberEntry) return;
   const PASS = "__psmcCommit";
-  const state = new WeakMap(); // input -> {before: text shown when focused}
+  // input -> {before: the text shown before the edit began, dirty: typed since}
+  const state = new WeakMap();
+  function track(el) {
+    let st = state.get(el);
+    if (!st) state.set(el, (st = { before: el.value, dirty: false }));
+    return st;
+  }
   window.__psmcNumberEntry = { commits: 0 };
 
   function isNumberBox(el) {
@@ -57,20 +63,24 @@
 
   function restore(el) {
     const st = state.get(el);
-    if (st) setNative.call(el, st.before);
+    if (!st) return;
+    setNative.call(el, st.before);
+    st.dirty = false;
   }
 
   function commit(el) {
     const st = state.get(el);
+    if (!st || !st.dirty) return;
+    st.dirty = false;
     const text = el.value;
-    if (!st || text === st.before) return;
+    if (text === st.before) return;
     const v = parse(text);
     if (v === null) {
       restore(el);
       say(el, `not a number: "${text.trim()}"; kept ${st.before}`);
       return;
     }
-    st.before = digits(v);
+    st.before = digits(v); // until the server answers: a refusal puts its value back
     setNative.call(el, st.before);
     window.__psmcNumberEntry.commits += 1;
     const ev = new Event("input", { bubbles: true });
@@ -81,25 +91,43 @@
   window.addEventListener(
     "focusin",
     (e) => {
-      if (isNumberBox(e.target)) state.set(e.target, { before: e.target.value });
+      if (isNumberBox(e.target)) state.set(e.target, { before: e.target.value, dirty: false });
     },
     true,
   );
+  // The first edit after a commit (or after the server put a value back) remembers the
+  // text React showed then: "beforeinput" comes before the text changes.
   window.addEventListener(
-    "input",
+    "beforeinput",
     (e) => {
-      if (isNumberBox(e.target) && !e[PASS]) e.stopPropagation();
+      if (!isNumberBox(e.target)) return;
+      const st = track(e.target);
+      if (!st.dirty) st.before = e.target.value;
+      e.stopPropagation();
     },
     true,
   );
-  for (const type of ["keydown", "keypress", "keyup", "beforeinput"]) {
+  // "change" too: the browser fires it on blur with the raw text ("2.5e4"), which Mantine
+  // would parse without its "e" (2) before this script's commit on "focusout".
+  for (const type of ["input", "change"]) {
+    window.addEventListener(
+      type,
+      (e) => {
+        if (!isNumberBox(e.target) || e[PASS]) return;
+        e.stopPropagation();
+        if (type === "input") track(e.target).dirty = true;
+      },
+      true,
+    );
+  }
+  for (const type of ["keydown", "keypress", "keyup"]) {
     window.addEventListener(
       type,
       (e) => {
         const el = e.target;
         if (!isNumberBox(el)) return;
         if (e.key === "ArrowUp" || e.key === "ArrowDown") {
-          if (type === "keydown") state.set(el, { before: el.value });
+          if (type === "keydown") track(el).dirty = false;
           return; // stepping stays live (Mantine handles it)
         }
         e.stopPropagation();

@@ -817,10 +817,12 @@ class Simulation(RealTime):
 
     @property
     def scenario_end(self) -> float | None:
-        """Where an experiment's scenario ends [s]: its ``duration`` (the sim pauses there
-        once, :attr:`finished`); None for the free scenario, which plays for ever."""
+        """Where a scripted scenario ends [s]: the ``duration`` of one whose hand is scripted
+        (Exp. III, IV; the sim pauses there once, :attr:`finished`); None for a free hand or
+        a force schedule (Exp. I, II), which play for ever. Played past its duration, exp4's
+        arm drifts until a lane diverges (README, *The web app*)."""
         sc = self.scenario
-        return None if sc.kind == "free" else float(sc.duration)
+        return None if sc.hand_motion == "none" else float(sc.duration)
 
     def _reset_locked(self) -> None:
         self.t, self.k = 0.0, 0
