@@ -171,11 +171,11 @@ def test_the_coloured_button_is_the_state_in_force(tuner):
     sim = tuner.sim
     sim.play()
     tuner.update_readouts(sim.snapshot())
-    assert tuner.play_button.color is not None and tuner.pause_button.color is None
+    assert tuner.play_button.color == "green" and tuner.pause_button.color == "gray"
     assert "playing" in tuner.play_button.label
     sim.pause()
     tuner.update_readouts(sim.snapshot())
-    assert tuner.play_button.color is None and tuner.pause_button.color is not None
+    assert tuner.play_button.color == "gray" and tuner.pause_button.color == "orange"
     assert "paused" in tuner.pause_button.label
 
 
@@ -238,3 +238,37 @@ def test_the_readout_says_when_tau_at_rest_is_friction_being_held(tuner):
     tuner.update_readouts(sim.snapshot())
     assert "friction being held" in tuner.readout.content
     assert f"joint {', '.join(str(j + 1) for j in held)} " in tuner.readout.content
+
+
+def test_loading_a_map_cell_on_the_arm_says_what_where_and_in_which_units(tuner):
+    """Joint-space arm: the cell's K and L go to joint 1 (× the arc radius²); the sliders
+    switch to joint 1 so they show what was loaded, and the message says both units."""
+    tab, sim = tuner.map_tab, tuner.sim
+    assert tuner.joint_dropdown.value == "all joints"
+    for axis, (name, lo, hi, n) in (("x", ("K", 2e4, 6e4, 2)), ("y", ("L", 2e4, 6e4, 2))):
+        tab.axis_dropdowns[axis].value = name
+        tab.low_numbers[axis].value, tab.high_numbers[axis].value = lo, hi
+        tab.count_numbers[axis].value = n
+    tab.duration_number.value = 0.3
+    tab._on_compute(None)
+    try:
+        wait_until(lambda: not tab.busy, 180, "the map to finish")
+        res = tab.result
+        r = float(tab.preset.plant["radius"])
+        tuner.messages.clear()
+        tab.load_cell(1, 0)
+        k, ell = res.x.values[1] * r * r, res.y.values[0] * r * r
+        assert float(np.ravel(sim.gains.K)[0]) == pytest.approx(k)
+        assert tuner.joint_dropdown.value.startswith("1 ")
+        assert tuner.sliders["K"].value == pytest.approx(round(k / 100.0) * 100.0, abs=100.0)
+        (title, body), = [(t, b) for t, b in tuner.messages if t == "Map cell loaded"]
+
+        def grouped(x):
+            return f"{x:,.0f}".replace(",", " ")
+
+        assert "joint 1" in body
+        assert f"K {grouped(k)} N·m/rad ({grouped(res.x.values[1])} N/m at the tool's arc)" \
+            in body
+        assert f"L {grouped(ell)} N·m/(rad·s) ({grouped(res.y.values[0])} N/(m·s)" in body
+    finally:
+        tab.close()

@@ -195,8 +195,9 @@ class PanelMixin:
         from app.server.number_entry import install as install_number_entry
 
         self.number_entry = install_number_entry(gui)  # number boxes commit on Enter / blur
-        self.play_button = gui.add_button("play")  # the coloured one is the state in force
-        self.pause_button = gui.add_button("⏸ paused", color="orange")
+        # the coloured one of the two is the state in force (_show_play_state)
+        self.play_button = gui.add_button("play", color="gray")
+        self.pause_button = gui.add_button("■ paused", color="orange")
         self.step_button = gui.add_button("single step", hint="pause and advance one sample (1 ms)")
         self.reset_button = gui.add_button("reset", hint="every lane back to rest at home")
         self.speed_dropdown = gui.add_dropdown(
@@ -441,6 +442,7 @@ class PanelMixin:
                 "y": _y_scale((-0.5, 0.5)),  # set from the data (app.server.plot_range)
             },
             axes=(up.Axis(space=40), up.Axis(size=52, space=18)),
+            padding=(8, 24, 0, 0),  # room for the top tick's label (the range's end)
             legend=up.Legend(show=True),
         )
 
@@ -846,8 +848,8 @@ class PanelMixin:
 
     def _show_play_state(self, playing: bool) -> None:
         """The button of the state in force is the coloured one and says so."""
-        want = (("▶ playing", "green"), ("pause", None)) if playing else (
-            ("play", None), ("⏸ paused", "orange"))
+        want = (("▶ playing", "green"), ("pause", "gray")) if playing else (
+            ("play", "gray"), ("■ paused", "orange"))
         for b, (label, color) in zip((self.play_button, self.pause_button), want):
             if b.label != label:
                 b.label = label
