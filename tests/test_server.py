@@ -343,12 +343,13 @@ def _uuid(handle) -> str:
 
 
 def test_app_panel_sliders_are_the_papers_gains(tuner):
-    """Sliders labelled exactly K B L M H J F, hints with units, ranges that cover the
-    paper's 1-DOF values and Table I, showing the gains in force."""
+    """Sliders labelled K B L M H J F with their joint unit ("K [N·m/rad]"), hints with
+    units, ranges that cover the paper's 1-DOF values and Table I, showing the gains in
+    force."""
     app, sim = tuner.app, tuner.sim
     assert list(app.sliders) == ["K", "B", "L", "M", "H", "J", "F"]
     for name, s in app.sliders.items():
-        assert s.label == name
+        assert s.label == f"{name} [{UNITS[name][-1]}]"
         for unit in UNITS[name]:
             assert unit in (s.hint or ""), f"{name}: hint lacks the unit {unit}: {s.hint!r}"
         for v in (PAPER_GAINS[name], TABLE_I_MAX[name]):

@@ -92,6 +92,7 @@ def test_plotted_time_axis_increases_and_spans_the_window_while_the_sim_runs_beh
         def __init__(self) -> None:
             self.data = None
             self.series = ({"label": "t"}, {}, {}, {})
+            self.scales = {}
 
     class Panel(PanelMixin):
         def __init__(self) -> None:
