@@ -151,6 +151,14 @@ def test_a_refused_value_restores_the_previous_one_and_says_so(page, served, app
                on_fail=lambda: box.input_value())
     page.get_by_text("not applied", exact=False).first.wait_for(state="visible")
     assert applied == [40000.0]  # the refused value never reached the simulation
+    served.messages.clear()
+    type_keys(page, box, "1e30")  # used to become 130, the "e" dropped, with no message
+    page.keyboard.press("Enter")
+    wait_until(lambda: any(t == "Refused" for t, _ in served.messages), 20, "1e30 refused")
+    assert "1e+30" in next(b for t, b in served.messages if t == "Refused")
+    wait_until(lambda: box.input_value() == "40000", 20, "the previous value in the box",
+               on_fail=lambda: box.input_value())
+    assert applied == [40000.0] and k_shown(served) == 40000.0
     # text that is no number: the box puts the value back and says so; nothing is sent
     n = len(applied)
     type_keys(page, box, "12x")

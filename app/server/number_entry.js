@@ -27,11 +27,7 @@
   window.__psmcNumberEntry = { commits: 0 };
 
   function isNumberBox(el) {
-    return (
-      el instanceof HTMLInputElement &&
-      !!el.closest(".mantine-NumberInput-root") &&
-      !el.closest(".psmc-live-entry")
-    );
+    return el instanceof HTMLInputElement && !!el.closest(".mantine-NumberInput-root");
   }
 
   function parse(text) {
