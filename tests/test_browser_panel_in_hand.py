@@ -207,8 +207,28 @@ def test_a_settled_tau_keeps_drawing_for_30_s(page, served):
                    20, "the plot's last τ")
         page.get_by_text("friction being held", exact=False).first.wait_for(state="visible")
         page.screenshot(path=str(screenshot_dir() / "app-settled-plots.png"))
+        # a tab opened while paused draws every plot's x axis (with a top padding on the
+        # charts it did not: uPlot never computed the x ticks until the data changed)
+        sim.pause()
+        late = page.context.new_page()
+        late_errors: list[str] = []
+        late.on("pageerror", lambda e: late_errors.append(f"page error: {e}"))
+        late.on("console", lambda m: late_errors.append(m.text) if m.type == "error" else None)
+        late.goto(page.url)
+        label_row(late, K_LABEL).wait_for(state="visible")
+        ticks = wait_until(lambda: (v := late.evaluate(X_TICKS_JS)) and len(v) == 3
+                           and all(v) and v, 30, "three plots with x ticks",
+                           on_fail=lambda: str(late.evaluate(X_TICKS_JS)))
+        assert all(t[0] == "-5" and t[-1] == "0" for t in ticks), ticks
+        late.screenshot(path=str(screenshot_dir() / "app-plots-late-tab.png"))
+        late.close()
+        assert not late_errors, late_errors
     finally:
         sim.pause()
+
+
+X_TICKS_JS = """() => Object.values(window.__viserTestpoints?.uplots || {})
+  .map(u => u.chart.axes[0]._values)"""
 
 
 def _red_extent(png: bytes) -> int:

@@ -42,8 +42,8 @@ def test_a_constant_or_near_constant_signal_gets_the_minimum_span(level, wiggle)
     assert hi - lo >= MIN_SPAN["tau"]
     assert lo <= y.min() and y.max() <= hi
     # ticks on 1/2/5 x 10^k steps: at most ~10 distinct labels, none repeated
-    step = nice_step(hi - lo)
-    ticks = np.arange(lo, hi + step / 2, step)
+    step = nice_step(hi - lo)  # (the range reaches EDGE steps past its outer ticks)
+    ticks = step * np.arange(math.ceil(lo / step), math.floor(hi / step) + 1)
     assert 3 <= ticks.size <= 12
     decimals = max(0, -math.floor(math.log10(step)))  # as uPlot labels its increments
     labels = [f"{t:.{decimals}f}" for t in ticks]

@@ -442,7 +442,6 @@ class PanelMixin:
                 "y": _y_scale((-0.5, 0.5)),  # set from the data (app.server.plot_range)
             },
             axes=(up.Axis(space=40), up.Axis(size=52, space=18)),
-            padding=(8, 24, 0, 0),  # room for the top tick's label (the range's end)
             legend=up.Legend(show=True),
         )
 

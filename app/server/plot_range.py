@@ -4,10 +4,11 @@ uPlot's own auto range fails on a constant or near-constant signal: after a rele
 τ settles to a value held by friction, its axis code threw ``RangeError: Invalid array
 length`` (a span of a few 1e-16 gives an absurd tick count), the plot froze while its
 readout moved on, and its ticks repeated one label. :func:`y_range` gives every signal a
-span of at least :data:`MIN_SPAN` (in the signal's unit), padded and rounded to a tick
-step of 1, 2 or 5 × 10^k, and keeps the range in force while the data still fits it
-comfortably (so the chart, which viser rebuilds when its scales change, is rebuilt only
-when the data leaves its range or shrinks to under a quarter of it).
+span of at least :data:`MIN_SPAN` (in the signal's unit), padded to a tick step of 1, 2
+or 5 × 10^k plus :data:`EDGE` of a step (so the outer tick labels are not cut), and keeps
+the range in force while the data still fits it comfortably (viser rebuilds the chart
+when its scales change: here only when the data leave the range or shrink to under a
+quarter of it).
 """
 
 from __future__ import annotations
@@ -23,11 +24,13 @@ MIN_SPAN = {"tau": 1.0, "f": 1.0, "p": 0.02}
 PAD = 0.1
 #: A range in force is kept while the data's padded span is at least this share of it.
 KEEP_SHARE = 0.25
+#: The range ends this many tick steps beyond the outer ticks (room for their labels).
+EDGE = 0.4
 
 
 def nice_step(span: float) -> float:
-    """The tick step 1, 2 or 5 × 10^k closest above ``span`` / 4 (span > 0)."""
-    raw = span / 4.0
+    """The tick step 1, 2 or 5 × 10^k closest above ``span`` / 5 (span > 0)."""
+    raw = span / 5.0
     mag = 10.0 ** math.floor(math.log10(raw))
     for m in (1.0, 2.0, 5.0, 10.0):
         if m * mag >= raw * (1 - 1e-12):
@@ -39,8 +42,8 @@ def y_range(
     arrays: Iterable[np.ndarray], min_span: float, current: Optional[tuple] = None
 ) -> tuple[float, float]:
     """``(low, high)`` for the finite values of ``arrays``: padded, at least ``min_span``
-    wide (and wide enough for float resolution at the data's magnitude), on tick-step
-    multiples; ``current`` is returned while it still contains the data and the data's
+    wide (and wide enough for float resolution at the data's magnitude), just past
+    tick-step multiples; ``current`` is returned while it still contains the data and the data's
     padded span is at least :data:`KEEP_SHARE` of it. With no finite value: ``current``,
     or a range of ``min_span`` about 0."""
     if not min_span > 0:
@@ -59,7 +62,8 @@ def y_range(
         if clo <= lo and hi <= chi and (hi - lo) >= KEEP_SHARE * (chi - clo):
             return current
     step = nice_step(hi - lo)
-    return (math.floor(lo / step) * step, math.ceil(hi / step) * step)
+    # past the outer ticks by EDGE steps, so the top tick's label is not cut by the edge
+    return (math.floor(lo / step) * step - EDGE * step, math.ceil(hi / step) * step + EDGE * step)
 
 
-__all__ = ["KEEP_SHARE", "MIN_SPAN", "PAD", "nice_step", "y_range"]
+__all__ = ["EDGE", "KEEP_SHARE", "MIN_SPAN", "PAD", "nice_step", "y_range"]
