@@ -31,6 +31,8 @@ SCENE_HZ = 30.0
 READOUT_HZ = 4.0
 #: How often the display thread looks for a tab (and for events) while none is open [s].
 IDLE_PERIOD = 0.2
+#: Length of the hand gizmo's arrows on screen [px], in every mode and at any camera distance.
+GIZMO_PIXELS = 110.0
 
 
 class TunerApp(PanelMixin):
@@ -49,6 +51,7 @@ class TunerApp(PanelMixin):
                  token: str | None = None) -> None:
         self.server, self.sim = server, sim
         self.messages: list[tuple[str, str]] = []
+        self.lane_notices: dict[str, list] = {}  # lane -> its "diverged" notifications
         self.last_export: str | None = None
         self._syncing = False
         self._lock = threading.RLock()
@@ -70,8 +73,11 @@ class TunerApp(PanelMixin):
             "/lights/sky", sky_color=(255, 255, 255), ground_color=(110, 110, 120), intensity=1.6
         )
         self._draw_ground()
+        # fixed: the gizmo's size is in screen pixels (drei's PivotControls), so it stays
+        # grabbable however far the camera pulls back (three arms side by side)
         self.handle = server.scene.add_transform_controls(
-            "/hand", scale=0.15, disable_rotations=True, depth_test=False, line_width=3.0
+            "/hand", scale=GIZMO_PIXELS, fixed=True, disable_rotations=True, depth_test=False,
+            line_width=3.0,
         )
         self.handle.on_update(self._on_handle)
         server.on_client_connect(self._on_connect)
@@ -98,14 +104,19 @@ class TunerApp(PanelMixin):
         color: str | None = None,
         auto_close: float | None = 6.0,
     ) -> None:
-        """Show a notification to ``client`` (or every connected tab); remember it."""
+        """Show a notification to ``client`` (or every connected tab); remember it.
+        Returns the notifications' handles (one per tab reached)."""
         self.messages.append((title, body))
         targets = [client] if client is not None else list(self.server.get_clients().values())
+        handles = []
         for c in targets:
             try:
-                c.add_notification(title, body, color=color, auto_close_seconds=auto_close)
+                handles.append(
+                    c.add_notification(title, body, color=color, auto_close_seconds=auto_close)
+                )
             except Exception:  # noqa: BLE001 - a gone client must not break the others
                 pass
+        return handles
 
     # ------------------------------------------------------------------ clients
     def _on_connect(self, client) -> None:
@@ -298,10 +309,14 @@ class TunerApp(PanelMixin):
             self._stop.wait(max(0.0, period - (time.perf_counter() - t0)))
 
     def _notify_event(self, ev) -> None:
-        title = {"diverged": "Lane diverged", "warning": "Note"}.get(ev.kind, "Simulation")
+        title = {"diverged": "Lane diverged", "warning": "Note",
+                 "finished": "Scenario finished"}.get(ev.kind, "Simulation")
         color = {"diverged": "red", "error": "red", "warning": "yellow"}.get(ev.kind)
         sticky = ev.kind in ("diverged", "error")
-        self.notify(title, ev.message, color=color, auto_close=None if sticky else 6.0)
+        handles = self.notify(title, ev.message, color=color,
+                              auto_close=None if sticky else 10.0)
+        if ev.kind == "diverged" and ev.lane is not None:  # closed when the lane is reset
+            self.lane_notices.setdefault(ev.lane, []).extend(handles)
         self.sync_rerun_line()  # rerun stopped, say: its line says why
 
     def close(self) -> None:

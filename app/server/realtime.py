@@ -37,7 +37,7 @@ class SimInputError(PsmcError, ValueError):
 class SimEvent:
     """A user-facing message from the simulation (shown as a notification)."""
 
-    kind: str  # "diverged" | "info" | "error"
+    kind: str  # "diverged" | "finished" | "info" | "error"
     message: str
     lane: str | None = None
 
@@ -59,7 +59,7 @@ class Clock:
     def __init__(
         self,
         lock: threading.RLock,
-        step: Callable[[int], None],
+        step: Callable[[int], int],
         after_block: Callable[[], None],
         samples: Callable[[], int],
         dt: Callable[[], float],

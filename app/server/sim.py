@@ -209,6 +209,7 @@ class Simulation:
         self._motion = None
         self.t = 0.0
         self.k = 0
+        self.finished = False  # the scenario reached its duration (see scenario_end)
         #: The real-time thread and its figures (play / pause / speed are delegated below).
         self.clock = Clock(self._lock, step=self._step_n, after_block=self._log_rerun,
                            samples=lambda: self.k, dt=lambda: self.dt, events=self.events,
@@ -277,15 +278,22 @@ class Simulation:
         while n > 0:
             m = min(n, 100)
             with self._lock:
-                self._step_n(m)
+                done = self._step_n(m)
             n -= m
             self._log_rerun()
+            if done < m:  # the scenario finished: stop there, as playing does
+                return
 
-    def _step_n(self, n: int) -> None:
-        """Step every live lane ``n`` samples (lock held)."""
+    def _step_n(self, n: int) -> int:
+        """Step every live lane ``n`` samples (lock held); returns the samples stepped
+        (fewer when the scenario reaches its end, :meth:`_finish`)."""
         dt = self.dt
         scripted = self.scenario.hand_motion != "none"
-        for _ in range(n):
+        end = None if self.finished else self.scenario_end
+        for i in range(n):
+            if end is not None and self.t >= end - 0.5 * dt:
+                self._finish(end)
+                return i
             t = self.t
             if scripted:
                 d = self._script_displacement(t)
@@ -308,6 +316,19 @@ class Simulation:
                     self._diverge(sl, f"the virtual object ran away (|p_d| > {RUNAWAY_POSITION:g})")
             self.k += 1
             self.t = self.k * dt
+        return n
+
+    def _finish(self, end: float) -> None:
+        """The scenario ran its duration: pause once and say so (play goes on past it)."""
+        self.finished = True
+        self.clock.playing = False  # lock held (the clock's pause() would take it again)
+        self.events.put(
+            SimEvent(
+                "finished",
+                f"scenario {self.scenario.kind} finished at t = {end:g} s (its duration); "
+                "press play to go on past it, or reset",
+            )
+        )
 
     def _diverge(self, sl: SimLane, reason: str) -> None:
         sl.diverged, sl.reason = True, reason
@@ -953,8 +974,18 @@ class Simulation:
                 if sl.name == lane:
                     self._reset_lane(sl)
 
+    @property
+    def scenario_end(self) -> float | None:
+        """Where a scripted scenario ends [s]: the ``duration`` of one whose hand is scripted
+        (Exp. III, IV; the sim pauses there once, :attr:`finished`); None for a free hand or
+        a force schedule (Exp. I, II), which play for ever. Played past its duration, exp4's
+        arm drifts until a lane diverges (README, *The web app*)."""
+        sc = self.scenario
+        return None if sc.hand_motion == "none" else float(sc.duration)
+
     def _reset_locked(self) -> None:
         self.t, self.k = 0.0, 0
+        self.finished = False
         for sl in self.lanes:
             self._reset_lane(sl)
         self.clock.restart()
