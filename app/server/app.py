@@ -10,6 +10,7 @@ control logic (docs/design.md: a thin UI).
 
 from __future__ import annotations
 
+import collections
 import logging
 import sys
 import threading
@@ -50,7 +51,9 @@ class TunerApp(PanelMixin):
     def __init__(self, server, sim: Simulation, start_thread: bool = True,
                  token: str | None = None) -> None:
         self.server, self.sim = server, sim
-        self.messages: list[tuple[str, str]] = []
+        #: the last notifications sent (title, body), newest last; bounded, so that a client
+        #: flooding refusals cannot grow the server
+        self.messages: collections.deque[tuple[str, str]] = collections.deque(maxlen=1000)
         self.lane_notices: dict[str, list] = {}  # lane -> its "diverged" notifications
         self.last_export: str | None = None
         self._syncing = False

@@ -219,9 +219,10 @@ def guard_callback(app, fn: Callable) -> Callable:
     return wrapper
 
 
-def _safely(fn: Callable, *args, **kwargs) -> None:
+def _safely(fn: Callable, *args, **kwargs) -> Any:
+    """``fn(*args, **kwargs)``, or None (logged once per line) if it raises."""
     try:
-        fn(*args, **kwargs)
+        return fn(*args, **kwargs)
     except Exception:  # noqa: BLE001 - the except path must not raise
         log.error("%s", f"{_callback_name(fn)} failed in a callback's error path: "
                         f"{traceback.format_exc(limit=1).splitlines()[-1]}"[:LOG_LIMIT])
@@ -314,8 +315,9 @@ class ClientGuard:
         self.refused += 1
         log.warning("%s", f"refused from client {client_id}: {what}: {why}"[:LOG_LIMIT])
         client = self._client(client_id)
-        if client is not None:  # straight to the tab: app.messages keeps every notice, and a
-            try:                # flood of refusals must not grow the server
+        self.app.messages.append(("Refused", why))  # a bounded deque: a flood cannot grow it
+        if client is not None:  # straight to the tab, not to every tab
+            try:
                 client.add_notification("Refused", why, color="yellow", auto_close_seconds=6.0)
             except Exception:  # noqa: BLE001
                 pass
@@ -355,7 +357,12 @@ class ClientGuard:
             updates = message.updates
             if not isinstance(updates, dict) or set(updates) != {"value"}:
                 raise Refused(f"{label!r}: only its value may be set")
-            updates["value"] = check_value(handle, updates["value"])
+            try:
+                updates["value"] = check_value(handle, updates["value"])
+            except Refused as exc:  # the value itself: in the panel's own wording, if any
+                explain = getattr(self.app, "refusal_text", None)
+                why = explain and _safely(explain, handle, updates["value"])
+                raise Refused(why or str(exc)) from None
         except Refused as exc:
             self._refuse(client_id, f"{label!r} = {short(message.updates)}", str(exc))
             self._restore(handle)

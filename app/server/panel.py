@@ -578,17 +578,30 @@ class PanelMixin:
     def _on_speed(self, event) -> None:
         self.sim.speed = SPEEDS[self.speed_dropdown.value]
 
+    def _gain_refusal(self, name: str, value) -> str:
+        """The one refusal text of a gain value: what, that the value in force stays, and
+        :func:`gain_range_text` (as the hint says)."""
+        joint = self.selected_joint()
+        now = (self.sim.all_joints_view()[name][0] if joint is None
+               else self.sim.joint_gains(joint)[name])
+        shown = f"{value:g}" if isinstance(value, (int, float)) else repr(value)[:40]
+        return (f"{name} = {shown} {JOINT_UNITS[name]} not applied ({name} stays {now:g}): "
+                f"{gain_range_text(name)}")
+
+    def refusal_text(self, handle, value) -> str | None:
+        """The panel's wording of a refusal by the guard (app/server/guard.py), or None for
+        the guard's own: a gain slider's refusal says what its hint says."""
+        for name, slider in self.sliders.items():
+            if slider is handle:
+                return self._gain_refusal(name, value)
+        return None
+
     def _on_gain(self, name: str, event) -> None:
         value = float(event.target.value)
         lo, hi, _ = GAIN_SLIDERS[name]
         joint = self.selected_joint()
         if not (math.isfinite(value) and lo <= value <= hi):  # refuse, never clamp silently
-            now = (self.sim.all_joints_view()[name][0] if joint is None
-                   else self.sim.joint_gains(joint)[name])
-            raise ValueError(
-                f"{name} = {value:g} {JOINT_UNITS[name]} not applied ({name} stays {now:g}): "
-                f"{gain_range_text(name)}"
-            )
+            raise ValueError(self._gain_refusal(name, value))
         if joint is None:  # keep the per-joint ratios (Table I): scale, do not flatten
             self.sim.rescale_gains(**{name: value})
             self.sync_panel()
