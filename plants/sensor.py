@@ -1,4 +1,5 @@
-"""Force sensor: the true force plus seeded Gaussian noise, through an optional low-pass.
+"""Force sensor: the true force plus seeded Gaussian noise, through an optional low-pass
+and an optional pure delay of whole samples.
 
 The reading follows the paper's sign (ERRATA): ``f`` is the force from the robot to the
 environment and the hand. The sensor is sampled once per control period ``dt`` and the
@@ -13,10 +14,16 @@ Filters (both with DC gain exactly 1):
   ``y(k) = y(k-1) + α (x(k) - y(k-1))``, ``α = 1 - exp(-ω_c dt)``.
 - ``order = 2``: Butterworth biquad (Q = 1/√2) by the bilinear transform with the cutoff
   pre-warped, in direct form II transposed.
+
+Delay: with ``delay = d`` samples the reading at sample k is the (noisy, filtered) value
+the sensor formed at sample ``k - d``; before the first ``d`` samples it is the value of the
+steady state :meth:`ForceSensor.reset` started from (the force at the reset, no noise).
+``d = 0`` is no delay. The same buffer serves floats and arrays.
 """
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import math
 import random
@@ -39,12 +46,14 @@ class SensorParams:
         cutoff_hz: low-pass cutoff in [Hz] (None: no filter); must be below Nyquist.
         order: 1 or 2 (see module docstring).
         seed: seed of the noise generator; the same seed repeats the same noise.
+        delay: pure delay of the reading in whole samples, 0..MAX_DELAY (0: none).
     """
 
     noise_std: float = 0.0
     cutoff_hz: float | None = None
     order: int = 1
     seed: int = 0
+    delay: int = 0
 
     def __post_init__(self) -> None:
         try:
@@ -74,6 +83,18 @@ class SensorParams:
             or self.seed < 0
         ):
             raise SensorError(f"seed = {self.seed!r} is out of range; allowed integers >= 0")
+        d = self.delay
+        if isinstance(d, float) and d.is_integer():
+            d = int(d)
+        if (isinstance(d, bool) or not isinstance(d, (int, np.integer))
+                or not 0 <= d <= MAX_DELAY):
+            raise SensorError(f"delay = {self.delay!r} is out of range; allowed whole samples "
+                              f"0..{MAX_DELAY}")
+        object.__setattr__(self, "delay", int(d))
+
+
+#: Longest sensor delay in samples (1 s at the paper's 1 ms).
+MAX_DELAY = 1000
 
 
 class ForceSensor:
@@ -103,8 +124,9 @@ class ForceSensor:
 
     @property
     def is_ideal(self) -> bool:
-        """True when the reading equals the true force (no noise, no filter)."""
-        return self.params.noise_std == 0.0 and self.params.cutoff_hz is None
+        """True when the reading equals the true force (no noise, no filter, no delay)."""
+        p = self.params
+        return p.noise_std == 0.0 and p.cutoff_hz is None and p.delay == 0
 
     def _design(self):
         fc, order = self.params.cutoff_hz, self.params.order
@@ -151,6 +173,9 @@ class ForceSensor:
             self._z1 = np.zeros_like(x)
             self._z2 = np.zeros_like(x)
         self._init_biquad_state(x)
+        d = self.params.delay
+        self._delay = (collections.deque([x if self._scalar else x.copy() for _ in range(d)])
+                       if d else None)
         self.reading = x if self._scalar else x.copy()
         return self.measure(f0)
 
@@ -168,6 +193,9 @@ class ForceSensor:
         sd = self.params.noise_std
         x = f + sd * self._rng.gauss(0.0, 1.0) if sd > 0.0 else f
         y = self._filter(x)
+        if self._delay is not None:
+            self._delay.append(y)
+            y = self._delay.popleft()
         self.reading = y
         return y
 
@@ -199,8 +227,11 @@ class ForceSensor:
         if sd > 0.0:
             x = x + sd * self._nprng.standard_normal(x.shape)
         y = self._filter(x)
+        if self._delay is not None:
+            self._delay.append(y.copy())
+            y = self._delay.popleft()
         self.reading = y.copy()
         return self.reading
 
 
-__all__ = ["ForceSensor", "SensorError", "SensorParams"]
+__all__ = ["MAX_DELAY", "ForceSensor", "SensorError", "SensorParams"]

@@ -16,7 +16,7 @@ per-call path of :func:`app.experiments.common.run_1dof`:
 **One source of parameters.** :func:`pack` reads every coefficient from the lane's own
 objects: the servo's ``_scalar`` tuple, the admittance's ``_scalar``, the plant's ``_c``
 and ``substeps``, the environment's and the hand's frozen parameters, the sensor's filter
-coefficients and state; the sensor's Gaussian noise is drawn from a copy of its own
+coefficients, state and delay line; the sensor's Gaussian noise is drawn from a copy of its own
 ``random.Random`` in the order it would draw it. The same floating-point operations run in
 the same order (no ``fastmath``), so each lane's trace equals ``run_1dof``'s to the last
 bit on this machine (``tests/test_batch1dof.py``).
@@ -64,16 +64,16 @@ __all__ = [
  MASS, HH, HB, DEN, NSUB, PLIM, VLIM,  # joint (5) + relation (4)
  KS, DS, SURF, C3E, EXP,  # environment
  HON, KH, DH, CAP, CEN,  # hand
- IDEAL, SD, ORD, F0, F1, F2, FA1, FA2) = range(44)  # sensor
-NC = 44
+ IDEAL, SD, ORD, F0, F1, F2, FA1, FA2, DLY) = range(45)  # sensor
+NC = 45
 # -- state columns of S (N, NS) ------------------------------------------------------------
 (SA1, SA2, SA3, SPD1, SPD2, SE1, SE2, SINT, SSIG, SPD, SVD, SP, SV, SFE, SFH, SFM,
- SY, SZ1, SZ2) = range(19)
-NS = 19
+ SY, SZ1, SZ2, SDP) = range(20)
+NS = 20
 
 
 @njit(inline="always", error_model="numpy")
-def _lane(i, C, S, fd, fd_row, hoff, h_row, noise, z_row, OP, OPD, OTAU, OF, OSIG, END,
+def _lane(i, C, S, fd, fd_row, hoff, h_row, noise, z_row, DB, OP, OPD, OTAU, OF, OSIG, END,
           check_every):
     """Run lane ``i`` over all samples; record into the O* arrays whose width is > 0."""
     n = fd.shape[1]
@@ -94,11 +94,13 @@ def _lane(i, C, S, fd, fd_row, hoff, h_row, noise, z_row, OP, OPD, OTAU, OF, OSI
     ideal = c[IDEAL] != 0.0
     sd, order = c[SD], int(c[ORD])
     b0, b1, b2, a1f, a2f = c[F0], c[F1], c[F2], c[FA1], c[FA2]
+    dly = int(c[DLY])
     s = S[i]
     a1, a2, a3, pd1, pd2, e1, e2 = s[SA1], s[SA2], s[SA3], s[SPD1], s[SPD2], s[SE1], s[SE2]
     integral, sigma, p_d, v_d = s[SINT], s[SSIG], s[SPD], s[SVD]
     p, v, fe, fh, fm = s[SP], s[SV], s[SFE], s[SFH], s[SFM]
     sy, z1, z2 = s[SY], s[SZ1], s[SZ2]
+    dp = int(s[SDP])
     fr, hr, zr = fd_row[i], h_row[i], z_row[i]
     rec_p, rec_pd, rec_tau = OP.shape[1] > 0, OPD.shape[1] > 0, OTAU.shape[1] > 0
     rec_f, rec_sig = OF.shape[1] > 0, OSIG.shape[1] > 0
@@ -192,7 +194,14 @@ def _lane(i, C, S, fd, fd_row, hoff, h_row, noise, z_row, OP, OPD, OTAU, OF, OSI
                     z1 = b1 * xs - a1f * y + z2
                     z2 = b2 * xs - a2f * y
                 sy = y
-                fm = y
+                if dly > 0:  # the delay line: out the value of k - dly, in this one
+                    fm = DB[i, dp]
+                    DB[i, dp] = y
+                    dp += 1
+                    if dp == dly:
+                        dp = 0
+                else:
+                    fm = y
         # Joint1DOF.is_finite (rigid: the link is the servo side)
         if not (math.isfinite(p) and math.isfinite(v) and abs(p) < plim and abs(v) < vlim):
             end = k0
@@ -201,22 +210,23 @@ def _lane(i, C, S, fd, fd_row, hoff, h_row, noise, z_row, OP, OPD, OTAU, OF, OSI
     s[SINT], s[SSIG], s[SPD], s[SVD] = integral, sigma, p_d, v_d
     s[SP], s[SV], s[SFE], s[SFH], s[SFM] = p, v, fe, fh, fm
     s[SY], s[SZ1], s[SZ2] = sy, z1, z2
+    s[SDP] = dp
     END[i] = end
 
 
 @njit(cache=True, error_model="numpy")
-def _run_serial(C, S, fd, fd_row, hoff, h_row, noise, z_row, OP, OPD, OTAU, OF, OSIG, END,
-                check_every):
+def _run_serial(C, S, fd, fd_row, hoff, h_row, noise, z_row, DB, OP, OPD, OTAU, OF, OSIG,
+                END, check_every):
     for i in range(C.shape[0]):
-        _lane(i, C, S, fd, fd_row, hoff, h_row, noise, z_row, OP, OPD, OTAU, OF, OSIG, END,
+        _lane(i, C, S, fd, fd_row, hoff, h_row, noise, z_row, DB, OP, OPD, OTAU, OF, OSIG, END,
               check_every)
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def _run_parallel(C, S, fd, fd_row, hoff, h_row, noise, z_row, OP, OPD, OTAU, OF, OSIG, END,
-                  check_every):
+def _run_parallel(C, S, fd, fd_row, hoff, h_row, noise, z_row, DB, OP, OPD, OTAU, OF, OSIG,
+                  END, check_every):
     for i in prange(C.shape[0]):
-        _lane(i, C, S, fd, fd_row, hoff, h_row, noise, z_row, OP, OPD, OTAU, OF, OSIG, END,
+        _lane(i, C, S, fd, fd_row, hoff, h_row, noise, z_row, DB, OP, OPD, OTAU, OF, OSIG, END,
               check_every)
 
 
@@ -261,6 +271,9 @@ class Batch:
     z_row: np.ndarray
     names: list
     F: np.ndarray  #: effective F per lane [N] (for ``saturated``)
+    #: The sensors' delay lines (N, max delay), oldest first from the ring position in
+    #: ``S[:, SDP]``; None when no lane has a delay.
+    db: np.ndarray | None = None
 
     @property
     def lanes(self) -> int:
@@ -364,6 +377,8 @@ def pack(
     h_row = np.zeros(N, np.int64)
     z_row = np.zeros(N, np.int64)
     F = np.zeros(N)
+    delays = [int(getattr(lane.plant.sensor.params, "delay", 0)) for lane in lanes]
+    db = np.zeros((N, max(delays))) if max(delays, default=0) > 0 else None
     shared_fd = None
     if f_d is not None:
         shared_fd = np.asarray(f_d, dtype=float).reshape(-1)
@@ -411,6 +426,9 @@ def pack(
                 c[ORD] = 2.0
                 c[F0], c[F1], c[F2], c[FA1], c[FA2] = coeffs
             S[i, SY], S[i, SZ1], S[i, SZ2] = sensor._y, sensor._z1, sensor._z2
+            if delays[i]:
+                c[DLY] = float(delays[i])
+                db[i, :delays[i]] = list(sensor._delay)
             if sp.noise_std > 0.0:
                 state = sensor._rng.getstate()
 
@@ -429,7 +447,7 @@ def pack(
             fd_row[i] = fd_rows.index(("obj", id(lane.f_d)),
                                       lambda f=lane.f_d: [float(f(t)) for t in times])
     return Batch(C, S, fd_rows.table(), fd_row, h_rows.table(), h_row, z_rows.table(), z_row,
-                 [lane.name for lane in lanes], F)
+                 [lane.name for lane in lanes], F, db)
 
 
 SIGNALS = ("p", "p_d", "tau", "f", "sigma")
@@ -462,8 +480,10 @@ def run_batch(
     out = {s: np.empty((N, n)) if s in record else np.empty((N, 0)) for s in SIGNALS}
     end = np.zeros(N, np.int64)
     kernel = _run_parallel if parallel else _run_serial
+    if batch.db is None:
+        batch.db = np.zeros((N, 1))
     kernel(batch.C, batch.S, batch.fd, batch.fd_row, batch.hoff, batch.h_row, batch.noise,
-           batch.z_row, out["p"], out["p_d"], out["tau"], out["f"], out["sigma"], end,
+           batch.z_row, batch.db, out["p"], out["p_d"], out["tau"], out["f"], out["sigma"], end,
            int(check_every))
     signals = {s: out[s] for s in record}
     for i in np.flatnonzero(end < n):
@@ -527,6 +547,6 @@ def warm_up(parallel: bool = True) -> float:
     for kernel in (_run_serial, _run_parallel) if parallel else (_run_serial,):
         out = [np.empty((2, 4)), np.empty((2, 0)), np.empty((2, 4)), np.empty((2, 4)),
                np.empty((2, 0))]
-        kernel(C, np.zeros((2, NS)), rows, idx, rows, idx, rows, idx, *out,
+        kernel(C, np.zeros((2, NS)), rows, idx, rows, idx, rows, idx, np.zeros((2, 1)), *out,
                np.zeros(2, np.int64), 50)
     return time.perf_counter() - t0
