@@ -134,6 +134,12 @@ class ArmParams:
         ground_damping: its damping [N·s/m], >= 0 (acts only while pressed, only pushing).
         ground_margin: the links' radius around the joint origins [m], >= 0 (the tool
             point, on the flange's face, meets the floor at 0).
+        payload: a point mass at the tool point [kg], >= 0, carried by the tool frame's
+            parent link: it adds to that link's inertia (pinocchio's ``model.inertias``)
+            and so to ``M(q)`` and the Coriolis terms. Its weight is not in the gravity
+            compensation, which knows the arm alone (``gravity = "compensated"``: the
+            payload's gravity torque acts on the joints; ``"uncompensated"``: the whole
+            weight does; ``"zero"``: none).
     """
 
     robot: str = "ur5"
@@ -154,6 +160,7 @@ class ArmParams:
     ground_stiffness: float = 2e4
     ground_damping: float = 500.0
     ground_margin: float = 0.05
+    payload: float = 0.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.robot, str) or not self.robot:
@@ -175,6 +182,7 @@ class ArmParams:
         _check_scalar("ground_stiffness", self.ground_stiffness, 0.0, strict=True)
         _check_scalar("ground_damping", self.ground_damping, 0.0)
         _check_scalar("ground_margin", self.ground_margin, 0.0)
+        _check_scalar("payload", self.payload, 0.0)
         if (
             isinstance(self.substeps, bool)
             or int(self.substeps) != self.substeps
@@ -429,6 +437,7 @@ class Arm:
             rotor = _per_joint("rotor_inertia", params.rotor_inertia, nv, 6e-4, 8e-5)
             self.armature = params.gear_ratio**2 * rotor
         self.model.armature[:] = self.armature
+        self._pay = self._add_payload(float(params.payload))
         self.lower = np.array(self.model.lowerPositionLimit, float)
         self.upper = np.array(self.model.upperPositionLimit, float)
         self._check_limits = params.limit_stiffness > 0 or params.limit_damping > 0
@@ -504,6 +513,31 @@ class Arm:
         if self._nb:
             _warm_up()
         self.reset()
+
+    def _add_payload(self, mass: float):
+        """Put ``mass`` at the tool point into the parent link's inertia; return the
+        pinocchio model and data of the payload alone, whose generalized gravity is the
+        torque the gravity compensation does not see (None when it needs none)."""
+        if mass == 0.0:
+            return None
+        frame = self.model.frames[self.tool_frame_id]
+        j = frame.parentJoint
+        point = pin.Inertia(mass, np.array(frame.placement.translation, float), np.zeros((3, 3)))
+        self.model.inertias[j] = self.model.inertias[j] + point
+        if self.params.gravity != "compensated":
+            return None  # "uncompensated": in the dynamics model's gravity; "zero": none
+        alone = pin.Model(self.model)
+        for i in range(alone.njoints):
+            alone.inertias[i] = pin.Inertia.Zero()
+        alone.inertias[j] = point
+        return alone, alone.createData()
+
+    def payload_gravity(self, q) -> np.ndarray | None:
+        """The payload's gravity torque at ``q`` [N·m] that acts on the joints on top of
+        the dynamics model's (None: no payload, or its weight is already in the model)."""
+        if self._pay is None:
+            return None
+        return pin.computeGeneralizedGravity(self._pay[0], self._pay[1], np.asarray(q, float))
 
     # -- state as views of the state array ---------------------------------------------------
     @property
@@ -800,8 +834,12 @@ class Arm:
         X = self._X
         M = pin.crba(self._dyn, self._dd, X[0])
         if self._gravity_free and self._status is not None and self._status & 2:
-            return M, self._zero_nv
-        return M, pin.nonLinearEffects(self._dyn, self._dd, X[0], X[1])
+            nle = self._zero_nv
+        else:
+            nle = pin.nonLinearEffects(self._dyn, self._dd, X[0], X[1])
+        if self._pay is not None:
+            nle = nle + self.payload_gravity(X[0])
+        return M, nle
 
     def _substep_numba(self, tau: np.ndarray) -> None:
         M, nle = self._dynamics_terms()
@@ -814,6 +852,8 @@ class Arm:
     def _substep(self, tau: np.ndarray) -> None:
         h, q, v, dyn, dd = self._h, self.q, self.v, self._dyn, self._dd
         tau_net = tau - pin.nonLinearEffects(dyn, dd, q, v)
+        if self._pay is not None:
+            tau_net -= self.payload_gravity(q)
         tau_net -= self._JF[0]  # force on the robot is −f
         if self._check_limits:
             dist = np.abs(q - self._mid)
@@ -920,10 +960,13 @@ class Arm:
         return self.J
 
     def gravity_torque(self, q=None) -> np.ndarray:
-        """``g(q)`` of the real arm [N·m], (nv,) (what "compensated" adds to the servo)."""
-        return pin.computeGeneralizedGravity(
-            self.model, self.data, self.q if q is None else q
-        ).copy()
+        """``g(q)`` of the arm [N·m], (nv,) (what "compensated" adds to the servo: without
+        a payload's weight, which the compensation does not know)."""
+        q = self.q if q is None else q
+        g = pin.computeGeneralizedGravity(self.model, self.data, q).copy()
+        if self._pay is not None:
+            g -= self.payload_gravity(q)
+        return g
 
     def motor_torque(self, tau) -> np.ndarray:
         """Torque the motors deliver for servo torque ``τ`` (``τ + g(q)`` if compensated)."""
@@ -936,12 +979,15 @@ class Arm:
     def energy(self) -> float:
         """Kinetic (links + rotors) plus gravitational potential energy [J] of the real arm.
 
-        In "compensated" and "zero" modes the potential is left out (gravity is cancelled).
+        In "compensated" and "zero" modes the potential is left out (gravity is cancelled),
+        but a payload's in "compensated" (its weight is not).
         """
         M = pin.crba(self.model, self.data, self.q)
         e = 0.5 * float(self.v @ M @ self.v)
         if self.params.gravity == "uncompensated":
             e += float(pin.computePotentialEnergy(self.model, self.data, self.q))
+        elif self._pay is not None:  # the payload's weight is not compensated
+            e += float(pin.computePotentialEnergy(self._pay[0], self._pay[1], self.q))
         return e
 
     def mass_matrix(self) -> np.ndarray:

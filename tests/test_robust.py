@@ -89,14 +89,11 @@ def test_grid_samples():
     assert sorted(set(s.values[1:, 1].tolist())) == [5.0, 10.0, 15.0]
 
 
-def test_too_few_samples_for_the_corners_and_the_unsimulated_names():
+def test_too_few_samples_for_the_corners():
     p = load_preset("exp1-pole")
     box = unc.make_box(p, ["mass:6:10", "coulomb:5:15"])
     with pytest.raises(unc.UncertaintyError, match="corners"):
         unc.make_samples(p, box, 4)
-    with pytest.raises(unc.UncertaintyError, match="no delay model"):
-        unc.make_box(p, ["delay:0:2"])
-    assert unc.make_box(p, ["delay:0:0", "mass:6:10"]) == {"mass": (6.0, 10.0)}
 
 
 def test_apply_sets_what_the_table_names():
@@ -223,7 +220,8 @@ def test_cli_writes_robust_json_and_png(tmp_path, capsys):
     (["--vary", "mass:a:b"], "numbers"),
     (["--vary", "mass:6:10", "--samples", "0"], "--samples 0"),
     (["--vary", "mass:6:10", "--samples", "2"], "corners"),
-    (["--preset", "exp4", "--vary", "payload:0:2"], "no payload model"),
+    (["--preset", "exp4", "--vary", "payload:-1:2"], "out of range"),
+    (["--vary", "delay:0:2.5"], "whole samples"),
     (["--preset", "nope", "--vary", "mass:6:10"], "no preset named"),
     (["--vary", "mass:6:10", "--variant", "pid"], "is not one of"),
     ([], "nothing varies"),

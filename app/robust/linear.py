@@ -20,7 +20,8 @@ holds τ over a sample):
   closed servo ``T(z) = (F_f + C) P / (1 + C P)`` with ``F_f = M (1 - z⁻¹)²/T²``, and the
   environment linearised: ``K_e(z) = k + d (1 - z⁻¹)/T`` (a wall's stiffness and damping;
   the rubber's ``dφ/dx`` at the largest |f_d| and its damper; plus the hand's spring and
-  damper when a hand motion is scripted).
+  damper when a hand motion is scripted), times ``z⁻ᵈ`` for a sensor delay of d samples
+  (the sensor's noise and low-pass are left out).
 
 For each loop: gain margin [dB], phase margin [deg] and their frequencies
 (``control.stability_margins``), and whether the closed loop is stable (its poles inside
@@ -173,6 +174,9 @@ def loops(preset: Preset, variant: str) -> dict:
         num, den = np.array([1.0]), np.array([1.0])
         for tf in parts:
             num, den = np.polymul(num, _poly(tf.num)), np.polymul(den, _poly(tf.den))
+        delay = int(preset.sensor.get("delay", 0))
+        if delay:  # the sensor's delay: z⁻ᵈ on the measured force
+            den = np.polymul(den, np.r_[1.0, np.zeros(delay)])
         out["contact"] = control.tf(num, den, dt)
     return out
 

@@ -4,15 +4,14 @@ The box is the preset's ``[uncertainty]`` table (validated by
 :func:`app.io.presets.check_uncertainty`), with ``--vary NAME:LO:HI`` entries added or
 replacing the preset's. On the 1-DOF robot a value is the parameter itself (absolute SI:
 ``mass`` kg, ``coulomb`` N, ``viscous`` N·s/m, ``stiffness`` N/m of a wall,
-``noise_std`` N), but ``rubber_factor`` (a factor on the rubber's φ, 1 = Fig. 4(b)'s fit)
+``noise_std`` N, ``delay`` samples of the force sensor, rounded to the nearest whole
+sample when applied), but ``rubber_factor`` (a factor on the rubber's φ, 1 = Fig. 4(b)'s fit)
 and ``hand_period`` / ``hand_amplitude`` (scales on the scripted hand's period and
 amplitude). On an arm every value is a scale on the preset's per-joint values
 (``coulomb``, ``viscous``, ``rotor_inertia``; 1 = the preset), and ``hand_period`` /
-``hand_amplitude`` likewise.
-
-``delay`` (sensor delay, samples) and ``payload`` (mass at the tool, kg) are part of the
-table's format, but the plants do not model them yet: a range other than ``[0, 0]`` is
-refused with a message saying so, and ``[0, 0]`` (the nominal) is ignored.
+``hand_amplitude`` likewise, but ``payload``: the absolute mass at the tool [kg]
+(:attr:`plants.arm.ArmParams.payload`, a point mass whose weight the gravity compensation
+does not know).
 
 **Samples** (:func:`make_samples`): the nominal plant first, then the box's 2^d corners,
 then a seeded Latin hypercube (:class:`scipy.stats.qmc.LatinHypercube`) filling up to
@@ -34,9 +33,6 @@ from app.io.presets import (
     uncertainty_names,
 )
 
-#: Names in the table's format that no plant models yet.
-NOT_SIMULATED = {"delay": "the force sensor has no delay model",
-                 "payload": "the arm has no payload model"}
 MAX_SAMPLES = 4096
 MAX_CORNER_DIMS = 10
 
@@ -81,13 +77,6 @@ def make_box(preset: Preset, vary=()) -> dict[str, tuple[float, float]]:
     for text in vary:
         name, rng = parse_vary(text, preset)
         box[name] = rng
-    for name in list(box):
-        if name in NOT_SIMULATED:
-            if box[name] == (0.0, 0.0):
-                del box[name]
-            else:
-                raise UncertaintyError(f"{name}: {NOT_SIMULATED[name]} yet; remove it from "
-                                       "--vary / [uncertainty] (or give it as [0, 0])")
     if not box:
         raise UncertaintyError("nothing varies: give --vary NAME:LO:HI or an [uncertainty] "
                                f"table; names for this preset: {', '.join(applicable(preset))}")
@@ -96,6 +85,10 @@ def make_box(preset: Preset, vary=()) -> dict[str, tuple[float, float]]:
 
 def nominal(preset: Preset, name: str) -> float:
     """Where the preset itself sits for ``name`` (1 for a scale)."""
+    if name == "payload":
+        return float(preset.plant.get("payload", 0.0))
+    if name == "delay":
+        return float(preset.sensor.get("delay", 0))
     if preset.plant.get("kind") == "arm" or name in ("rubber_factor", "hand_period",
                                                        "hand_amplitude"):
         return 1.0
@@ -188,6 +181,10 @@ def apply(preset: Preset, values: dict[str, float]) -> Preset:
             sc["hand_frequency"] = preset.scenario.hand_frequency / value
         elif name == "hand_amplitude":
             sc["hand_amplitude"] = preset.scenario.hand_amplitude * value
+        elif name == "payload":
+            plant["payload"] = value
+        elif name == "delay":
+            sensor["delay"] = int(math.floor(value + 0.5))
         elif arm:
             if name == "rotor_inertia" and plant.get("armature") is not None:
                 key = "armature"

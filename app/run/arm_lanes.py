@@ -406,6 +406,8 @@ class ArmLane(Lane):
             nle = arm._zero_nv
         else:
             nle = pin.nonLinearEffects(dyn, dd, q, v)
+        if arm._pay is not None:  # the payload's weight, not in the gravity compensation
+            nle = nle + arm.payload_gravity(q)
         tgt = arm.hand_target
         if tgt is None:
             return M, nle, arm._no_target, False
