@@ -129,3 +129,26 @@ def test_robust_over_the_payload_on_exp4():
     path = res.metrics["psmc2+aff"]["path_rms"]
     assert s.values[0, 0] == 0.0 and s.values[2, 0] == 3.0
     assert path[2] != path[0]  # the payload changed the run
+
+
+# -- speed paths give the same results --------------------------------------------------------
+def test_a_trial_cut_across_workers_equals_one_serial_chunk():
+    """tune cuts each trial's samples in one chunk per worker (split_size): the labels and
+    metrics are those of one serial chunk, to the bit."""
+    from app.map.executors import LocalExecutor, SerialExecutor
+    from app.robust.tune import TuneSetup, evaluate, split_size
+
+    p = load_preset("exp1-rubber")
+    box = unc.make_box(p, ["mass:6:10", "coulomb:5:15"])
+    setup = TuneSetup(p, box, unc.make_samples(p, box, 9, seed=3), ("K", "m"), (0.25, 4.0),
+                      "psmc2+aff", 1.0, 2, 0, 5)
+    ex = LocalExecutor(2)
+    try:
+        assert split_size(p, 9, ex) == 5 and split_size(p, 9, SerialExecutor()) is None
+        got = evaluate(setup, {"K": 1.7, "m": 0.6}, ex)
+    finally:
+        ex.close()
+    ref = evaluate(setup, {"K": 1.7, "m": 0.6}, SerialExecutor())
+    assert got.labels == ref.labels
+    for k, a in ref.metrics["psmc2+aff"].items():
+        np.testing.assert_array_equal(got.metrics["psmc2+aff"][k], a)

@@ -100,6 +100,8 @@ class DaskExecutor:
                 self._cluster.close()
             raise ExecutorError(f"cannot reach the Dask scheduler {scheduler!r}: {exc}") from None
         self.scheduler = scheduler or self._cluster.scheduler_address
+        #: Worker processes now (a caller may cut its work in this many chunks).
+        self.workers = max(1, len(self._client.scheduler_info().get("workers", {})))
 
     def run(self, fn: Callable, tasks: Sequence) -> Iterator[tuple[int, object]]:
         from distributed import as_completed

@@ -123,7 +123,11 @@ def run_1dof_samples(presets: Sequence[Preset], variant: str,
     traces: list = [None] * len(lanes)
     idx = [i for i, lane in enumerate(lanes) if batch1dof.batch_reason(lane) is None]
     if idx:
-        batch = batch1dof.pack([lanes[i] for i in idx], duration, dt, [motions[i] for i in idx])
+        keys = {_fd_key(presets[i]) for i in idx}
+        f_d = (_fd_row(keys.pop(), lanes[idx[0]].f_d, duration, dt) if len(keys) == 1
+               else None)
+        batch = batch1dof.pack([lanes[i] for i in idx], duration, dt, [motions[i] for i in idx],
+                               f_d=f_d)
         sig, end = batch1dof.run_batch(batch, ("f", "tau"), parallel=False)
         n = batch.samples
         t = np.arange(n) * dt
@@ -143,6 +147,26 @@ def run_1dof_samples(presets: Sequence[Preset], variant: str,
         m["lost_contact"], m["osc"] = contact_metrics(tr.t, tr.f[:, 0], tr.f_d[:, 0])
         rows.append((label_1dof(m), m))
     return rows
+
+
+def _fd_key(preset: Preset) -> tuple:
+    sc = preset.scenario
+    return (sc.f_d, tuple(sc.f_d_switch), sc.f_d_period)
+
+
+_FD_ROWS: dict = {}
+
+
+def _fd_row(key: tuple, f_d, duration: float, dt: float) -> np.ndarray:
+    """``f_d(k dt)`` for the run, as :func:`app.run.batch1dof.pack` evaluates it, once per
+    schedule (every sample of a box shares the scenario's; the tuner's trials reuse it)."""
+    n = int(round(duration / dt))
+    ck = (key, n, dt)
+    if ck not in _FD_ROWS:
+        if len(_FD_ROWS) > 32:
+            _FD_ROWS.clear()
+        _FD_ROWS[ck] = np.array([float(f_d(k * dt)) for k in range(n)])
+    return _FD_ROWS[ck]
 
 
 def run_arm_sample(preset: Preset, variant: str, duration: float) -> tuple[str, dict]:

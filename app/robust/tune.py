@@ -119,8 +119,20 @@ def evaluate(setup: TuneSetup, scales: dict, executor, samples=None):
     """Run the samples with the scaled gains: the :class:`RobustResult`."""
     ov = overrides_for(setup.preset, scales)
     with_overrides(setup.preset, ov)  # refused gains raise here (GainError), not in a worker
-    return compute_robust(setup.preset, setup.box, samples or setup.samples, [setup.variant],
-                          setup.duration, executor, overrides=ov)
+    samples = samples or setup.samples
+    return compute_robust(setup.preset, setup.box, samples, [setup.variant],
+                          setup.duration, executor, overrides=ov,
+                          chunk_size=split_size(setup.preset, len(samples), executor))
+
+
+def split_size(preset: Preset, n: int, executor) -> int | None:
+    """1-DOF samples per task: a trial's samples cut in one chunk per worker, so every
+    worker runs a share of each trial (None: the default, one chunk, or one arm run per
+    task)."""
+    workers = getattr(executor, "workers", None)
+    if preset.plant.get("kind") == "arm" or not workers or workers <= 1:
+        return None
+    return max(1, math.ceil(n / workers))
 
 
 def suggest(trial, setup: TuneSetup) -> dict[str, float]:
@@ -169,7 +181,9 @@ def run_tune(setup: TuneSetup, out: Path, resume: bool = False, executor="auto",
         from app.map.executors import make_executor
         from app.robust.compute import default_executor
 
-        executor = make_executor(default_executor(setup.preset, len(setup.samples), 1,
+        # the whole study's lane-seconds decide: a worker pool's start pays off over trials
+        executor = make_executor(default_executor(setup.preset,
+                                                  len(setup.samples) * max(1, todo), 1,
                                                   setup.duration))
     bar = None
     if progress:
