@@ -189,7 +189,8 @@ def apply(preset: Preset, values: dict[str, float]) -> Preset:
         try:
             if gain_changes:
                 gains = gains.replace(**gain_changes)
-            virtual_object = dataclasses.replace(preset.virtual_object, **vo)  # limits kept
+            virtual_object = (dataclasses.replace(preset.virtual_object, **vo)  # limits kept
+                              if {"m", "b"} & set(values) else preset.virtual_object)
         except GainError as exc:
             raise AxisError(str(exc)) from None
     cell = dataclasses.replace(preset, gains=gains, virtual_object=virtual_object, plant=plant,
