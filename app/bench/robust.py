@@ -1,6 +1,7 @@
 """Bench section: robust tuning (:mod:`app.robust`): ``robust`` on a 1-DOF preset and on
-exp4, ``tune`` on Exp. I rubber. Wall time of one run each (the machine's load average is
-in the note: on the shared 2-core machine it moves the figures by a factor of 2 or more).
+exp4, a 128 × 128 map, ``tune`` on Exp. I rubber. Wall time of one run each (the machine's
+load average is in the note: on the shared 2-core machine it moves the figures by a factor
+of 2 or more).
 ``--quick`` runs smaller versions (fewer samples, shorter runs, fewer trials), noted."""
 
 from __future__ import annotations
@@ -57,8 +58,22 @@ def robust_section(ctx: BenchContext) -> list[Row]:
     steps = n_arm * dur / arm.dt
     rows.append(Row(SECTION, f"robust exp4, {n_arm} samples × {dur:g} s, one scheme", wall, "s",
                     target="<= 30 s (64 × 12 s)", status=_status(wall, 30.0, full),
-                    note=f"{steps / wall:.3g} lane-steps/s (6-DOF, one run per process "
-                    f"call, not batched) on {r.executor}; {_load()}"))
+                    note=f"{steps / wall:.3g} lane-steps/s (6-DOF, one run per task, "
+                    f"not batched: pinocchio's crba + nle per sample) on {r.executor}; "
+                    f"{_load()}"))
+
+    from app.map.axes import parse_axis
+    from app.map.compute import compute_map
+
+    cells = 128 if full else 32
+    x, y = parse_axis(f"K:1e4:3e5:{cells}", p), parse_axis(f"L:1e4:3e5:{cells}", p)
+    t0 = time.perf_counter()
+    m = compute_map(p, x, y, ["psmc2+aff"], 2.0, "local")
+    wall = time.perf_counter() - t0
+    rows.append(Row(SECTION, f"map exp1-rubber K × L, {cells} × {cells} cells × 2 s", wall, "s",
+                    target="<= 5 s (128 × 128)", status=_status(wall, 5.0, full),
+                    note=f"{cells * cells * 2000 / wall:.3g} lane-steps/s incl. building the "
+                    f"lanes and the metrics per cell, on {m.executor}; {_load()}"))
 
     trials, samples = (200, 32) if full else (20, 17)
     setup = TuneSetup(p, box, unc.make_samples(p, box, samples), ("K", "B", "L", "M", "H", "J",

@@ -26,7 +26,7 @@ A preset is one TOML file with these tables (all optional except ``[controller]`
     [plant]                         # kind = "joint1dof" | "arm"; other keys: the plant's parameters
     [environment]                   # kind: none | wall | rubber (1-DOF), none | wall | pole (arm)
     [hand]                          # spring-damper hand: stiffness, damping, max_force
-    [sensor]                        # force sensor: noise_std, cutoff_hz, seed
+    [sensor]                        # force sensor: noise_std, cutoff_hz, order, seed, delay
     [scenario]                      # kind, duration, f_d schedule, scripted hand, start state
     [uncertainty]                   # name = [lo, hi]: the plant's ranges (robust, tune)
 
