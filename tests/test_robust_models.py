@@ -95,6 +95,12 @@ def test_apply_sets_delay_in_whole_samples_and_payload_in_kg():
     assert unc.apply(arm, {"payload": 1.25}).plant["payload"] == 1.25
     assert unc.nominal(arm, "payload") == 0.0
     assert unc.make_box(p, ["delay:0:4"]) == {"delay": (0.0, 4.0)}
+    box = unc.make_box(p, ["delay:0:4", "mass:6:10"])
+    for s in (unc.make_samples(p, box, 20, seed=1), unc.make_samples(p, box, 9, grid=True),
+              unc.make_samples(p, box, 7, fresh=True)):
+        d = s.values[:, 0]
+        assert np.array_equal(d, np.round(d)) and d.min() >= 0 and d.max() <= 4
+        assert len(set(s.values[:, 1].tolist())) > 2  # the other column is left alone
 
 
 def test_robust_over_the_delay_equals_single_runs_and_the_delay_hurts():

@@ -4,8 +4,8 @@ The box is the preset's ``[uncertainty]`` table (validated by
 :func:`app.io.presets.check_uncertainty`), with ``--vary NAME:LO:HI`` entries added or
 replacing the preset's. On the 1-DOF robot a value is the parameter itself (absolute SI:
 ``mass`` kg, ``coulomb`` N, ``viscous`` N·s/m, ``stiffness`` N/m of a wall,
-``noise_std`` N, ``delay`` samples of the force sensor, rounded to the nearest whole
-sample when applied), but ``rubber_factor`` (a factor on the rubber's φ, 1 = Fig. 4(b)'s fit)
+``noise_std`` N, ``delay`` samples of the force sensor, each sample's value rounded to
+the nearest whole sample), but ``rubber_factor`` (a factor on the rubber's φ, 1 = Fig. 4(b)'s fit)
 and ``hand_period`` / ``hand_amplitude`` (scales on the scripted hand's period and
 amplitude). On an arm every value is a scale on the preset's per-joint values
 (``coulomb``, ``viscous``, ``rotor_inertia``; 1 = the preset), and ``hand_period`` /
@@ -138,13 +138,14 @@ def make_samples(preset: Preset, box: dict, n: int, seed: int = 0,
         from scipy.stats import qmc
 
         u = qmc.LatinHypercube(d=d, seed=np.random.default_rng(seed)).random(n)
-        return Samples(names, lo + u * (hi - lo), ("lhs",) * n, "lhs", int(seed))
+        return Samples(names, _whole(names, lo + u * (hi - lo)), ("lhs",) * n, "lhs",
+                       int(seed))
     nom = np.array([nominal(preset, k) for k in names], float)
     if grid:
         k = max(2, int(math.floor(n ** (1.0 / d) + 1e-9)))
         axes = [np.linspace(a, b, k) for a, b in zip(lo, hi)]
         mesh = np.stack([m.ravel() for m in np.meshgrid(*axes, indexing="ij")], axis=1)
-        values = np.vstack([nom[None, :], mesh])
+        values = _whole(names, np.vstack([nom[None, :], mesh]))
         kinds = ("nominal",) + ("grid",) * len(mesh)
         return Samples(names, values, kinds, "grid", int(seed))
     if d > MAX_CORNER_DIMS:
@@ -164,7 +165,15 @@ def make_samples(preset: Preset, box: dict, n: int, seed: int = 0,
         u = qmc.LatinHypercube(d=d, seed=np.random.default_rng(seed)).random(n - fixed)
         values.append(lo + u * (hi - lo))
         kinds += ["lhs"] * (n - fixed)
-    return Samples(names, np.vstack(values), tuple(kinds), "lhs", int(seed))
+    return Samples(names, _whole(names, np.vstack(values)), tuple(kinds), "lhs", int(seed))
+
+
+def _whole(names: tuple, values: np.ndarray) -> np.ndarray:
+    """The ``delay`` column rounded to whole samples (what :func:`apply` sets)."""
+    if "delay" in names:
+        j = names.index("delay")
+        values[:, j] = np.floor(values[:, j] + 0.5)
+    return values
 
 
 def apply(preset: Preset, values: dict[str, float]) -> Preset:
