@@ -158,3 +158,34 @@ def test_a_trial_cut_across_workers_equals_one_serial_chunk():
     assert got.labels == ref.labels
     for k, a in ref.metrics["psmc2+aff"].items():
         np.testing.assert_array_equal(got.metrics["psmc2+aff"][k], a)
+
+
+def test_every_arm_path_carries_the_payload_alike():
+    """The fused lane (numba), the numpy backend and a plain Lane through app.run.loop give
+    the same traces with a payload, and they differ from the arm without one."""
+    from app.run.arm_lanes import make_arm_lane, run_arm
+    from app.run.loop import Lane
+    from app.run.loop import run as loop_run
+    from controllers import Gains
+
+    gains = Gains(K=np.full(6, 5000.0), B=np.full(6, 50.0), L=np.full(6, 1000.0), M=1.0,
+                  H=0.2, J=0.01, F=np.array([40.0, 40.0, 20.0, 8.0, 8.0, 8.0]))
+    params = ArmParams(payload=2.0)
+
+    def lane(backend, p=params):
+        return make_arm_lane("psmc2+aff", gains, (0.5, 0.5), arm_params=p, backend=backend)
+
+    fused = run_arm([lane("numba")], 0.4)[0]
+    numpy_ = run_arm([lane("numpy")], 0.4)[0]
+    ref = lane("numba")
+    plain = loop_run([Lane(ref.name, ref.servo, ref.admittance, ref.plant, ref.f_d)], 0.4,
+                     1e-3)[0]
+    bare = run_arm([lane("numba", ArmParams())], 0.4)[0]
+    scale = np.abs(fused.p).max()
+    for other in (numpy_, plain):
+        assert np.abs(other.p - fused.p).max() <= 1e-8 * scale
+        assert np.abs(other.tau - fused.tau).max() <= 1e-8 * np.abs(fused.tau).max()
+    # the servo holds the arm against the payload's weight: torque on joints 2-3 (the
+    # shoulder and elbow lift it), none needed without it
+    assert np.abs(bare.tau[-1]).max() < 1e-6
+    assert np.abs(fused.tau[-1, 1:3]).min() > 1.0
