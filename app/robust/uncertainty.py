@@ -4,15 +4,14 @@ The box is the preset's ``[uncertainty]`` table (validated by
 :func:`app.io.presets.check_uncertainty`), with ``--vary NAME:LO:HI`` entries added or
 replacing the preset's. On the 1-DOF robot a value is the parameter itself (absolute SI:
 ``mass`` kg, ``coulomb`` N, ``viscous`` N·s/m, ``stiffness`` N/m of a wall,
-``noise_std`` N), but ``rubber_factor`` (a factor on the rubber's φ, 1 = Fig. 4(b)'s fit)
+``noise_std`` N, ``delay`` samples of the force sensor, each sample's value rounded to
+the nearest whole sample), but ``rubber_factor`` (a factor on the rubber's φ, 1 = Fig. 4(b)'s fit)
 and ``hand_period`` / ``hand_amplitude`` (scales on the scripted hand's period and
 amplitude). On an arm every value is a scale on the preset's per-joint values
 (``coulomb``, ``viscous``, ``rotor_inertia``; 1 = the preset), and ``hand_period`` /
-``hand_amplitude`` likewise.
-
-``delay`` (sensor delay, samples) and ``payload`` (mass at the tool, kg) are part of the
-table's format, but the plants do not model them yet: a range other than ``[0, 0]`` is
-refused with a message saying so, and ``[0, 0]`` (the nominal) is ignored.
+``hand_amplitude`` likewise, but ``payload``: the absolute mass at the tool [kg]
+(:attr:`plants.arm.ArmParams.payload`, a point mass whose weight the gravity compensation
+does not know).
 
 **Samples** (:func:`make_samples`): the nominal plant first, then the box's 2^d corners,
 then a seeded Latin hypercube (:class:`scipy.stats.qmc.LatinHypercube`) filling up to
@@ -35,9 +34,6 @@ from app.io.presets import (
 )
 from controllers.errors import PsmcError
 
-#: Names in the table's format that no plant models yet.
-NOT_SIMULATED = {"delay": "the force sensor has no delay model",
-                 "payload": "the arm has no payload model"}
 MAX_SAMPLES = 4096
 MAX_CORNER_DIMS = 10
 
@@ -82,13 +78,6 @@ def make_box(preset: Preset, vary=()) -> dict[str, tuple[float, float]]:
     for text in vary:
         name, rng = parse_vary(text, preset)
         box[name] = rng
-    for name in list(box):
-        if name in NOT_SIMULATED:
-            if box[name] == (0.0, 0.0):
-                del box[name]
-            else:
-                raise UncertaintyError(f"{name}: {NOT_SIMULATED[name]} yet; remove it from "
-                                       "--vary / [uncertainty] (or give it as [0, 0])")
     if not box:
         raise UncertaintyError("nothing varies: give --vary NAME:LO:HI or an [uncertainty] "
                                f"table; names for this preset: {', '.join(applicable(preset))}")
@@ -97,6 +86,10 @@ def make_box(preset: Preset, vary=()) -> dict[str, tuple[float, float]]:
 
 def nominal(preset: Preset, name: str) -> float:
     """Where the preset itself sits for ``name`` (1 for a scale)."""
+    if name == "payload":
+        return float(preset.plant.get("payload", 0.0))
+    if name == "delay":
+        return float(preset.sensor.get("delay", 0))
     if preset.plant.get("kind") == "arm" or name in ("rubber_factor", "hand_period",
                                                        "hand_amplitude"):
         return 1.0
@@ -146,13 +139,14 @@ def make_samples(preset: Preset, box: dict, n: int, seed: int = 0,
         from scipy.stats import qmc
 
         u = qmc.LatinHypercube(d=d, seed=np.random.default_rng(seed)).random(n)
-        return Samples(names, lo + u * (hi - lo), ("lhs",) * n, "lhs", int(seed))
+        return Samples(names, _whole(names, lo + u * (hi - lo)), ("lhs",) * n, "lhs",
+                       int(seed))
     nom = np.array([nominal(preset, k) for k in names], float)
     if grid:
         k = max(2, int(math.floor(n ** (1.0 / d) + 1e-9)))
         axes = [np.linspace(a, b, k) for a, b in zip(lo, hi)]
         mesh = np.stack([m.ravel() for m in np.meshgrid(*axes, indexing="ij")], axis=1)
-        values = np.vstack([nom[None, :], mesh])
+        values = _whole(names, np.vstack([nom[None, :], mesh]))
         kinds = ("nominal",) + ("grid",) * len(mesh)
         return Samples(names, values, kinds, "grid", int(seed))
     if d > MAX_CORNER_DIMS:
@@ -172,7 +166,15 @@ def make_samples(preset: Preset, box: dict, n: int, seed: int = 0,
         u = qmc.LatinHypercube(d=d, seed=np.random.default_rng(seed)).random(n - fixed)
         values.append(lo + u * (hi - lo))
         kinds += ["lhs"] * (n - fixed)
-    return Samples(names, np.vstack(values), tuple(kinds), "lhs", int(seed))
+    return Samples(names, _whole(names, np.vstack(values)), tuple(kinds), "lhs", int(seed))
+
+
+def _whole(names: tuple, values: np.ndarray) -> np.ndarray:
+    """The ``delay`` column rounded to whole samples (what :func:`apply` sets)."""
+    if "delay" in names:
+        j = names.index("delay")
+        values[:, j] = np.floor(values[:, j] + 0.5)
+    return values
 
 
 def apply(preset: Preset, values: dict[str, float]) -> Preset:
@@ -189,6 +191,10 @@ def apply(preset: Preset, values: dict[str, float]) -> Preset:
             sc["hand_frequency"] = preset.scenario.hand_frequency / value
         elif name == "hand_amplitude":
             sc["hand_amplitude"] = preset.scenario.hand_amplitude * value
+        elif name == "payload":
+            plant["payload"] = value
+        elif name == "delay":
+            sensor["delay"] = int(math.floor(value + 0.5))
         elif arm:
             if name == "rotor_inertia" and plant.get("armature") is not None:
                 key = "armature"
