@@ -28,7 +28,8 @@ import math
 
 import numpy as np
 
-from app.io.presets import Preset, PresetError, VirtualObject, preset_from_dict
+from app.io.preset_fields import PresetError, VirtualObject
+from app.io.preset_schema import Preset, preset_from_dict
 from controllers import GAIN_FIELDS, Gains
 
 #: Contact distance from the pole's axis: pole radius + tool sphere radius [m].
@@ -167,7 +168,7 @@ def to_1dof_preset(preset: Preset) -> Preset:
     """
     if preset.plant.get("kind") != "arm":
         return preset
-    from app.io.presets import build_plant, place_at_start
+    from app.io.preset_build import build_plant, place_at_start
 
     arm = build_plant(dataclasses.replace(preset, plant={**preset.plant, "mode": "base_joint"}))
     place_at_start(preset, arm)

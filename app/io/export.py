@@ -33,14 +33,8 @@ from typing import Any
 import numpy as np
 import yaml
 
-from app.io.presets import (
-    MAX_PRESET_BYTES,
-    Preset,
-    PresetError,
-    parse_preset,
-    preset_from_dict,
-    preset_to_toml,
-)
+from app.io.preset_fields import MAX_PRESET_BYTES, PresetError
+from app.io.preset_schema import Preset, parse_preset, preset_from_dict, preset_to_toml
 from controllers import GAIN_FIELDS, VARIANTS
 
 FORMATS = ("toml", "json", "yaml", "c")
@@ -66,7 +60,7 @@ def joint_table(preset: Preset) -> dict[str, Any]:
     upper = np.full(n, np.inf)
     vmax = np.full(n, np.inf)
     if preset.plant.get("kind") == "arm":
-        from app.io.presets import build_plant
+        from app.io.preset_build import build_plant
 
         arm = build_plant(preset)
         act = np.asarray(arm.active)

@@ -27,12 +27,9 @@ import math
 
 import numpy as np
 
-from app.io.presets import (
-    Preset,
-    PresetError,
-    check_uncertainty,
-    uncertainty_names,
-)
+from app.io.preset_fields import PresetError
+from app.io.preset_schema import Preset
+from app.io.preset_uncertainty import check_uncertainty, uncertainty_names
 
 #: Names in the table's format that no plant models yet.
 NOT_SIMULATED = {"delay": "the force sensor has no delay model",
@@ -222,7 +219,7 @@ def apply(preset: Preset, values: dict[str, float]) -> Preset:
 
 def _arm_values(preset: Preset) -> dict:
     """The arm's resolved per-joint coulomb, viscous and rotor inertia (defaults filled)."""
-    from app.io.presets import build_plant
+    from app.io.preset_build import build_plant
 
     arm = build_plant(preset)
     ratio = float(preset.plant.get("gear_ratio", 100.0))
