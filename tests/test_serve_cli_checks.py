@@ -113,6 +113,7 @@ def test_both_viewer_children_get_the_analytics_off_environment(mode, monkeypatc
     """The web viewer's server (``--rerun serve``) and the native viewer (``spawn``) are
     started with analytics_off_env's XDG folders (Popen stopped there: no viewer runs)."""
     import app.traces.live as live
+    import app.traces.viewer_process as viewer_process
     from app.traces.no_analytics import analytics_off_env
 
     seen = []
@@ -121,7 +122,7 @@ def test_both_viewer_children_get_the_analytics_off_environment(mode, monkeypatc
         seen.append(kwargs.get("env"))
         raise OSError("not started in this test")
 
-    monkeypatch.setattr(live.subprocess, "Popen", popen)
+    monkeypatch.setattr(viewer_process.subprocess, "Popen", popen)  # where the children start
     monkeypatch.setenv("DISPLAY", ":99")
     with pytest.raises(OSError, match="not started"):
         live.LiveStream(mode, lanes=["a"], dof=1)

@@ -27,7 +27,9 @@ Each recording has its own ``rr.RecordingStream``; the global recording is never
 
 Modules: ``common`` (signal names, entity paths, the ``--rerun`` modes and errors),
 ``blueprint`` (the layout and the legend styles), ``recording`` (.rrd files of whole runs, and
-reading them back), ``live`` (:class:`LiveStream`, the server's sink). What logging costs is
+reading them back), ``live`` (:class:`LiveStream`, the server's sink), ``log_queue`` (its
+queue of blocks and the worker that sends them), ``viewer_process`` (ports and the viewer's
+processes). What logging costs is
 measured in :mod:`app.bench.traces`.
 """
 
@@ -47,8 +49,10 @@ from app.traces.common import (
     parse_memory_limit,
     parse_rerun_mode,
 )
-from app.traces.live import RESET_GAP_S, LiveStats, LiveStream, free_port, viewer_url
+from app.traces.live import RESET_GAP_S, LiveStream
+from app.traces.log_queue import LiveStats
 from app.traces.recording import read_rrd_scalars, save_traces_rrd
+from app.traces.viewer_process import free_port, viewer_url
 
 __all__ = [
     "DEFAULT_SERVER_MEMORY",

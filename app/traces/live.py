@@ -3,20 +3,12 @@
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import logging
 import os
-import re
-import socket
-import subprocess
-import tempfile
-import threading
 import time
-import urllib.parse
-import urllib.request
 import uuid
 import weakref
-from typing import Mapping, NamedTuple, Sequence
+from typing import Mapping, Sequence
 
 import numpy as np
 
@@ -30,64 +22,28 @@ from app.traces.common import (
     lane_keys,
     parse_memory_limit,
     parse_rerun_mode,
-    rerun_binary,
 )
-from app.traces.no_analytics import analytics_off_env
+from app.traces.log_queue import BlockQueue, LiveStats, _Block
+from app.traces.viewer_process import (
+    _port_is_free,
+    _stop_process,
+    _url_host,
+    free_port,
+    spawn_viewer,
+    start_web_viewer_cli,
+    viewer_url,
+    wait_http,
+)
 
 log = logging.getLogger(__name__)
+
+__all__ = ["RESET_GAP_S", "LiveStats", "LiveStream", "free_port", "viewer_url"]
 
 #: Gap [s] left on the live ``time`` timeline between a run and the next one after a reset.
 RESET_GAP_S = 1.0
 
 
-# ---------------------------------------------------------------------------- live stream
-
-
-def free_port(host: str = "127.0.0.1") -> int:
-    """A TCP port that is free on ``host`` right now."""
-    with contextlib.closing(socket.socket(socket.AF_INET, socket.SOCK_STREAM)) as s:
-        s.bind((host, 0))
-        return s.getsockname()[1]
-
-
-def _port_is_free(host: str, port: int) -> bool:
-    with contextlib.closing(socket.socket(socket.AF_INET, socket.SOCK_STREAM)) as s:
-        try:
-            s.bind((host, port))
-        except OSError:
-            return False
-    return True
-
-
-def viewer_url(web_host: str, web_port: int, grpc_url: str) -> str:
-    """Link that opens rerun's web viewer connected to ``grpc_url``.
-
-    Same form rerun prints itself: ``http://127.0.0.1:9090?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A9876%2Fproxy``.
-    """
-    return f"http://{web_host}:{web_port}?url={urllib.parse.quote(grpc_url, safe='')}"
-
-
-class LiveStats(NamedTuple):
-    """Counters of a :class:`LiveStream` (the worker's ``busy_s`` is the time spent in rerun)."""
-
-    blocks_in: int
-    blocks_sent: int
-    samples_sent: int
-    dropped_blocks: int
-    errors: int
-    last_error: str | None
-    busy_s: float
-
-
-@dataclasses.dataclass
-class _Block:
-    lane: str
-    joints: tuple[str, ...]
-    t: np.ndarray
-    data: np.ndarray  # (n, n_signals, dof) float64
-
-
-class LiveStream:
+class LiveStream(BlockQueue):
     """The server's rerun sink: ``serve`` (gRPC + web viewer), ``spawn``, ``save:FILE`` or ``off``.
 
     ``log_block`` is called from the simulation loop with the newest samples of one lane; it copies
@@ -139,6 +95,8 @@ class LiveStream:
         startup_timeout_s: float = 20.0,
     ) -> None:
         parsed = parse_rerun_mode(mode) if isinstance(mode, str) else mode
+        BlockQueue.__init__(self, threaded=threaded, send_interval_s=send_interval_s,
+                            max_backlog_s=max_backlog_s)
         server_memory_limit = parse_memory_limit(server_memory_limit)
         self.mode, self.path = parsed.mode, parsed.path
         self.app_id = app_id
@@ -149,22 +107,9 @@ class LiveStream:
         self._host = host
         self._public_host = public_host
         self._window_s = window_s
-        self._max_backlog_s = max_backlog_s
-        self._send_interval_s = send_interval_s
-        self._last_send = 0.0
-        self._flush_requests = 0
-        self._threaded = threaded
         self._rec = None
-        self._web_proc: subprocess.Popen | None = None
+        self._web_proc = None
         self._web_log = None
-        self._closed = False
-        self._lock = threading.Lock()
-        self._wake = threading.Condition(self._lock)
-        self._queue: list[_Block] = []
-        self._inflight = 0
-        self._counts = dict(blocks_in=0, blocks_sent=0, samples_sent=0, dropped_blocks=0, errors=0)
-        self._last_error: str | None = None
-        self._busy_s = 0.0
         self._schemas: dict[tuple[str, tuple[str, ...]], object] = {}
         self._time_offset = 0.0  # [s] added to incoming t; grows at each simulation reset
         self._last_t: dict[str, float] = {}  # newest stream time logged per lane key
@@ -177,10 +122,7 @@ class LiveStream:
         except BaseException:
             self.close()
             raise
-        self._worker = None
-        if threaded:
-            self._worker = threading.Thread(target=self._run, name="rerun-live", daemon=True)
-            self._worker.start()
+        self._start_worker("rerun-live")
 
     # -- set-up ---------------------------------------------------------------------------
 
@@ -241,7 +183,7 @@ class LiveStream:
                     "rerun viewer cannot open; use --rerun serve (web viewer) or save:FILE.rrd"
                 )
             self.grpc_port = grpc_port or free_port("127.0.0.1")
-            self._spawn_viewer(memory_limit, timeout)
+            spawn_viewer(self.grpc_port, memory_limit, timeout)
             self.grpc_url = f"rerun+http://127.0.0.1:{self.grpc_port}/proxy"
             rec.connect_grpc(self.grpc_url, default_blueprint=self._blueprint())
         rec.send_blueprint(self._blueprint())
@@ -256,107 +198,14 @@ class LiveStream:
                 web_port=self.web_port, open_browser=False, connect_to=self.grpc_url
             )
         elif web_server == "cli":
-            exe = rerun_binary()
-            self._web_log = tempfile.TemporaryFile()
-            if exe is None:
-                raise RerunUnavailableError(
-                    "--rerun serve: the 'rerun' binary of rerun-sdk was not found; "
-                    "use web_server='inprocess' or --rerun save:FILE.rrd"
-                )
-            self._web_proc = subprocess.Popen(
-                [
-                    exe,
-                    "--serve-web",
-                    "--bind",
-                    self._host,
-                    "--web-viewer-port",
-                    str(self.web_port),
-                    self.grpc_url,
-                ],
-                stdin=subprocess.DEVNULL,
-                stdout=subprocess.DEVNULL,
-                stderr=self._web_log,  # a file, not a pipe: a full pipe would block the viewer
-                env=analytics_off_env(),  # no phone-home (app/traces/no_analytics.py)
-            )
+            self._web_proc, self._web_log = start_web_viewer_cli(
+                self._host, self.web_port, self.grpc_url)
             # Stop the viewer server when this process exits without close() (Ctrl-C, errors).
             self._web_finalizer = weakref.finalize(self, _stop_process, self._web_proc)
         else:
             raise ValueError(f"web_server: {web_server!r} (allowed: 'cli', 'inprocess')")
-        self._wait_http(f"http://{_url_host(self._host)}:{self.web_port}/", timeout)
-
-    def _spawn_viewer(self, memory_limit: str, timeout: float) -> None:
-        """Start the native viewer (the ``rerun`` binary of rerun-sdk) listening on ``grpc_port``.
-
-        Not ``rr.spawn``: that one looks for ``rerun`` on PATH only (absent when the venv is not
-        activated) and cannot tell a viewer that died at once (no window) from one that runs.
-        The viewer is detached, as ``rr.spawn`` does: it stays open when the server stops.
-        """
-        exe = rerun_binary()
-        if exe is None:
-            raise RerunUnavailableError("--rerun spawn: the 'rerun' viewer binary was not found")
-        log_file = tempfile.TemporaryFile()
-        try:
-            proc = subprocess.Popen(
-                [
-                    exe,
-                    "--port",
-                    str(self.grpc_port),
-                    "--bind",
-                    "127.0.0.1",
-                    "--server-memory-limit",
-                    memory_limit,
-                    "--hide-welcome-screen",
-                ],
-                stdin=subprocess.DEVNULL,
-                stdout=subprocess.DEVNULL,
-                stderr=log_file,
-                # what rr.spawn sets, and analytics off (app/traces/no_analytics.py)
-                env=analytics_off_env(dict(os.environ, RERUN_APP_ONLY="true")),
-                start_new_session=True,
-            )
-            deadline = time.monotonic() + timeout
-            listening_since = None
-            while True:
-                if proc.poll() is not None:
-                    raise RerunUnavailableError(
-                        f"--rerun spawn: the viewer exited (code {proc.returncode}): "
-                        f"{_log_tail(log_file)}"
-                    )
-                now = time.monotonic()
-                if listening_since is None and _port_answers("127.0.0.1", self.grpc_port):
-                    listening_since = now
-                # it listens before it opens its window, so give a failing window time to fail
-                if listening_since is not None and now - listening_since > 1.5:
-                    return
-                if now > deadline:
-                    _stop_process(proc)
-                    raise RerunUnavailableError(
-                        f"--rerun spawn: the viewer did not listen on port {self.grpc_port} "
-                        f"within {timeout:.0f} s"
-                    )
-                time.sleep(0.05)
-        finally:
-            log_file.close()
-
-    def _wait_http(self, url: str, timeout: float) -> None:
-        deadline = time.monotonic() + timeout
-        while True:
-            if self._web_proc is not None and self._web_proc.poll() is not None:
-                raise RerunUnavailableError(
-                    f"--rerun serve: the web viewer exited "
-                    f"(code {self._web_proc.returncode}): {_log_tail(self._web_log)}"
-                )
-            try:
-                with urllib.request.urlopen(url, timeout=1.0) as resp:
-                    if resp.status == 200:
-                        return
-            except OSError:
-                pass
-            if time.monotonic() > deadline:
-                raise RerunUnavailableError(
-                    f"--rerun serve: the web viewer did not answer at {url} within {timeout:.0f} s"
-                )
-            time.sleep(0.05)
+        wait_http(f"http://{_url_host(self._host)}:{self.web_port}/", timeout, self._web_proc,
+                  self._web_log)
 
     # -- public API -----------------------------------------------------------------------
 
@@ -364,12 +213,6 @@ class LiveStream:
     def enabled(self) -> bool:
         """False for ``off`` and after :meth:`close`."""
         return self.mode != "off" and not self._closed
-
-    @property
-    def stats(self) -> LiveStats:
-        """Counters so far (thread-safe snapshot)."""
-        with self._lock:
-            return LiveStats(**self._counts, last_error=self._last_error, busy_s=self._busy_s)
 
     def reset_blueprint(
         self, lanes: Sequence[str], joint_names: Sequence[str] | None = None, dof: int | None = None
@@ -434,14 +277,7 @@ class LiveStream:
             data[:, i, :] = a.reshape(n, dof)
         key = keys[lane_name]
         t = self._stream_time(key, t)
-        block = _Block(key, joints, t, data)
-        with self._lock:
-            self._counts["blocks_in"] += 1
-            self._queue.append(block)
-            self._trim_backlog()
-            self._wake.notify()
-        if not self._threaded:
-            self._drain()
+        self._enqueue(_Block(key, joints, t, data))
 
     def _stream_time(self, key: str, t: np.ndarray) -> np.ndarray:
         """Shift ``t`` so the ``time`` timeline never runs backwards.
@@ -465,20 +301,9 @@ class LiveStream:
         """Wait until every queued block has been handed to rerun; True if it finished in time."""
         if not self.enabled:
             return True
-        if not self._threaded:
-            self._drain()
-        deadline = time.monotonic() + timeout
-        with self._lock:
-            self._flush_requests += 1
-            self._wake.notify_all()
-            try:
-                while self._queue or self._inflight:
-                    left = deadline - time.monotonic()
-                    if left <= 0:
-                        return False
-                    self._wake.wait(min(left, 0.05))
-            finally:
-                self._flush_requests -= 1
+        deadline = self._wait_sent(timeout)
+        if deadline is None:
+            return False
         self._guard(lambda: self._rec.flush(timeout_sec=max(0.0, deadline - time.monotonic())))
         return True
 
@@ -492,12 +317,7 @@ class LiveStream:
         if self.mode != "off" and self._rec is not None:
             with contextlib.suppress(Exception):
                 self.flush(timeout=5.0)
-        with self._lock:
-            self._closed = True
-            self._wake.notify_all()
-        worker = getattr(self, "_worker", None)
-        if worker is not None:
-            worker.join(timeout=5.0)
+        self._stop_worker()
         if self._rec is not None:
             self._guard(self._rec.disconnect)
         if self._web_proc is not None:
@@ -517,62 +337,7 @@ class LiveStream:
         with contextlib.suppress(Exception):
             self.close()
 
-    # -- worker ---------------------------------------------------------------------------
-
-    def _trim_backlog(self) -> None:
-        """Drop the oldest queued blocks beyond ``max_backlog_s`` per lane (lock held)."""
-        span: dict[str, float] = {}
-        keep = []
-        for b in reversed(self._queue):
-            dur = span.get(b.lane, 0.0) + (b.t[-1] - b.t[0] if len(b.t) > 1 else 0.0)
-            if dur > self._max_backlog_s:
-                self._counts["dropped_blocks"] += 1
-                continue
-            span[b.lane] = dur
-            keep.append(b)
-        if len(keep) != len(self._queue):
-            self._queue = keep[::-1]
-
-    def _run(self) -> None:
-        """Worker: send what is queued, at most every ``send_interval_s`` (merging blocks per lane).
-
-        rerun's cost is per chunk (one per entity and send, ~40 µs here), nearly independent of the
-        number of samples, so merging blocks is what keeps logging cheap at 5x real time.
-        """
-        while True:
-            with self._lock:
-                while not self._queue and not self._closed:
-                    self._wake.wait()
-                if self._closed and not self._queue:
-                    return
-                due = self._last_send + self._send_interval_s
-                while not self._closed and not self._flush_requests and time.monotonic() < due:
-                    self._wake.wait(due - time.monotonic())
-            self._last_send = time.monotonic()
-            self._drain()
-
-    def _drain(self) -> None:
-        with self._lock:
-            blocks, self._queue = self._queue, []
-            self._inflight += 1
-        try:
-            by_lane: dict[tuple[str, tuple[str, ...]], list[_Block]] = {}
-            for b in blocks:
-                by_lane.setdefault((b.lane, b.joints), []).append(b)
-            for (lane, joints), parts in by_lane.items():
-                t = np.concatenate([b.t for b in parts])
-                data = np.concatenate([b.data for b in parts])
-                t0 = time.perf_counter()
-                ok = self._guard(lambda: self._send(lane, joints, t, data))
-                with self._lock:
-                    self._busy_s += time.perf_counter() - t0
-                    if ok:
-                        self._counts["blocks_sent"] += len(parts)
-                        self._counts["samples_sent"] += len(t)
-        finally:
-            with self._lock:
-                self._inflight -= 1
-                self._wake.notify_all()
+    # -- transport (the queue's worker calls _send) ----------------------------------
 
     def _schema(self, lane: str, joints: tuple[str, ...]):
         import pyarrow as pa
@@ -596,22 +361,6 @@ class LiveStream:
         batch = pa.RecordBatch.from_arrays(arrays, schema=self._schema(lane, joints))
         self._rec.send_record_batch(batch, index="time")
 
-    def _guard(self, fn) -> bool:
-        """Run ``fn``; count and log (once per message) anything it raises. True if it succeeded."""
-        try:
-            fn()
-            return True
-        except Exception as exc:  # the server's loop must survive any rerun failure
-            self._count_error(f"{type(exc).__name__}: {exc}")
-            return False
-
-    def _count_error(self, msg: str) -> None:
-        with self._lock:
-            self._counts["errors"] += 1
-            first = msg != self._last_error
-            self._last_error = msg
-        if first:
-            log.warning("rerun live stream: %s", msg)
 
 
 def _scalar_field(path: str):
@@ -629,41 +378,3 @@ def _scalar_field(path: str):
             "rerun:kind": "data",
         },
     )
-
-
-def _log_tail(log_file) -> str:
-    """The last error lines of a rerun binary's stderr (else its last lines but INFO ones)."""
-    log_file.seek(0)
-    err = log_file.read().decode(errors="replace")
-    lines = [re.sub(r"\x1b\[[0-9;]*m", "", ln).strip() for ln in err.splitlines()]
-    lines = [ln for ln in lines if ln and " INFO " not in ln]
-    errors = [ln for ln in lines if re.search(r"error|panicked|failed", ln, re.IGNORECASE)]
-    return " | ".join((errors or lines)[-3:]) or "no message"
-
-
-def _port_answers(host: str, port: int) -> bool:
-    """True if something accepts TCP connections on ``host:port``."""
-    try:
-        with socket.create_connection((host, port), timeout=0.5):
-            return True
-    except OSError:
-        return False
-
-
-def _stop_process(proc: subprocess.Popen) -> None:
-    """Terminate a child process (kill it if it does not stop within 5 s)."""
-    if proc.poll() is not None:
-        return
-    proc.terminate()
-    try:
-        proc.wait(timeout=5.0)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait(timeout=5.0)
-
-
-def _url_host(host: str) -> str:
-    """Host part for a URL (0.0.0.0 / :: -> 127.0.0.1; IPv6 in brackets)."""
-    if host in ("0.0.0.0", "::", ""):
-        return "127.0.0.1"
-    return f"[{host}]" if ":" in host else host
