@@ -73,3 +73,19 @@ def is_cached(kernel) -> bool:
 
 
 __all__ = ["cache_dir", "depends_on", "is_cached", "kernels_of"]
+
+
+#: Seconds each module's ``warm_up()`` took, by module name, once it ran in this process.
+WARM_SECONDS: dict[str, float] = {}
+
+
+def warm_once(module) -> float:
+    """``module.warm_up()`` (compile, or load from the cache, its kernels) once per process.
+
+    Returns the seconds the first call took (every later call returns the same number at
+    once). The one place a lane or a plant remembers that its kernels are warm.
+    """
+    name = module.__name__
+    if name not in WARM_SECONDS:
+        WARM_SECONDS[name] = float(module.warm_up())
+    return WARM_SECONDS[name]

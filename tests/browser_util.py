@@ -37,6 +37,8 @@ from typing import Any, Callable, Iterator, Optional
 
 import numpy as np
 
+from app.traces import viewer_process
+
 REPO = Path(__file__).resolve().parents[1]
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = [
@@ -56,11 +58,8 @@ VIEWPORT = {"width": 1280, "height": 800}
 # --------------------------------------------------------------------------- ports
 
 
-def free_port(host: str = "127.0.0.1") -> int:
-    """A TCP port that was free a moment ago (bind to 0, read it back, release)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind((host, 0))
-        return int(s.getsockname()[1])
+#: A TCP port that was free a moment ago (bind to 0, read it back, release): the app's own.
+free_port = viewer_process.free_port
 
 
 def port_answers(host: str, port: int) -> bool:

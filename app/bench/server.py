@@ -26,6 +26,7 @@ from typing import NamedTuple
 import numpy as np
 
 from app.bench.runner import BenchContext, Row, register
+from app.traces.viewer_process import free_port
 
 TARGET_REALTIME = 5.0
 
@@ -67,7 +68,7 @@ def bench_rows(seconds: float = 3.0, realtime_seconds: float = 2.0) -> list[Benc
     sim = Simulation(live=live)
     sim.set_compare(True)
     with contextlib.redirect_stdout(io.StringIO()):
-        server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+        server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
     app = TunerApp(server, sim, start_thread=False)
     rows: list[BenchRow] = []
     try:
@@ -196,14 +197,6 @@ def bench_rows(seconds: float = 3.0, realtime_seconds: float = 2.0) -> list[Benc
     return rows
 
 
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 @register
 def serve_section(ctx: BenchContext) -> list[Row]:
     """:func:`bench_rows` as bench rows (3 arm lanes, scene, plots, rerun)."""
@@ -281,7 +274,7 @@ def serve_cpu(rerun: str, compare: bool, seconds: float, warm: float = 3.0) -> d
 
     root = Path(__file__).resolve().parents[2]
     args = [sys.executable, "-c", _SERVE_PROBE, str(warm), str(seconds), rerun,
-            "1" if compare else "0", str(_free_port())]
+            "1" if compare else "0", str(free_port())]
     res = subprocess.run(args, cwd=root, capture_output=True, text=True,
                          timeout=120 + warm + seconds)
     lines = [ln for ln in res.stdout.splitlines() if ln.startswith("{")]

@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Callable, NamedTuple
 
 from app.bench.rows import Row
+from app.traces.viewer_process import free_port
 
 MB = 1e6
 
@@ -87,14 +88,6 @@ def _children_rss(pid: int) -> int:
     return total
 
 
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def soak(
     seconds: float,
     rerun: str = "serve",
@@ -114,7 +107,7 @@ def soak(
     if not os.path.isdir("/proc/self"):
         raise OSError("the soak reads /proc (Linux only)")
     root = Path(__file__).resolve().parents[2]
-    args = [sys.executable, "-m", "app", "serve", "--port", str(_free_port()), "--rerun", rerun]
+    args = [sys.executable, "-m", "app", "serve", "--port", str(free_port()), "--rerun", rerun]
     if rerun_memory is not None:
         args += ["--rerun-memory", rerun_memory]
     if compare:

@@ -70,6 +70,7 @@ from controllers import (
     make_controller,
     torque_about_tool,
 )
+from plants import _numba_cache
 from plants.arm import Arm, ArmParams
 from plants.arm_buffers import (
     ENV_GIVEN,
@@ -367,14 +368,10 @@ def make_task_lanes(variants: Sequence[str], gains: Gains, virtual_object=None,
     return [make_task_lane(v, gains, virtual_object, **kwargs) for v in variants]
 
 
-_WARMED = False
-
-
 def _warm_up() -> None:
-    global _WARMED
-    if not _WARMED and _tk.AVAILABLE:
-        _tk.warm_up()
-        _WARMED = True
+    """Compile (or load from numba's cache) the task-space kernels once per process."""
+    if _tk.AVAILABLE:
+        _numba_cache.warm_once(_tk)
 
 
 def orientation_drift(arm_or_model, frame_id: int | None, q: np.ndarray) -> np.ndarray:
