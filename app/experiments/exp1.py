@@ -97,14 +97,9 @@ def run(
             rows[tr.name] = lane_metrics(tr, t_switch=SWITCH_PERIOD)
         all_metrics[env_name] = rows
         m, b = VIRTUAL_OBJECT[env_name]
-        table_parts.append(
-            format_table(
-                f"Experiment I, {ENV_LABELS[env_name]} (m = {m:g} kg, b = {b:g} N·s/m), "
-                f"{duration:g} s; rms err after t = {SWITCH_PERIOD:g} s",
-                rows,
-                COLUMNS,
-            )
-        )
+        table_parts.append(format_table(
+            f"Experiment I, {ENV_LABELS[env_name]} (m = {m:g} kg, b = {b:g} N·s/m), "
+            f"{duration:g} s; rms err after t = {SWITCH_PERIOD:g} s", rows, COLUMNS))
     if bar is not None:
         bar.close()
     params = {
@@ -270,15 +265,8 @@ def _plot_zoom(result: ExperimentResult, path: Path) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``psmc-tuner experiment exp1 [--json FILE] [--png FILE] [--rrd FILE] [--out DIR] ...``."""
-    return cli(
-        NAME,
-        "Experiment I: pushing with a switching desired force (Fig. 5, 6).",
-        DURATION,
-        run,
-        plot,
-        argv,
-        plant_options=True,
-    )
+    return cli(NAME, "Experiment I: pushing with a switching desired force (Fig. 5, 6).",
+               DURATION, run, plot, argv, plant_options=True)
 
 
 if __name__ == "__main__":

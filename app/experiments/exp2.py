@@ -107,14 +107,9 @@ def run(
             rows = {tr.name: _metrics(tr) for tr in trs}
             all_metrics[group] = rows
             m, b = VIRTUAL_OBJECT[env_name]
-            tables.append(
-                format_table(
-                    f"Experiment II, {ENV_LABELS[env_name]} (m = {m:g}, b = {b:g}), PSMC2+AFF, "
-                    f"{sweep} sweep, {duration:g} s",
-                    rows,
-                    COLUMNS,
-                )
-            )
+            tables.append(format_table(
+                f"Experiment II, {ENV_LABELS[env_name]} (m = {m:g}, b = {b:g}), PSMC2+AFF, "
+                f"{sweep} sweep, {duration:g} s", rows, COLUMNS))
     if bar is not None:
         bar.close()
     import dataclasses
@@ -217,15 +212,8 @@ def plot(result: ExperimentResult, path: Path) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``psmc-tuner experiment exp2 [--json FILE] [--png FILE] [--rrd FILE] [--out DIR] ...``."""
-    return cli(
-        NAME,
-        "Experiment II: pushing after a collision; M and J sweeps (Fig. 7).",
-        DURATION,
-        run,
-        plot,
-        argv,
-        plant_options=True,
-    )
+    return cli(NAME, "Experiment II: pushing after a collision; M and J sweeps (Fig. 7).",
+               DURATION, run, plot, argv, plant_options=True)
 
 
 if __name__ == "__main__":

@@ -97,10 +97,7 @@ def run(
     table = format_table(
         f"Experiment III, hand {hand.stiffness:g} N/m, {hand.damping:g} N·s/m following "
         f"±{motion.amplitude:g} m at {motion.frequency:g} Hz; metrics for t >= {t_from:g} s "
-        f"of {duration:g} s",
-        rows,
-        COLUMNS,
-    )
+        f"of {duration:g} s", rows, COLUMNS)
     params = {
         "duration": duration,
         "dt": dt,
@@ -176,15 +173,8 @@ def plot(result: ExperimentResult, path: Path) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``psmc-tuner experiment exp3 [--json FILE] [--png FILE] [--rrd FILE] [--out DIR] ...``."""
-    return cli(
-        NAME,
-        "Experiment III: moving the end-effector by hand (Fig. 8).",
-        DURATION,
-        run,
-        plot,
-        argv,
-        plant_options=True,
-    )
+    return cli(NAME, "Experiment III: moving the end-effector by hand (Fig. 8).",
+               DURATION, run, plot, argv, plant_options=True)
 
 
 if __name__ == "__main__":
