@@ -32,7 +32,7 @@ from app.io.presets import Preset, preset_to_toml
 from app.map import axes as axes_mod
 from app.map.axes import Axis
 from app.map.cells import LABELS, RULES, Chunk, run_chunk
-from app.map.executors import make_executor
+from app.map.executors import Progress, executor_for
 from controllers import VARIANTS
 
 #: Cells per chunk for the 1-DOF kernel: big enough that a chunk's fixed cost (parsing the
@@ -166,18 +166,11 @@ def compute_map(
     total = sum(len(c.cells) for c in tasks)
     point_labels: dict[str, str] = {}
     point_metrics: dict[str, dict[str, float]] = {}
-    own = isinstance(executor, str)
-    ex = make_executor(executor, scheduler, workers) if own else executor
-    bar = None
-    if progress is True:
-        from tqdm import tqdm
-
-        bar = tqdm(total=total, desc=f"map {x.name}×{y.name}", unit="cell", leave=False,
-                   mininterval=0.2)
     labels = {v: np.full((y.count, x.count), "", dtype=object) for v in variants}
     metrics: dict[str, dict[str, np.ndarray]] = {v: {} for v in variants}
-    done = 0
-    try:
+    with executor_for(executor, scheduler, workers) as ex, \
+            Progress(progress, total, desc=f"map {x.name}×{y.name}", unit="cell",
+                     mininterval=0.2) as prog:
         for i, res in ex.run(run_chunk, tasks):
             v = tasks[i].variant
             for j, (iy, ix) in enumerate(res["cells"]):
@@ -189,16 +182,7 @@ def compute_map(
                 for key, vals in res["metrics"].items():
                     arr = metrics[v].setdefault(key, np.full((y.count, x.count), math.nan))
                     arr[iy, ix] = vals[j]
-            done += len(res["cells"])
-            if bar is not None:
-                bar.update(len(res["cells"]))
-            elif callable(progress):
-                progress(done, total)
-    finally:
-        if bar is not None:
-            bar.close()
-        if own:
-            ex.close()
+            prog.add(len(res["cells"]))
     labels = {v: a.astype(str) for v, a in labels.items()}
     return MapResult(preset, x, y, tuple(variants), float(duration), labels, metrics,
                      time.perf_counter() - t0, getattr(ex, "name", type(ex).__name__),

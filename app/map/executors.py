@@ -15,6 +15,7 @@ which executor ran them, nor on the order.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import multiprocessing
 import os
 from typing import Callable, Iterator, Sequence
@@ -132,3 +133,48 @@ def make_executor(kind: str, scheduler: str | None = None, workers: int | None =
     if kind == "serial":
         return SerialExecutor()
     raise ExecutorError(f"executor {kind!r} is not one of: {', '.join(EXECUTORS)}")
+
+
+@contextlib.contextmanager
+def executor_for(executor, scheduler: str | None = None,
+                 workers: int | None = None) -> Iterator:
+    """The executor a compute runs on: one made by name here (:func:`make_executor`) and
+    closed at the end, or an executor object given by the caller, kept open."""
+    if not isinstance(executor, str):
+        yield executor
+        return
+    ex = make_executor(executor, scheduler, workers)
+    try:
+        yield ex
+    finally:
+        ex.close()
+
+
+class Progress:
+    """How far a compute is: a tqdm bar (``progress=True``; ``bar_args`` go to tqdm), or a
+    callback ``progress(done, total)``, or nothing. A context manager: the bar closes at the
+    end."""
+
+    def __init__(self, progress, total: int, **bar_args) -> None:
+        self.done, self.total = 0, total
+        self._callback = progress if callable(progress) else None
+        self._bar = None
+        if progress is True:
+            from tqdm import tqdm
+
+            self._bar = tqdm(total=total, leave=False, **bar_args)
+
+    def add(self, n: int) -> None:
+        """``n`` more units done."""
+        self.done += n
+        if self._bar is not None:
+            self._bar.update(n)
+        elif self._callback is not None:
+            self._callback(self.done, self.total)
+
+    def __enter__(self) -> "Progress":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._bar is not None:
+            self._bar.close()

@@ -42,7 +42,7 @@ import numpy as np
 
 from app.io.presets import Preset, parse_preset, preset_to_toml
 from app.map.cells import LABELS, RULES, T_RMS_FROM, contact_metrics, label_1dof, label_arm
-from app.map.executors import make_executor
+from app.map.executors import Progress, executor_for
 from app.robust import uncertainty as unc
 
 CHUNK_1DOF = 64
@@ -314,34 +314,18 @@ def compute_robust(preset: Preset, box: dict, samples: unc.Samples, variants: Se
     total = sum(len(c.rows) for c in tasks)
     if executor == "auto":
         executor = default_executor(preset, len(samples), len(variants), duration)
-    own = isinstance(executor, str)
-    ex = make_executor(executor, scheduler, workers) if own else executor
-    bar = None
-    if progress is True:
-        from tqdm import tqdm
-
-        bar = tqdm(total=total, desc="robust", unit="run", leave=False, mininterval=0.2)
     n = len(samples)
     labels = {v: [""] * n for v in variants}
     metrics: dict = {v: {} for v in variants}
-    done = 0
-    try:
+    with executor_for(executor, scheduler, workers) as ex, \
+            Progress(progress, total, desc="robust", unit="run", mininterval=0.2) as prog:
         for i, res in ex.run(run_samples, tasks):
             v = tasks[i].variant
             for j, k in enumerate(res["index"]):
                 labels[v][k] = res["labels"][j]
                 for key, vals in res["metrics"].items():
                     metrics[v].setdefault(key, np.full(n, math.nan))[k] = vals[j]
-            done += len(res["index"])
-            if bar is not None:
-                bar.update(len(res["index"]))
-            elif callable(progress):
-                progress(done, total)
-    finally:
-        if bar is not None:
-            bar.close()
-        if own:
-            ex.close()
+            prog.add(len(res["index"]))
     result = RobustResult(preset, dict(box), samples, tuple(variants), duration, labels,
                           metrics, 0.0, getattr(ex, "name", "custom"))
     if linear:

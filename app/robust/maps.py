@@ -27,7 +27,7 @@ import numpy as np
 from app.io.presets import Preset, parse_preset, preset_to_toml
 from app.map.axes import Axis
 from app.map.compute import MapResult
-from app.map.executors import make_executor
+from app.map.executors import Progress, executor_for
 from app.robust import uncertainty as unc
 from app.robust.compute import (
     SEVERITY,
@@ -138,21 +138,14 @@ def compute_robust_map(preset: Preset, x: Axis, y: Axis, variants, duration, box
                             rows, float(duration))
              for v in variants for k in range(0, len(cells), size)]
     total = sum(len(t.cells) for t in tasks)
-    own = isinstance(executor, str)
-    ex = make_executor(executor, scheduler, workers) if own else executor
-    bar = None
-    if progress is True:
-        from tqdm import tqdm
-
-        bar = tqdm(total=total, desc=f"robust map {x.name}×{y.name}", unit="cell", leave=False)
     shape = (y.count, x.count)
     labels = {v: np.full(shape, "", dtype=object) for v in variants}
     metrics: dict = {v: {} for v in variants}
     fraction = {v: np.full(shape, math.nan) for v in variants}
     worst = {v: np.full(shape, "", dtype=object) for v in variants}
     point_labels, point_metrics, point = {}, {}, {}
-    done = 0
-    try:
+    with executor_for(executor, scheduler, workers) as ex, \
+            Progress(progress, total, desc=f"robust map {x.name}×{y.name}", unit="cell") as prog:
         for i, res in ex.run(run_cells, tasks):
             v = tasks[i].variant
             for j, (iy, ix) in enumerate(res["cells"]):
@@ -168,16 +161,7 @@ def compute_robust_map(preset: Preset, x: Axis, y: Axis, variants, duration, box
                 worst[v][iy, ix] = bad
                 for key, val in m0.items():
                     metrics[v].setdefault(key, np.full(shape, math.nan))[iy, ix] = val
-            done += len(res["cells"])
-            if bar is not None:
-                bar.update(len(res["cells"]))
-            elif callable(progress):
-                progress(done, total)
-    finally:
-        if bar is not None:
-            bar.close()
-        if own:
-            ex.close()
+            prog.add(len(res["cells"]))
     result = MapResult(preset, x, y, tuple(variants), float(duration),
                        {v: a.astype(str) for v, a in labels.items()}, metrics,
                        time.perf_counter() - t0, getattr(ex, "name", "custom"),
