@@ -139,11 +139,9 @@ def run_chunk(chunk: Chunk) -> dict:
 
 
 def _cells_1dof(preset, chunk: Chunk) -> list[tuple[str, dict]]:
-    from app.experiments.common import run_1dof
-    from app.experiments.exp1 import lane_metrics
     from app.io.presets import build_lanes, hand_motion
     from app.run import batch1dof
-    from app.run.loop import Lane, Trace
+    from app.run.loop import Lane
     from controllers import LABELS, Admittance, make_controller
 
     schedule = preset.scenario.f_d_schedule()  # one schedule object: evaluated once
@@ -178,24 +176,36 @@ def _cells_1dof(preset, chunk: Chunk) -> list[tuple[str, dict]]:
             lane.f_d = schedule
             lanes.append(lane)
         motions = [hand_motion(preset, lane.plant) for lane in lanes]
+    return rows_1dof(lanes, motions, chunk.duration, preset.dt, fast)
+
+
+def rows_1dof(lanes, motions, duration: float, dt: float,
+              fast: Sequence[bool]) -> list[tuple[str, dict]]:
+    """Label and metrics of each 1-DOF lane (its scripted hand ``motions[i]``): one batched
+    compiled loop over the lanes where ``fast[i]`` (:func:`app.run.batch1dof.batch_reason`
+    is None), ``run_1dof`` for the others (same traces to the bit)."""
+    from app.experiments.common import run_1dof
+    from app.experiments.exp1 import lane_metrics
+    from app.run import batch1dof
+    from app.run.loop import Trace
+
     traces: list = [None] * len(lanes)
     idx = [i for i, ok in enumerate(fast) if ok]
     if idx:
-        batch = batch1dof.pack([lanes[i] for i in idx], chunk.duration, preset.dt,
+        batch = batch1dof.pack([lanes[i] for i in idx], duration, dt,
                                [motions[i] for i in idx])
         sig, end = batch1dof.run_batch(batch, ("f", "tau"), parallel=False)
         n = batch.samples
-        t = np.arange(n) * preset.dt
-        t_list = [k * preset.dt for k in range(n)]
+        t = np.arange(n) * dt
         for j, i in enumerate(idx):
             tau = sig["tau"][j].reshape(n, 1)
-            extra = {} if end[j] == n else {"diverged_at": t_list[end[j]]}
+            extra = {} if end[j] == n else {"diverged_at": int(end[j]) * dt}
             traces[i] = Trace(lanes[i].name, t, None, None, tau, sig["f"][j].reshape(n, 1),
                               batch.fd[batch.fd_row[j]].reshape(n, 1), None,
                               np.abs(tau) >= batch.F[j] * (1 - 1e-12), extra)
     for i, ok in enumerate(fast):
         if not ok:
-            traces[i] = run_1dof([lanes[i]], chunk.duration, preset.dt, hand_motion=motions[i],
+            traces[i] = run_1dof([lanes[i]], duration, dt, hand_motion=motions[i],
                                  on_diverge="stop")[0]
     rows = []
     for tr in traces:

@@ -41,7 +41,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from app.io.presets import Preset, parse_preset, preset_to_toml
-from app.map.cells import LABELS, RULES, T_RMS_FROM, contact_metrics, label_1dof, label_arm
+from app.map.cells import LABELS, RULES, label_arm, rows_1dof
 from app.map.executors import Progress, executor_for
 from app.robust import uncertainty as unc
 
@@ -108,41 +108,16 @@ def run_1dof_samples(presets: Sequence[Preset], variant: str,
                      duration: float) -> list[tuple[str, dict]]:
     """Label and metrics of each 1-DOF preset: one batched compiled loop where it applies,
     ``run_1dof`` otherwise (same traces to the bit)."""
-    from app.experiments.common import run_1dof
-    from app.experiments.exp1 import lane_metrics
     from app.io.presets import build_lanes, hand_motion
     from app.run import batch1dof
-    from app.run.loop import Trace
 
     lanes, motions = [], []
     for p in presets:
         (lane,) = build_lanes(p, [variant])
         lanes.append(lane)
         motions.append(hand_motion(p, lane.plant))
-    dt = presets[0].dt
-    traces: list = [None] * len(lanes)
-    idx = [i for i, lane in enumerate(lanes) if batch1dof.batch_reason(lane) is None]
-    if idx:
-        batch = batch1dof.pack([lanes[i] for i in idx], duration, dt, [motions[i] for i in idx])
-        sig, end = batch1dof.run_batch(batch, ("f", "tau"), parallel=False)
-        n = batch.samples
-        t = np.arange(n) * dt
-        for j, i in enumerate(idx):
-            tau = sig["tau"][j].reshape(n, 1)
-            extra = {} if end[j] == n else {"diverged_at": end[j] * dt}
-            traces[i] = Trace(lanes[i].name, t, None, None, tau, sig["f"][j].reshape(n, 1),
-                              batch.fd[batch.fd_row[j]].reshape(n, 1), None,
-                              np.abs(tau) >= batch.F[j] * (1 - 1e-12), extra)
-    for i, tr in enumerate(traces):
-        if tr is None:
-            traces[i] = run_1dof([lanes[i]], duration, dt, hand_motion=motions[i],
-                                 on_diverge="stop")[0]
-    rows = []
-    for tr in traces:
-        m = lane_metrics(tr, T_RMS_FROM)
-        m["lost_contact"], m["osc"] = contact_metrics(tr.t, tr.f[:, 0], tr.f_d[:, 0])
-        rows.append((label_1dof(m), m))
-    return rows
+    fast = [batch1dof.batch_reason(lane) is None for lane in lanes]
+    return rows_1dof(lanes, motions, duration, presets[0].dt, fast)
 
 
 def run_arm_sample(preset: Preset, variant: str, duration: float) -> tuple[str, dict]:
