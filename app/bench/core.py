@@ -172,9 +172,9 @@ def _make_1dof(env_kind: str, sensor_kind: str):
     return plant, -5.0, m, b
 
 
-def _closed_loop(variant: str, env_kind: str, sensor_kind: str):
-    """Return ``(loop, plant)``: ``loop(n)`` runs the closed loop n samples with five
-    fast-path calls per sample (the per-call path; nothing recorded)."""
+def _make_lane(variant: str, env_kind: str, sensor_kind: str):
+    """``(plant, f_d, servo, admittance)`` of :func:`_make_1dof`, with the paper's gains,
+    the servo and the admittance reset at the plant's position."""
     from controllers import Admittance, Gains, make_controller
 
     plant, f_d, m, b = _make_1dof(env_kind, sensor_kind)
@@ -183,6 +183,13 @@ def _closed_loop(variant: str, env_kind: str, sensor_kind: str):
     p0 = plant.position_scalar()
     servo.reset([p0], [p0])
     adm.reset([p0])
+    return plant, f_d, servo, adm
+
+
+def _closed_loop(variant: str, env_kind: str, sensor_kind: str):
+    """Return ``(loop, plant)``: ``loop(n)`` runs the closed loop n samples with five
+    fast-path calls per sample (the per-call path; nothing recorded)."""
+    plant, f_d, servo, adm = _make_lane(variant, env_kind, sensor_kind)
     pos, meas, adm_step = plant.position_scalar, plant.measured_force_scalar, adm.step_scalar
     servo_step, plant_step = servo.step_scalar, plant.step_scalar
 
@@ -202,14 +209,8 @@ def _fused_loop(variant: str, env_kind: str, sensor_kind: str):
     """Return ``(loop, plant)``: ``loop(n)`` runs n samples of :func:`app.run.fast1dof.run_fused`
     into fresh lists p, p_d, τ, f, σ (what the experiments record), f_d given per sample."""
     from app.run.fast1dof import fused_reason, run_fused
-    from controllers import Admittance, Gains, make_controller
 
-    plant, f_d, m, b = _make_1dof(env_kind, sensor_kind)
-    servo = make_controller(variant, Gains(**PAPER_GAINS), DT, 1)
-    adm = Admittance(m, b, DT, 1)
-    p0 = plant.position_scalar()
-    servo.reset([p0], [p0])
-    adm.reset([p0])
+    plant, f_d, servo, adm = _make_lane(variant, env_kind, sensor_kind)
     reason = fused_reason(servo, adm, plant)
     if reason is not None:
         raise ValueError(f"fused kernel does not apply: {reason}")
