@@ -93,15 +93,21 @@ def run_samples(chunk: RobustChunk) -> dict:
     preset = parse_preset(chunk.preset_toml, source="<robust preset>")
     presets = [with_overrides(_sample_preset(chunk.preset_toml, chunk.names, values),
                               chunk.overrides) for _, values in chunk.rows]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        if preset.plant.get("kind") == "arm":
-            rows = [run_arm_sample(p, chunk.variant, chunk.duration) for p in presets]
-        else:
-            rows = run_1dof_samples(presets, chunk.variant, chunk.duration)
+    rows = run_presets(presets, chunk.variant, chunk.duration, preset.plant.get("kind") == "arm")
     keys = list(rows[0][1]) if rows else []
     return {"index": [i for i, _ in chunk.rows], "labels": [lab for lab, _ in rows],
             "metrics": {k: [float(m[k]) for _, m in rows] for k in keys}}
+
+
+def run_presets(presets: Sequence[Preset], variant: str, duration: float,
+                arm: bool) -> list[tuple[str, dict]]:
+    """Label and metrics of each preset (warnings silenced): one arm run each
+    (:func:`run_arm_sample`), or the 1-DOF ones together (:func:`run_1dof_samples`)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        if arm:
+            return [run_arm_sample(p, variant, duration) for p in presets]
+        return run_1dof_samples(presets, variant, duration)
 
 
 def run_1dof_samples(presets: Sequence[Preset], variant: str,

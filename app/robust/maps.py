@@ -19,7 +19,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -32,8 +31,7 @@ from app.robust import uncertainty as unc
 from app.robust.compute import (
     SEVERITY,
     _sample_preset,
-    run_1dof_samples,
-    run_arm_sample,
+    run_presets,
 )
 
 #: An axis name and the [uncertainty] name it collides with.
@@ -70,12 +68,7 @@ def run_cells(chunk: RobustMapChunk) -> dict:
         for values in chunk.rows:
             sp = _sample_preset(chunk.preset_toml, chunk.names, values)
             presets.append(apply(sp, {chunk.x_name: xv, chunk.y_name: yv}))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        if base.plant.get("kind") == "arm":
-            rows = [run_arm_sample(p, chunk.variant, chunk.duration) for p in presets]
-        else:
-            rows = run_1dof_samples(presets, chunk.variant, chunk.duration)
+    rows = run_presets(presets, chunk.variant, chunk.duration, base.plant.get("kind") == "arm")
     n = len(chunk.rows)
     labels = [[lab for lab, _ in rows[i * n:(i + 1) * n]] for i in range(len(chunk.cells))]
     keys = list(rows[0][1]) if rows else []
