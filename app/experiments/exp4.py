@@ -124,6 +124,16 @@ def circle_distance(x: np.ndarray, circle: Circle) -> np.ndarray:
     return np.sqrt(z**2 + (rho - circle.radius) ** 2)
 
 
+def ring_points(circ: dict, n: int = 200) -> np.ndarray:
+    """``n`` points (n, 3) [m] around the hand's circle of a result's ``params["circle"]``
+    (``center``, ``radius``, ``normal``), for the figures."""
+    th = np.linspace(0, 2 * np.pi, n)
+    c = Circle(center=tuple(circ["center"]), radius=circ["radius"], normal=tuple(circ["normal"]))
+    u, v = c.axes
+    return np.asarray(c.center)[None] + circ["radius"] * (
+        np.cos(th)[:, None] * u + np.sin(th)[:, None] * v)
+
+
 def lane_metrics(tr: Trace, circle: Circle, t0: float) -> dict:
     """Exp. IV metrics of one lane over ``t >= t0``."""
     sel = tr.t >= t0
@@ -188,11 +198,7 @@ def plot(result: ExperimentResult, path: Path) -> None:
     n = len(traces)
     fig = plt.figure(figsize=(4.2 * n, 9.5))
     gs = fig.add_gridspec(5, n, height_ratios=[2.6, 1, 1, 1, 1], hspace=0.45, wspace=0.3)
-    th = np.linspace(0, 2 * np.pi, 200)
-    c = Circle(center=tuple(circ["center"]), radius=circ["radius"], normal=tuple(circ["normal"]))
-    u, v = c.axes
-    ring = np.asarray(c.center)[None] + circ["radius"] * (
-        np.cos(th)[:, None] * u + np.sin(th)[:, None] * v)
+    ring = ring_points(circ)
     t0 = result.params["metrics_from_t"]
     for i, tr in enumerate(traces):
         fmax = float(np.linalg.norm(tr.extra["f_sensor"], axis=1).max()) or 1.0  # own scale
@@ -255,5 +261,5 @@ if __name__ == "__main__":  # pragma: no cover
     raise SystemExit(main())
 
 __all__ = ["ADAPTATION", "F_UR5", "Exp4Setup", "TABLE_I", "VARIANTS", "circle_distance",
-           "exp4_setup", "lane_metrics", "main", "plot", "run"]
+           "exp4_setup", "lane_metrics", "main", "plot", "ring_points", "run"]
 

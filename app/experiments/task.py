@@ -151,7 +151,6 @@ def plot(result: ExperimentResult, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     from plants.arm import Arm
-    from plants.hand import Circle
 
     circ = result.params["circle"]
     task = result.traces["circle"]
@@ -160,11 +159,7 @@ def plot(result: ExperimentResult, path: Path) -> None:
     n = len(task)
     fig = plt.figure(figsize=(4.4 * n, 10.5))
     gs = fig.add_gridspec(4, n, height_ratios=[2.6, 1, 1, 1], hspace=0.5, wspace=0.3)
-    th = np.linspace(0, 2 * np.pi, 200)
-    c = Circle(center=tuple(circ["center"]), radius=circ["radius"], normal=tuple(circ["normal"]))
-    u, v = c.axes
-    ring = np.asarray(c.center)[None] + circ["radius"] * (
-        np.cos(th)[:, None] * u + np.sin(th)[:, None] * v)
+    ring = exp4.ring_points(circ)
     t0 = result.params["metrics_from_t"]
     arm = Arm()
     styles = (("task space, IK", "k", "-"), ("joint space", "tab:blue", "--"),
