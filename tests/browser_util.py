@@ -25,7 +25,6 @@ from __future__ import annotations
 import io
 import os
 import re
-import socket
 import subprocess
 import sys
 import tempfile
@@ -62,13 +61,8 @@ VIEWPORT = {"width": 1280, "height": 800}
 free_port = viewer_process.free_port
 
 
-def port_answers(host: str, port: int) -> bool:
-    """True if something accepts TCP connections on ``host:port``."""
-    try:
-        with socket.create_connection((host, port), timeout=0.5):
-            return True
-    except OSError:
-        return False
+#: True if something accepts TCP connections on ``host:port`` (the app's own check).
+port_answers = viewer_process.port_answers
 
 
 def wait_until(pred: Callable[[], Any], timeout: float, what: str, interval: float = 0.05,

@@ -30,32 +30,32 @@ def test_progress_off_and_bar():
     assert bar._bar.n == 2
 
 
-def test_a_named_executor_is_closed_a_given_one_kept_open(monkeypatch):
-    closed = []
+@pytest.fixture
+def tracked(monkeypatch):
+    """SerialExecutor replaced by one that records its close() calls in ``tracked.closed``."""
 
     class Tracked(SerialExecutor):
+        closed: list = []
+
         def close(self):
-            closed.append(self)
+            Tracked.closed.append(self)
 
     monkeypatch.setattr(executors, "SerialExecutor", Tracked)
+    return Tracked
+
+
+def test_a_named_executor_is_closed_a_given_one_kept_open(tracked):
     with executor_for("serial") as ex:
-        assert isinstance(ex, Tracked) and not closed
-    assert closed == [ex]
-    mine = Tracked()
+        assert isinstance(ex, tracked) and not tracked.closed
+    assert tracked.closed == [ex]
+    mine = tracked()
     with executor_for(mine) as ex2:
         assert ex2 is mine
-    assert closed == [ex]  # not closed: the caller's
+    assert tracked.closed == [ex]  # not closed: the caller's
 
 
-def test_a_named_executor_is_closed_when_the_compute_raises(monkeypatch):
-    closed = []
-
-    class Tracked(SerialExecutor):
-        def close(self):
-            closed.append(True)
-
-    monkeypatch.setattr(executors, "SerialExecutor", Tracked)
+def test_a_named_executor_is_closed_when_the_compute_raises(tracked):
     with pytest.raises(RuntimeError, match="boom"):
         with executor_for("serial"):
             raise RuntimeError("boom")
-    assert closed == [True]
+    assert len(tracked.closed) == 1

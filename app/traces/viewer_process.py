@@ -125,7 +125,7 @@ def spawn_viewer(grpc_port: int, memory_limit: str, timeout: float) -> None:
                     f"{_log_tail(log_file)}"
                 )
             now = time.monotonic()
-            if listening_since is None and _port_answers("127.0.0.1", grpc_port):
+            if listening_since is None and port_answers("127.0.0.1", grpc_port):
                 listening_since = now
             # it listens before it opens its window, so give a failing window time to fail
             if listening_since is not None and now - listening_since > 1.5:
@@ -175,7 +175,7 @@ def _log_tail(log_file) -> str:
     return " | ".join((errors or lines)[-3:]) or "no message"
 
 
-def _port_answers(host: str, port: int) -> bool:
+def port_answers(host: str, port: int) -> bool:
     """True if something accepts TCP connections on ``host:port``."""
     try:
         with socket.create_connection((host, port), timeout=0.5):
