@@ -37,7 +37,7 @@ unknown key is an error naming it and the nearest valid key; a wrong type or an
 out-of-range value names the field and the allowed range.
 
 This module is the presets' front: it re-exports the public names of the modules that hold
-them, each one concept, each importing only the ones listed before it:
+them, one concept each, each importing only (some of) the ones listed before it:
 
 * :mod:`app.io.preset_fields`: :class:`PresetError`, ``[scenario]`` and ``[virtual_object]``
   (:class:`Scenario`, :class:`VirtualObject`), the registries of ``plants/`` classes, and
@@ -46,8 +46,9 @@ them, each one concept, each importing only the ones listed before it:
 * :mod:`app.io.preset_bounds`: :data:`PRESET_BOUNDS` and the file-wide limits;
 * :mod:`app.io.preset_schema`: the :class:`Preset`, its validation from plain data, TOML
   text in and out, and :func:`schema_text`;
-* :mod:`app.io.preset_files`: shipped presets by name and files by path;
 * :mod:`app.io.preset_build`: the plant, environment and lanes a preset describes;
+* :mod:`app.io.preset_files`: shipped presets by name and files by path (through
+  :mod:`app.io.export` for JSON and YAML);
 * :mod:`app.io.preset_robot`: :func:`for_robot` (which calls :mod:`app.io.base_joint`; that
   module imports the ones above, never this front).
 """
