@@ -25,7 +25,6 @@ from __future__ import annotations
 import io
 import os
 import re
-import socket
 import subprocess
 import sys
 import tempfile
@@ -36,6 +35,8 @@ from pathlib import Path
 from typing import Any, Callable, Iterator, Optional
 
 import numpy as np
+
+from app.traces import viewer_process
 
 REPO = Path(__file__).resolve().parents[1]
 CHROMIUM = "/usr/bin/chromium"
@@ -56,20 +57,12 @@ VIEWPORT = {"width": 1280, "height": 800}
 # --------------------------------------------------------------------------- ports
 
 
-def free_port(host: str = "127.0.0.1") -> int:
-    """A TCP port that was free a moment ago (bind to 0, read it back, release)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind((host, 0))
-        return int(s.getsockname()[1])
+#: A TCP port that was free a moment ago (bind to 0, read it back, release): the app's own.
+free_port = viewer_process.free_port
 
 
-def port_answers(host: str, port: int) -> bool:
-    """True if something accepts TCP connections on ``host:port``."""
-    try:
-        with socket.create_connection((host, port), timeout=0.5):
-            return True
-    except OSError:
-        return False
+#: True if something accepts TCP connections on ``host:port`` (the app's own check).
+port_answers = viewer_process.port_answers
 
 
 def wait_until(pred: Callable[[], Any], timeout: float, what: str, interval: float = 0.05,

@@ -41,8 +41,8 @@ from typing import Callable, Sequence
 import numpy as np
 
 from app.io.presets import Preset, parse_preset, preset_to_toml
-from app.map.cells import LABELS, RULES, T_RMS_FROM, contact_metrics, label_1dof, label_arm
-from app.map.executors import make_executor
+from app.map.cells import LABELS, RULES, label_arm, rows_1dof
+from app.map.executors import Progress, executor_for
 from app.robust import uncertainty as unc
 
 CHUNK_1DOF = 64
@@ -93,60 +93,41 @@ def run_samples(chunk: RobustChunk) -> dict:
     preset = parse_preset(chunk.preset_toml, source="<robust preset>")
     presets = [with_overrides(_sample_preset(chunk.preset_toml, chunk.names, values),
                               chunk.overrides) for _, values in chunk.rows]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        if preset.plant.get("kind") == "arm":
-            rows = [run_arm_sample(p, chunk.variant, chunk.duration) for p in presets]
-        else:
-            rows = run_1dof_samples(presets, chunk.variant, chunk.duration)
+    rows = run_presets(presets, chunk.variant, chunk.duration, preset.plant.get("kind") == "arm")
     keys = list(rows[0][1]) if rows else []
     return {"index": [i for i, _ in chunk.rows], "labels": [lab for lab, _ in rows],
             "metrics": {k: [float(m[k]) for _, m in rows] for k in keys}}
+
+
+def run_presets(presets: Sequence[Preset], variant: str, duration: float,
+                arm: bool) -> list[tuple[str, dict]]:
+    """Label and metrics of each preset (warnings silenced): one arm run each
+    (:func:`run_arm_sample`), or the 1-DOF ones together (:func:`run_1dof_samples`)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        if arm:
+            return [run_arm_sample(p, variant, duration) for p in presets]
+        return run_1dof_samples(presets, variant, duration)
 
 
 def run_1dof_samples(presets: Sequence[Preset], variant: str,
                      duration: float) -> list[tuple[str, dict]]:
     """Label and metrics of each 1-DOF preset: one batched compiled loop where it applies,
     ``run_1dof`` otherwise (same traces to the bit)."""
-    from app.experiments.common import run_1dof
-    from app.experiments.exp1 import lane_metrics
     from app.io.presets import build_lanes, hand_motion
     from app.run import batch1dof
-    from app.run.loop import Trace
 
     lanes, motions = [], []
     for p in presets:
         (lane,) = build_lanes(p, [variant])
         lanes.append(lane)
         motions.append(hand_motion(p, lane.plant))
-    dt = presets[0].dt
-    traces: list = [None] * len(lanes)
-    idx = [i for i, lane in enumerate(lanes) if batch1dof.batch_reason(lane) is None]
-    if idx:
-        keys = {_fd_key(presets[i]) for i in idx}
-        f_d = (_fd_row(keys.pop(), lanes[idx[0]].f_d, duration, dt) if len(keys) == 1
-               else None)
-        batch = batch1dof.pack([lanes[i] for i in idx], duration, dt, [motions[i] for i in idx],
-                               f_d=f_d)
-        sig, end = batch1dof.run_batch(batch, ("f", "tau"), parallel=False)
-        n = batch.samples
-        t = np.arange(n) * dt
-        for j, i in enumerate(idx):
-            tau = sig["tau"][j].reshape(n, 1)
-            extra = {} if end[j] == n else {"diverged_at": end[j] * dt}
-            traces[i] = Trace(lanes[i].name, t, None, None, tau, sig["f"][j].reshape(n, 1),
-                              batch.fd[batch.fd_row[j]].reshape(n, 1), None,
-                              np.abs(tau) >= batch.F[j] * (1 - 1e-12), extra)
-    for i, tr in enumerate(traces):
-        if tr is None:
-            traces[i] = run_1dof([lanes[i]], duration, dt, hand_motion=motions[i],
-                                 on_diverge="stop")[0]
-    rows = []
-    for tr in traces:
-        m = lane_metrics(tr, T_RMS_FROM)
-        m["lost_contact"], m["osc"] = contact_metrics(tr.t, tr.f[:, 0], tr.f_d[:, 0])
-        rows.append((label_1dof(m), m))
-    return rows
+    fast = [batch1dof.batch_reason(lane) is None for lane in lanes]
+    idx = [i for i, ok in enumerate(fast) if ok]
+    keys = {_fd_key(presets[i]) for i in idx}
+    f_d = (_fd_row(keys.pop(), lanes[idx[0]].f_d, duration, presets[0].dt)
+           if len(keys) == 1 else None)  # one schedule for the whole box: evaluated once
+    return rows_1dof(lanes, motions, duration, presets[0].dt, fast, f_d=f_d)
 
 
 def _fd_key(preset: Preset) -> tuple:
@@ -338,34 +319,18 @@ def compute_robust(preset: Preset, box: dict, samples: unc.Samples, variants: Se
     total = sum(len(c.rows) for c in tasks)
     if executor == "auto":
         executor = default_executor(preset, len(samples), len(variants), duration)
-    own = isinstance(executor, str)
-    ex = make_executor(executor, scheduler, workers) if own else executor
-    bar = None
-    if progress is True:
-        from tqdm import tqdm
-
-        bar = tqdm(total=total, desc="robust", unit="run", leave=False, mininterval=0.2)
     n = len(samples)
     labels = {v: [""] * n for v in variants}
     metrics: dict = {v: {} for v in variants}
-    done = 0
-    try:
+    with executor_for(executor, scheduler, workers) as ex, \
+            Progress(progress, total, desc="robust", unit="run", mininterval=0.2) as prog:
         for i, res in ex.run(run_samples, tasks):
             v = tasks[i].variant
             for j, k in enumerate(res["index"]):
                 labels[v][k] = res["labels"][j]
                 for key, vals in res["metrics"].items():
                     metrics[v].setdefault(key, np.full(n, math.nan))[k] = vals[j]
-            done += len(res["index"])
-            if bar is not None:
-                bar.update(len(res["index"]))
-            elif callable(progress):
-                progress(done, total)
-    finally:
-        if bar is not None:
-            bar.close()
-        if own:
-            ex.close()
+            prog.add(len(res["index"]))
     result = RobustResult(preset, dict(box), samples, tuple(variants), duration, labels,
                           metrics, 0.0, getattr(ex, "name", "custom"))
     if linear:
