@@ -100,9 +100,12 @@ def test_1dof_fit_on_a_real_looking_log(real_1dof_logs, fmt, tmp_path):
         est = res.estimate[name][0]
         assert lo < est < hi and hi - lo == pytest.approx(4 * res.sigma[name][0], rel=1e-6)
         assert data["plant"][name] == pytest.approx(est)
-    # without the table (the robust tuner's, read by its loader) it is a valid preset
-    fitted = parse_preset(text.split("\n[uncertainty]")[0].rsplit("\n#", 1)[0])
+    # the whole file is a preset whose [uncertainty] is the robust tuner's box
+    fitted = parse_preset(text)
     assert fitted.plant["mass"] == pytest.approx(res.estimate["mass"][0])
+    assert set(fitted.uncertainty) == set(unc)
+    for name, (lo, hi) in unc.items():
+        assert list(fitted.uncertainty[name]) == pytest.approx([lo, hi])
     doc = json.loads(paths_out["json"].read_text())
     assert doc["estimate"]["mass"][0] == pytest.approx(res.estimate["mass"][0])
     assert doc["delay_samples"] == 1
@@ -160,3 +163,33 @@ def test_window_clustered_sigma_agrees_with_the_bootstrap_and_margin_widens(real
     for n in names:
         est = jac.estimate[n][0]
         assert unc[n] == pytest.approx([0.85 * est, 1.15 * est])  # 15 % > 2σ here
+
+
+def test_the_loop_fit_then_robust_then_tune_then_export(real_1dof_logs, tmp_path):
+    """README's loop on a fitted preset: `robust` samples the fitted box (its [uncertainty]
+    read through the loader), `tune` returns a preset that loads, and the YAML export of it
+    loads back with the same gains."""
+    from app.cli import main as cli
+
+    prior, paths = real_1dof_logs
+    prob = prepare(read_log(paths["csv"]), prior)
+    res = fit(prob, ["mass", "coulomb", "viscous"])
+    fitted_path = write_outputs(prob, res, tmp_path / "fit", figure=False, margin=0.15)["toml"]
+    box = load_preset(str(fitted_path)).uncertainty
+    assert set(box) == {"mass", "coulomb", "viscous"}
+    assert cli(["robust", "--preset", str(fitted_path), "--samples", "12", "--duration", "1",
+                "--out", str(tmp_path / "robust")]) == 0
+    doc = json.loads((tmp_path / "robust" / "robust.json").read_text())
+    assert doc["samples"] == 12
+    for name, (lo, hi) in box.items():  # every sample inside the fitted box, corners reached
+        got = doc["values"][name]
+        assert doc["box"][name]["lo"] == pytest.approx(lo)
+        assert min(got) == pytest.approx(lo) and max(got) == pytest.approx(hi)
+    assert cli(["tune", "--preset", str(fitted_path), "--over", "K,B", "--budget", "3",
+                "--samples", "9", "--duration", "1", "--out", str(tmp_path / "tune")]) == 0
+    tuned = load_preset(str(tmp_path / "tune" / "tuned.toml"))
+    yaml_path = tmp_path / "tuned.yaml"
+    assert cli(["preset", "export", str(tmp_path / "tune" / "tuned.toml"), str(yaml_path),
+                "--format", "yaml"]) == 0
+    back = load_preset(str(yaml_path))
+    assert back.gains == tuned.gains
