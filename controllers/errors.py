@@ -2,7 +2,7 @@
 
 ``except PsmcError`` catches any of them: a bad gain (:class:`controllers.GainError`), a bad
 preset (``app.io.presets.PresetError``), a plant's bad parameter (``plants.arm.ArmParamError``
-and its siblings), a value typed into the panel (``app.server.realtime.SimInputError``), a
+and its siblings), a value typed into the panel (``app.sim.clock.SimInputError``), a
 diverged lane, rerun that cannot start, and the others. Each error also keeps the built-in base
 it had (``ValueError`` for a bad value, ``RuntimeError`` for a state), so existing
 ``except ValueError`` clauses catch what they caught before.

@@ -33,7 +33,7 @@ from app.io.presets import (
 from app.map.axes import Axis, AxisError, parse_axis
 from app.map.compute import MapResult, compute_map
 from app.run.loop import DivergedError, Lane, Trace, run
-from app.server.sim import SimConfig, SimInputError, Simulation
+from app.sim import SimConfig, SimInputError, Simulation
 from controllers import (
     VARIANTS,
     Admittance,

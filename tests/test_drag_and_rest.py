@@ -1,6 +1,6 @@
 """Drag and feel (issue 8): the 18 headless drags of the default preset end at rest.
 
-Through ``app.server.sim.Simulation`` as the web app runs it: the hand is put 10, 25 or
+Through ``app.sim.Simulation`` as the web app runs it: the hand is put 10, 25 or
 50 cm from the tool's home along ±x, ±y, ±z (``hand_displacement``), held 2 s, released,
 then 6 s pass. At the end every joint is within its URDF limits (±0.02 rad), no joint's
 torque is saturated, the virtual object is back on the robot (|p_d − q| < 0.02 rad) and
@@ -16,7 +16,7 @@ import warnings
 import numpy as np
 import pytest
 
-from app.server.sim import Simulation
+from app.sim import Simulation
 
 DRAGS = [(d, axis, sign) for d in (0.10, 0.25, 0.50) for axis in range(3) for sign in (1, -1)]
 #: 50 cm along +x is beyond the UR5's 0.85 m, 50 cm down is 25 cm under the floor.

@@ -24,11 +24,11 @@ def test_every_public_name_is_the_internal_object():
     import app.io.presets
     import app.map.compute
     import app.run.loop
-    import app.server.sim
+    import app.sim
     import controllers
 
     assert psmc_tuner.controllers is controllers
-    assert psmc_tuner.Simulation is app.server.sim.Simulation
+    assert psmc_tuner.Simulation is app.sim.Simulation
     assert psmc_tuner.load_preset is app.io.presets.load_preset
     assert psmc_tuner.run is app.run.loop.run
     assert psmc_tuner.compute_map is app.map.compute.compute_map

@@ -114,7 +114,7 @@ def test_switching_the_ground_live():
 
 def test_simulation_switch_and_export():
     from app.io.presets import parse_preset, preset_to_toml
-    from app.server.sim import Simulation
+    from app.sim import Simulation
 
     sim = Simulation()
     assert sim.ground and all(sl.plant.ground is not None for sl in sim.lanes)

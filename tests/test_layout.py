@@ -82,3 +82,38 @@ def test_the_rules_catch_a_violation(tmp_path):
     ok = tmp_path / "ok.py"
     ok.write_text("from controllers.errors import PsmcError\n")
     assert _foreign_modules(ok) - PLANTS_MAY_IMPORT == set()
+
+
+#: ``app/sim/`` is the headless simulation: the web app draws it, it knows nothing of the web app.
+SIM_MUST_NOT_IMPORT = ("viser", "app.server")
+
+
+def _imported_modules(path: Path) -> set[str]:
+    """Full names of the modules imported anywhere in ``path`` (also inside functions)."""
+    names = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            names.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names.add(node.module)
+    return names
+
+
+def _forbidden_for_sim(path: Path) -> set[str]:
+    return {n for n in _imported_modules(path)
+            if any(n == bad or n.startswith(bad + ".") for bad in SIM_MUST_NOT_IMPORT)}
+
+
+@pytest.mark.parametrize("path", _modules("app/sim"), ids=lambda p: p.name)
+def test_sim_imports_neither_viser_nor_the_server(path):
+    bad = _forbidden_for_sim(path)
+    assert not bad, f"{path.relative_to(ROOT)} imports {sorted(bad)}"
+
+
+def test_the_sim_rule_catches_a_violation(tmp_path):
+    bad = tmp_path / "bad.py"
+    bad.write_text("import viser\n\ndef f():\n    from app.server.panel import Panel\n")
+    assert _forbidden_for_sim(bad) == {"viser", "app.server.panel"}
+    ok = tmp_path / "ok.py"
+    ok.write_text("from app.run.loop import Lane\nimport app.serverless\n")
+    assert _forbidden_for_sim(ok) == set()

@@ -21,7 +21,7 @@ TRUE_COULOMB = [3.6, 5.0, 2.4, 0.8, 1.2, 0.9]
 @pytest.fixture(scope="module")
 def app():
     from app.server.app import TunerApp
-    from app.server.sim import Simulation
+    from app.sim import Simulation
 
     server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
     sim = Simulation(load_preset("default"))

@@ -74,7 +74,7 @@ def test_nan_and_empty_data_keep_a_range():
 
 # ------------------------------------------------------------------------------ exp4 plays
 def test_exp4_played_for_300_s_stops_at_its_duration_without_diverging():
-    from app.server.sim import Simulation
+    from app.sim import Simulation
 
     preset = load_preset("exp4")
     sim = Simulation(preset)
@@ -96,7 +96,7 @@ def test_exp4_played_for_300_s_stops_at_its_duration_without_diverging():
 @pytest.mark.parametrize("name", ["default", "exp1-pole"])
 def test_a_free_hand_or_a_force_schedule_plays_on(name):
     from app.io.presets import for_robot
-    from app.server.sim import Simulation
+    from app.sim import Simulation
 
     sim = Simulation(for_robot(load_preset(name), "ur5"))
     assert sim.scenario.hand_motion == "none" and sim.scenario_end is None
@@ -110,7 +110,7 @@ def test_exp4_long_run_the_wrist_drifts_until_joint_3_loses_its_virtual_object()
     duration: for 100 s joint 3 follows its virtual object within 0.2 rad while the wrist
     (joint 4) drifts by more than 0.5 rad in the hand's null space (the joint-space virtual
     object has no spring); by 125 s joint 3's gap exceeds 1 rad (saturated, unlimited)."""
-    from app.server.sim import Simulation
+    from app.sim import Simulation
 
     sim = Simulation(load_preset("exp4"))
     sim.finished = True  # play past the duration
@@ -135,7 +135,7 @@ class Client(FakeViserClient):
 @pytest.fixture
 def tuner():
     from app.server.app import TunerApp
-    from app.server.sim import Simulation
+    from app.sim import Simulation
 
     server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
     sim = Simulation()

@@ -27,7 +27,7 @@ def per_joint(v, dof):
 @pytest.fixture(scope="module")
 def tuner():
     from app.server.app import TunerApp
-    from app.server.sim import Simulation
+    from app.sim import Simulation
 
     server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
     sim = Simulation()

@@ -128,7 +128,7 @@ def test_arm_lanes_apply_the_bumpless_rule_in_the_fused_kernel_too():
 
 
 def test_simulation_switch_and_export():
-    from app.server.sim import SimInputError, Simulation
+    from app.sim import SimInputError, Simulation
 
     sim = Simulation(load_preset("exp1-pole"))
     assert sim.retune == "paper"

@@ -294,7 +294,7 @@ def test_app_refuses_a_bad_robot_and_keeps_running(tmp_path):
     """A preset naming a floating-base or unparsable robot: a one-line refusal, the
     running simulation (its preset and lanes) unchanged."""
     from app.io.presets import PresetError, load_preset, preset_from_dict
-    from app.server.sim import Simulation
+    from app.sim import Simulation
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -445,7 +445,7 @@ def test_drags_end_at_rest_on_the_ur3_file():
     from test_drag_and_rest import at_rest, drag
 
     from app.io.presets import for_robot, load_preset, preset_from_dict
-    from app.server.sim import Simulation
+    from app.sim import Simulation
 
     d = for_robot(load_preset("default"), str(UR3)).to_dict()
     d["plant"]["q0"] = UR3_Q0
@@ -544,7 +544,7 @@ def test_one_joint_robot_is_pulled_round_by_the_hand(tmp_path, backend):
 
 def test_one_joint_robot_in_the_app(tmp_path):
     """The app's simulation on the one-joint file: a drag moves it, released it rests."""
-    from app.server.sim import Simulation
+    from app.sim import Simulation
 
     path = write(tmp_path, "one.urdf", ONE_JOINT)
     with warnings.catch_warnings():

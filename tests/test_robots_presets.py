@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from app.io.presets import for_robot, list_presets, load_preset
-from app.server.sim import Simulation
+from app.sim import Simulation
 from plants.arm import load_robot
 
 ROBOTS = ("ur5", "ur10", "panda")

@@ -18,7 +18,7 @@ from app.server import robust_tab
 @pytest.fixture(scope="module")
 def app():
     from app.server.app import TunerApp
-    from app.server.sim import Simulation
+    from app.sim import Simulation
 
     server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
     sim = Simulation(load_preset("exp1-rubber"))

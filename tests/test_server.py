@@ -106,7 +106,7 @@ def _assert_same_gains(a, b) -> None:
 
 @pytest.fixture
 def sim():
-    from app.server.sim import Simulation
+    from app.sim import Simulation
 
     s = Simulation()  # default preset: UR5, joint space, PSMC2+AFF
     yield s
@@ -117,7 +117,7 @@ def sim():
 def shared_sim():
     """One Simulation for the refusal tests: a refused value changes nothing, so they can
     share it (a wrongly accepted one fails its own test first)."""
-    from app.server.sim import Simulation
+    from app.sim import Simulation
 
     s = Simulation()
     yield s
@@ -308,7 +308,7 @@ class Tuner:
 
     def __init__(self, preset=None) -> None:
         from app.server.app import TunerApp
-        from app.server.sim import Simulation
+        from app.sim import Simulation
 
         self.port = free_port()
         self.server = viser.ViserServer(host="127.0.0.1", port=self.port, verbose=False)
@@ -739,7 +739,7 @@ def test_app_display_thread_draws_only_while_a_tab_is_open(tuner):
     app.refresh = counted  # the display thread calls self.refresh()
     time.sleep(0.5)  # ~15 frames at 30 Hz if it drew without a tab
     assert frames == []
-    from app.server.sim import SimEvent
+    from app.sim import SimEvent
 
     sim.events.put(SimEvent("diverged", "lane X diverged (test)", "X"))
     wait_until(lambda: ("Lane diverged", "lane X diverged (test)") in app.messages, 10,

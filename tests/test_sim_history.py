@@ -15,7 +15,7 @@ import threading
 import numpy as np
 
 from app.run.loop import StepSample
-from app.server.sim import History, SimConfig, Simulation
+from app.sim import History, SimConfig, Simulation
 
 DT = 1e-3
 
@@ -162,7 +162,7 @@ def test_kernel_samples_are_stacked_block_by_block_to_the_same_rows():
     the blocks and stores the same rows as it does from plain samples of the same values."""
     from app.run.arm_lanes import KernelSample
     from app.run.loop import StepSample
-    from app.server.history import History
+    from app.sim.history import History
 
     rng = np.random.default_rng(3)
     fast, plain = History(300, 4), History(300, 4)

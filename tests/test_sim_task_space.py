@@ -1,4 +1,4 @@
-"""The web app's task-space mode, headless through app.server.sim.Simulation (issue 10)."""
+"""The web app's task-space mode, headless through app.sim.Simulation (issue 10)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import pytest
 from app.io.presets import PresetError, load_preset, parse_preset, preset_to_toml
 from app.run import task_kernel
 from app.run.task_space import TaskSpaceLane
-from app.server.sim import MODES, Simulation
+from app.sim import MODES, Simulation
 from controllers import GainError
 
 pytestmark = pytest.mark.skipif(not task_kernel.AVAILABLE, reason="numba is not installed")

@@ -62,7 +62,7 @@ def test_after_warming_app_kernels_the_app_compiles_nothing_more(tmp_path):
         import importlib, pkgutil, numba
         from app.run import warm
         from app.io.presets import load_preset
-        from app.server.sim import Simulation
+        from app.sim import Simulation
 
         def signatures():
             found = {}

@@ -1,4 +1,4 @@
-"""The viser web app: scene + panel around a :class:`~app.server.sim.Simulation`.
+"""The viser web app: scene + panel around a :class:`~app.sim.Simulation`.
 
 ``serve()`` is what ``psmc-tuner serve`` runs. :class:`TunerApp` builds the scene
 (:mod:`app.server.scene`) and the panel (:mod:`app.server.panel`) on a
@@ -22,7 +22,7 @@ import numpy as np
 from app.io.presets import for_robot
 from app.server.panel import PLOT_SIGNALS, PLOT_WINDOW, PanelMixin
 from app.server.scene import ArmsView, LaneView, MarksView, add_environment
-from app.server.sim import Simulation
+from app.sim import Simulation
 
 log = logging.getLogger(__name__)
 
@@ -342,7 +342,7 @@ def resolve_preset(preset=None, robot: str | None = None):
 def load_preset_arg(preset=None):
     """``--preset``'s value as a Preset: a name, a path, a Preset, or None (the default)."""
     from app.io.presets import Preset, load_preset
-    from app.server.sim import default_preset
+    from app.sim import default_preset
 
     if preset is None:
         return default_preset()

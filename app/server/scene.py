@@ -1,5 +1,5 @@
 """The 3D scene: arms from pinocchio's visual meshes, ghosts, hand spring, force arrows,
-environment. Drawing only: it reads :meth:`app.server.sim.Simulation.snapshot`.
+environment. Drawing only: it reads :meth:`app.sim.Simulation.snapshot`.
 
 The arms of all lanes are drawn with batched instances, one node per visual geometry
 (link) of the pinocchio visual model, one instance per lane, so a frame costs a few

@@ -1,6 +1,6 @@
 """The simulation's clock: pacing to real time × speed on its own thread, play / pause.
 
-:class:`Clock` is a part of :class:`app.server.sim.Simulation` (composition, not a mixin). It
+:class:`Clock` is a part of :class:`app.sim.Simulation` (composition, not a mixin). It
 owns its thread, its wake and stop events, ``playing``, ``speed``, and the real-time figures
 (``realtime_factor``, ``capacity``, ``missed_steps`` and their one-second window). What it
 steps it is given, as callables: ``step(n)`` (called with the lock held), ``after_block()``
