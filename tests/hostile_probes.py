@@ -267,7 +267,7 @@ def run_probes(app, settle: float = 3.0) -> Outcome:
         g = app.sim.gains
         out.gains_finite = all(np.all(np.isfinite(getattr(g, n))) for n in "KBLMHJF")
         out.gains_changed = g != gains_before
-        from app.server.panel import GAIN_SLIDERS
+        from app.server.panel_ranges import GAIN_SLIDERS
 
         out.gains_beyond_sliders = [n for n, (lo, hi, _) in GAIN_SLIDERS.items()
                                     if not np.all((lo <= np.asarray(getattr(g, n)))

@@ -314,10 +314,10 @@ def test_a_broken_callback_still_shows_a_notice(fail_notify, fail_sync):
 
 
 def test_the_drawing_loop_survives_a_failing_callback(app):
-    """A handler that raises, bound through the panel's own _on, leaves the display loop
+    """A handler that raises, bound through the panel's own bind, leaves the display loop
     drawing (the t readout advances) and the tab gets the notice."""
     b = app.server.gui.add_button("boom (test)")
-    app._on(b, functools.partial(_boom, KeyError, 4))
+    app.bind(b, functools.partial(_boom, KeyError, 4))
     try:
         with FakeViserClient(app.server.get_port()) as tab:
             wait_until(lambda: app.server.get_clients(), 20, "the tab to connect")

@@ -16,8 +16,6 @@ PACKAGES = ("controllers", "plants", "app", "psmc_tuner")
 
 #: Cycles known and not yet cut, each a set of modules; each is to be cut, then this list is empty.
 KNOWN_CYCLES = [
-    # The panel and its Map tab import each other: cut with the panel's split (issue 19).
-    {"app.server.panel", "app.server.map_tab"},
     # presets.for_robot calls base_joint.to_arm_preset, which builds a Preset. To cut: move
     # for_robot (with _fit_per_joint, ROBOT_SPECIFIC_PLANT_KEYS) to its own module above both,
     # and import it from there in panel.py, sim.py, app.py and the tests (issue 19).

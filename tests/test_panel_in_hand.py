@@ -194,7 +194,7 @@ def test_a_mode_switch_says_the_lanes_restarted_and_folders_follow_the_mode(tune
     assert not tuner.task_folder.visible and tuner.vo_folder.visible
     tuner.messages.clear()
     tuner.mode_dropdown.value = "task space"
-    tuner._on_mode(None)
+    tuner.controller_tab._on_mode(None)
     assert tuner.sim.mode == "task_space"
     bodies = [b for t, b in tuner.messages if t == "Mode switched"]
     assert bodies and "t = 0" in bodies[0] and "restarted" in bodies[0]
@@ -202,7 +202,7 @@ def test_a_mode_switch_says_the_lanes_restarted_and_folders_follow_the_mode(tune
 
 
 def test_gain_labels_carry_units_and_hint_and_refusal_state_one_range(tuner):
-    from app.server.panel import GAIN_SLIDERS, JOINT_UNITS, gain_range_text
+    from app.server.panel_ranges import GAIN_SLIDERS, JOINT_UNITS, gain_range_text
 
     for name, s in tuner.sliders.items():
         assert s.label == f"{name} [{JOINT_UNITS[name]}]"
@@ -213,7 +213,7 @@ def test_gain_labels_carry_units_and_hint_and_refusal_state_one_range(tuner):
     for typed in (-5.0, hi * 2.5, math.inf):
         tuner.messages.clear()
         tuner.sliders["K"].value = typed  # what a client's box sends
-        tuner.guarded(lambda e: tuner._on_gain("K", e))(
+        tuner.guarded(lambda e: tuner.controller_tab._on_gain("K", e))(
             type("E", (), {"target": tuner.sliders["K"], "client": None})())
         (title, body), = tuner.messages
         assert title == "Refused"

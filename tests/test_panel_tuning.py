@@ -116,7 +116,7 @@ def test_revert_to_preset_restores_gains_and_virtual_object_live(app):
     app.sliders["F"].value = 2.0
     app.vo_numbers["b"].value = 3.0
     assert per_joint(sim.gains.F, sim.dof).max() == 2.0
-    app._on_revert(None)
+    app.controller_tab._on_revert(None)
     for name in ("K", "B", "L", "M", "H", "J", "F"):
         np.testing.assert_array_equal(
             per_joint(getattr(sim.gains, name), sim.dof),

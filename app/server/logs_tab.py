@@ -54,10 +54,10 @@ class LogsTab:
         self.image = gui.add_image(np.full((8, 8, 3), 255, np.uint8), label="log vs sim",
                                    format="png", visible=False)
         self.result_text = gui.add_markdown("")
-        app._on(self.upload_button, self._on_upload)
-        app._on(self.replay_button, lambda e: self.start("replay"))
-        app._on(self.fit_button, lambda e: self.start("fit"))
-        app._on(self.apply_button, self._on_apply)
+        app.bind(self.upload_button, self._on_upload)
+        app.bind(self.replay_button, lambda e: self.start("replay"))
+        app.bind(self.fit_button, lambda e: self.start("fit"))
+        app.bind(self.apply_button, self._on_apply)
 
     @property
     def busy(self) -> bool:

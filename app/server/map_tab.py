@@ -24,6 +24,8 @@ import traceback
 import numpy as np
 
 from app.map.axes import AXES_1DOF, GAIN_AXES, parse_axis, preset_value
+from app.server.panel_ranges import GAIN_SLIDERS, JOINT_UNITS
+from app.server.robust_tab import ContactNotice
 
 log = logging.getLogger(__name__)
 
@@ -58,8 +60,6 @@ class MapTab:
         self._stop = threading.Event()
         self._drawn_marker = None
         gui = app.server.gui
-        from app.server.robust_tab import ContactNotice
-
         self.notice = ContactNotice(app)  # no contact, no force input: say so, offer one
         names = tuple(AXES_1DOF)
         self.axis_dropdowns: dict = {}
@@ -76,7 +76,7 @@ class MapTab:
             self.high_numbers[axis] = gui.add_number(f"{axis} to", hi)
             self.count_numbers[axis] = gui.add_number(f"{axis} cells", 32, step=1, min=2,
                                                       max=128)
-            app._on(self.axis_dropdowns[axis], functools.partial(self._on_axis, axis))
+            app.bind(self.axis_dropdowns[axis], functools.partial(self._on_axis, axis))
         self.log_checkbox = gui.add_checkbox("log spacing", True)
         self.duration_number = gui.add_number("seconds per cell", 2.0, step=0.5,
                                               hint="simulated time of each cell's run [s]")
@@ -94,10 +94,10 @@ class MapTab:
         }
         self.cell_text = gui.add_markdown("")
         self.load_button = gui.add_button("load cell into sliders", visible=False)
-        app._on(self.compute_button, self._on_compute)
+        app.bind(self.compute_button, self._on_compute)
         for s in self.pick_sliders.values():
-            app._on(s, lambda e: self._redraw(force=True))
-        app._on(self.load_button, self._on_load)
+            app.bind(s, lambda e: self._redraw(force=True))
+        app.bind(self.load_button, self._on_load)
         self._marker_thread = threading.Thread(target=self._marker_loop, name="psmc-map-marker",
                                                daemon=True)
         self._marker_thread.start()
@@ -251,8 +251,6 @@ class MapTab:
 
     def load_cell(self, ix: int, iy: int) -> None:
         """Set the picked cell's two values on the running simulation (joint 1)."""
-        from app.server.panel import GAIN_SLIDERS
-
         res = self.result
         if res is None:
             raise ValueError("compute a map first")
@@ -305,8 +303,6 @@ class MapTab:
     def _loaded_text(self, name: str, value: float, map_value: float) -> str:
         """"K 22 211 N·m/rad (57 860 N/m at the tool's arc)": the value set, in the slider's
         unit, and the map's value, in the map's unit (what the arc radius converted)."""
-        from app.map.axes import AXES_1DOF
-        from app.server.panel import JOINT_UNITS
 
         joint_unit = JOINT_UNITS.get(name, {"m": "kg·m²", "b": "N·m·s/rad"}.get(name, ""))
         text = f"{name} {_grouped(value)} {joint_unit}"

@@ -31,6 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
+from app.server.panel_ranges import GAIN_SLIDERS
+
 log = logging.getLogger(__name__)
 
 #: name -> (label, default factor range) of the box, as factors on the nominal.
@@ -130,10 +132,10 @@ class RobustTab:
         self.progress = gui.add_progress_bar(0.0, visible=False, animated=True)
         self.status = gui.add_markdown("Set the ranges and press *check robustness*.")
         self.load_button = gui.add_button("load tuned gains", visible=False)
-        app._on(self.reload_button, lambda e: self.reload_ranges())
-        app._on(self.check_button, self._on_check)
-        app._on(self.tune_button, self._on_tune)
-        app._on(self.load_button, lambda e: self.load_tuned())
+        app.bind(self.reload_button, lambda e: self.reload_ranges())
+        app.bind(self.check_button, self._on_check)
+        app.bind(self.tune_button, self._on_tune)
+        app.bind(self.load_button, lambda e: self.load_tuned())
         self.reload_ranges()
 
     # ------------------------------------------------------------------ inputs
@@ -263,8 +265,6 @@ class RobustTab:
 
     def load_tuned(self) -> None:
         """Put the best tuned gains into the sliders (joint 1 on the arm)."""
-        from app.server.panel import GAIN_SLIDERS
-
         data = self.tuned
         if data is None or "best" not in data:
             raise ValueError("tune first")
@@ -322,7 +322,7 @@ class ContactNotice:
         self.text = gui.add_markdown("", visible=False)
         self.button = gui.add_button(f"load {CONTACT_PRESET} (Exp. I against the pole)",
                                      visible=False)
-        app._on(self.button, self._on_load)
+        app.bind(self.button, self._on_load)
         self._stop = threading.Event()
         self.update()
         self._thread = threading.Thread(target=self._loop, name="psmc-map-notice", daemon=True)
