@@ -1,4 +1,5 @@
-"""Helpers for the web-app tests (``test_server.py``, ``test_browser.py``).
+"""Helpers for the web-app tests (``test_app_*.py``, ``test_browser*.py``; their shared fixtures
+are in ``conftest.py``).
 
 - ``free_port`` / ``wait_for_port``: pick a free TCP port on localhost, wait until a
   server answers on it.

@@ -20,10 +20,8 @@ try:
         canvas_screenshot,
         free_port,
         label_row,
-        launch_chromium,
         pixel_variance,
         screenshot_dir,
-        served_app,
         visible_input,
         wait_until,
     )
@@ -33,10 +31,8 @@ except ImportError:  # tests/ imported as a package
         canvas_screenshot,
         free_port,
         label_row,
-        launch_chromium,
         pixel_variance,
         screenshot_dir,
-        served_app,
         visible_input,
         wait_until,
     )
@@ -47,16 +43,6 @@ pytestmark = pytest.mark.browser
 #: Calibrated by test_harness_variance_tells_blank_from_drawn: an empty viser scene gives
 #: < 1, a single 0.5 m box ~200.
 NOT_BLANK_VARIANCE = 20.0
-
-
-@pytest.fixture(scope="module")
-def browser():
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as pw:
-        b = launch_chromium(pw)
-        yield b
-        b.close()
 
 
 @pytest.fixture
@@ -112,14 +98,6 @@ def test_harness_variance_tells_blank_from_drawn(page):
 DARK, ARM_DARK_PIXELS = 120, 2000
 GAIN_LABELS = ("K [N·m/rad]", "B [N·m·s/rad]", "L [N·m/(rad·s)]", "M [kg·m²]", "H [s]",
                "J [s²]", "F [N·m]")
-
-
-@pytest.fixture(scope="module")
-def served():
-    """``serve(..., block=False)``: the code path of ``psmc-tuner serve --rerun off``, in
-    process so the test can read the simulation (sim thread running, playing)."""
-    with served_app() as app:  # cheap lights unless PSMC_BROWSER_FULL_GRAPHICS=1
-        yield app
 
 
 @pytest.fixture(scope="module")

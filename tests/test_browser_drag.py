@@ -23,7 +23,6 @@ try:
         app_tab,
         canvas_screenshot,
         screenshot_dir,
-        served_app,
         wait_until,
     )
 except ImportError:  # tests/ imported as a package
@@ -31,7 +30,6 @@ except ImportError:  # tests/ imported as a package
         app_tab,
         canvas_screenshot,
         screenshot_dir,
-        served_app,
         wait_until,
     )
 
@@ -70,12 +68,6 @@ def arrow_pixels(png: bytes) -> np.ndarray:
     img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=float)
     d = np.abs(img - X_ARROW_RGB).max(axis=2)
     return np.argwhere(d < 40)
-
-
-@pytest.fixture(scope="module")
-def served():
-    with served_app() as app:
-        yield app
 
 
 @pytest.fixture(scope="module")

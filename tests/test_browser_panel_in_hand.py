@@ -22,7 +22,6 @@ try:
         VIEWPORT,
         canvas_screenshot,
         label_row,
-        launch_chromium,
         screenshot_dir,
         served_app,
         visible_input,
@@ -33,7 +32,6 @@ except ImportError:  # tests/ imported as a package
         VIEWPORT,
         canvas_screenshot,
         label_row,
-        launch_chromium,
         screenshot_dir,
         served_app,
         visible_input,
@@ -43,16 +41,6 @@ except ImportError:  # tests/ imported as a package
 from app.server.plot_range import MIN_SPAN
 
 K_LABEL = "K [N·m/rad]"
-
-
-@pytest.fixture(scope="module")
-def browser():
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as pw:
-        b = launch_chromium(pw)
-        yield b
-        b.close()
 
 
 @pytest.fixture(scope="module")

@@ -19,17 +19,16 @@ import numpy as np
 import pytest
 
 try:
-    from browser_util import FakeViserClient, served_app, wait_until
+    from browser_util import FakeViserClient, wait_until
     from hostile_probes import SilentTab, run_probes
 except ImportError:  # tests/ imported as a package
-    from tests.browser_util import FakeViserClient, served_app, wait_until
+    from tests.browser_util import FakeViserClient, wait_until
     from tests.hostile_probes import SilentTab, run_probes
 
 
 @pytest.fixture(scope="module")
-def app():
-    with served_app() as a:
-        yield a
+def app(served):
+    return served  # the default served app (tests/conftest.py)
 
 
 def _settle(app, timeout=10.0):

@@ -8,8 +8,7 @@ import time
 
 import numpy as np
 import pytest
-import viser
-from browser_util import free_port, wait_until
+from browser_util import wait_until
 
 from app.io.presets import load_preset
 from app.logs.csvlog import write_csv
@@ -19,19 +18,9 @@ TRUE_COULOMB = [3.6, 5.0, 2.4, 0.8, 1.2, 0.9]
 
 
 @pytest.fixture(scope="module")
-def app():
-    from app.server.app import TunerApp
-    from app.sim import Simulation
-
-    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
-    sim = Simulation(load_preset("default"))
-    tuner = TunerApp(server, sim)
-    sim.start()
-    sim.play()
-    yield tuner
-    tuner.close()
-    sim.stop()
-    server.stop()
+def app(tuner_app):
+    with tuner_app(load_preset("default"), running=True) as tuner:
+        yield tuner
 
 
 def _plant_of(preset):

@@ -8,8 +8,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-import viser
-from browser_util import free_port, wait_until
+from browser_util import wait_until
 
 from app.io.base_joint import to_1dof_preset
 from app.io.presets import for_robot, load_preset
@@ -62,19 +61,9 @@ def test_the_app_state_maps_like_the_1dof_preset():
 
 # -- the tab in the app ---------------------------------------------------------------------
 @pytest.fixture(scope="module")
-def app():
-    from app.server.app import TunerApp
-    from app.sim import Simulation
-
-    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
-    sim = Simulation(load_preset("exp1-rubber"))
-    tuner = TunerApp(server, sim)
-    sim.start()
-    sim.play()
-    yield tuner
-    tuner.close()
-    sim.stop()
-    server.stop()
+def app(tuner_app):
+    with tuner_app(load_preset("exp1-rubber"), running=True) as tuner:
+        yield tuner
 
 
 def _compute(tab, x=("K", 1e4, 3e5, 6), y=("L", 1e4, 3e5, 5), duration=1.0):

@@ -21,12 +21,11 @@ import math
 
 import numpy as np
 import pytest
-import viser
 
 try:
-    from browser_util import FakeViserClient, free_port, wait_until
+    from browser_util import FakeViserClient, wait_until
 except ImportError:  # tests/ imported as a package
-    from tests.browser_util import FakeViserClient, free_port, wait_until
+    from tests.browser_util import FakeViserClient, wait_until
 
 from app.io.presets import load_preset
 from app.server.plot_range import KEEP_SHARE, MIN_SPAN, nice_step, y_range
@@ -133,16 +132,9 @@ class Client(FakeViserClient):
 
 
 @pytest.fixture
-def tuner():
-    from app.server.app import TunerApp
-    from app.sim import Simulation
-
-    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
-    sim = Simulation()
-    app = TunerApp(server, sim, start_thread=False)
-    yield app
-    sim.stop()
-    server.stop()
+def tuner(tuner_app):
+    with tuner_app(start_thread=False) as app:
+        yield app
 
 
 def test_a_diverged_lanes_notice_is_closed_when_the_lane_is_reset(tuner):

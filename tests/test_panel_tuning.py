@@ -10,12 +10,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import viser
-
-try:
-    from browser_util import free_port
-except ImportError:  # tests/ imported as a package
-    from tests.browser_util import free_port
 
 from app.io.presets import load_preset
 
@@ -25,16 +19,9 @@ def per_joint(v, dof):
 
 
 @pytest.fixture(scope="module")
-def tuner():
-    from app.server.app import TunerApp
-    from app.sim import Simulation
-
-    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
-    sim = Simulation()
-    app = TunerApp(server, sim, start_thread=False)
-    yield app
-    sim.stop()
-    server.stop()
+def tuner(tuner_app):
+    with tuner_app(start_thread=False) as app:
+        yield app
 
 
 @pytest.fixture

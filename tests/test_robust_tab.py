@@ -7,8 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import viser
-from browser_util import free_port, wait_until
+from browser_util import wait_until
 
 from app.io.presets import load_preset
 from app.robust.compute import compute_robust
@@ -16,19 +15,9 @@ from app.server import robust_tab
 
 
 @pytest.fixture(scope="module")
-def app():
-    from app.server.app import TunerApp
-    from app.sim import Simulation
-
-    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
-    sim = Simulation(load_preset("exp1-rubber"))
-    tuner = TunerApp(server, sim)
-    sim.start()
-    sim.play()
-    yield tuner
-    tuner.close()
-    sim.stop()
-    server.stop()
+def app(tuner_app):
+    with tuner_app(load_preset("exp1-rubber"), running=True) as tuner:
+        yield tuner
 
 
 def _box(tab, samples=5, **ranges):
