@@ -22,6 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
+from app.logs import read_log
+from app.logs.fit import PARAMS_1DOF, PARAMS_ARM, fit, fitted_plant, prepare
+from app.logs.log import check_against
+from app.logs.replay import replay
+
 log = logging.getLogger(__name__)
 
 SUFFIXES = (".csv", ".mcap", ".rrd")
@@ -70,9 +75,6 @@ class LogsTab:
 
     def load_bytes(self, name: str, content: bytes) -> None:
         """Read and check an uploaded log; raises ValueError (a notification) if it is bad."""
-        from app.logs import read_log
-        from app.logs.log import check_against
-
         suffix = Path(name).suffix.lower()
         if suffix not in SUFFIXES:
             raise ValueError(f"{name}: a log must be .csv, .mcap or .rrd")
@@ -108,8 +110,6 @@ class LogsTab:
     def _work(self, what: str, lg, preset) -> None:
         try:
             if what == "replay":
-                from app.logs.replay import replay
-
                 self.replay_result = res = replay(lg, preset, "open")
                 self.image.image = _render(res)
                 self.image.visible = True
@@ -117,8 +117,6 @@ class LogsTab:
                                 enumerate(res.rms["p"]))
                 self.result_text.content = f"RMS(sim − log) of p: {rms}"
             else:
-                from app.logs.fit import PARAMS_1DOF, PARAMS_ARM, fit, fitted_plant, prepare
-
                 arm = preset.plant.get("kind") == "arm"
                 prob = prepare(lg, preset)
                 self.fit_result = r = fit(prob, list(PARAMS_ARM if arm else PARAMS_1DOF))

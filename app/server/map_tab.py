@@ -23,7 +23,11 @@ import traceback
 
 import numpy as np
 
+from app.io.base_joint import to_1dof_preset
 from app.map.axes import AXES_1DOF, GAIN_AXES, parse_axis, preset_value
+from app.map.compute import compute_map
+from app.map.executors import LocalExecutor
+from app.map.figure import render_image
 from app.server.panel_ranges import GAIN_SLIDERS, JOINT_UNITS
 from app.server.robust_tab import ContactNotice
 
@@ -128,8 +132,6 @@ class MapTab:
     def _on_compute(self, event) -> None:
         if self.busy:
             raise ValueError("a map is being computed; wait for it to finish")
-        from app.io.base_joint import to_1dof_preset
-
         duration = float(self.duration_number.value)
         if not 0.0 < duration <= 20.0:
             raise ValueError(f"seconds per cell = {duration:g} is out of range; allowed (0, 20]")
@@ -156,14 +158,10 @@ class MapTab:
 
     def _get_executor(self):
         if self._executor is None:
-            from app.map.executors import LocalExecutor
-
             self._executor = LocalExecutor(self.workers)
         return self._executor
 
     def _compute(self, preset, x, y, variant, duration) -> None:
-        from app.map.compute import compute_map
-
         def progress(done, total):
             self.progress.value = 100.0 * done / total
             self.status.content = f"computing… {done} / {total} cells"
@@ -215,8 +213,6 @@ class MapTab:
         return int(self.pick_sliders["x"].value), int(self.pick_sliders["y"].value)
 
     def _redraw(self, force: bool = False) -> None:
-        from app.map.figure import render_image
-
         with self._lock:
             res = self.result
             if res is None:

@@ -31,6 +31,12 @@ from pathlib import Path
 
 import numpy as np
 
+from app.io.base_joint import to_1dof_preset
+from app.io.presets import load_preset
+from app.map.executors import LocalExecutor
+from app.robust.compute import compute_robust
+from app.robust.tune import TuneSetup, run_tune
+from app.robust.uncertainty import make_samples, nominal
 from app.server.panel_ranges import GAIN_SLIDERS
 
 log = logging.getLogger(__name__)
@@ -56,8 +62,6 @@ def has_input(preset) -> bool:
 
 def box_from_factors(preset, factors: dict[str, tuple[float, float]]) -> dict:
     """The ``[uncertainty]`` box (1-DOF names, absolute values) of factor ranges."""
-    from app.robust.uncertainty import nominal
-
     box = {}
     env = preset.environment.get("kind")
     for name, (lo, hi) in factors.items():
@@ -79,8 +83,6 @@ def box_from_factors(preset, factors: dict[str, tuple[float, float]]) -> dict:
 
 def factors_from_table(preset) -> dict[str, tuple[float, float]]:
     """The preset's ``[uncertainty]`` (1-DOF) as factors; the defaults where it has none."""
-    from app.robust.uncertainty import nominal
-
     out = {k: v[1] for k, v in FACTORS.items()}
     for name, (lo, hi) in preset.uncertainty.items():
         key = {"stiffness": "contact", "rubber_factor": "contact"}.get(name, name)
@@ -144,8 +146,6 @@ class RobustTab:
         return self._thread is not None and self._thread.is_alive()
 
     def _preset(self):
-        from app.io.base_joint import to_1dof_preset
-
         arm = self.sim.to_preset()
         one = to_1dof_preset(arm)
         r = float(one.plant.get("radius", 1.0)) if arm.plant.get("kind") == "arm" else 1.0
@@ -154,8 +154,6 @@ class RobustTab:
         return one
 
     def reload_ranges(self) -> None:
-        from app.io.base_joint import to_1dof_preset
-
         loaded = getattr(self.sim, "loaded_preset", None) or self.sim.to_preset()
         for name, (lo, hi) in factors_from_table(to_1dof_preset(loaded)).items():
             self.from_numbers[name].value = round(float(lo), 6)
@@ -163,8 +161,6 @@ class RobustTab:
 
     def setup(self):
         """The 1-DOF preset, box and samples of the current inputs (ValueError: refused)."""
-        from app.robust.uncertainty import make_samples
-
         preset = self._preset()
         factors = {n: (float(self.from_numbers[n].value), float(self.to_numbers[n].value))
                    for n in FACTORS}
@@ -178,8 +174,6 @@ class RobustTab:
 
     def _get_executor(self):
         if self._executor is None:
-            from app.map.executors import LocalExecutor
-
             self._executor = LocalExecutor(self.workers)
         return self._executor
 
@@ -210,7 +204,6 @@ class RobustTab:
         self._start(self._check, preset, box, samples, self.sim.variant)
 
     def _check(self, preset, box, samples, variant) -> None:
-        from app.robust.compute import compute_robust
 
         def progress(done, total):
             self.progress.value = 100.0 * done / total
@@ -223,8 +216,6 @@ class RobustTab:
 
     # ------------------------------------------------------------------ tune
     def _on_tune(self, event) -> None:
-        from app.robust.tune import TuneSetup
-
         preset, box, samples = self.setup()
         budget = self.budget_number.value
         if int(budget) != budget or not 1 <= budget <= 2000:
@@ -236,7 +227,6 @@ class RobustTab:
         self._start(self._tune, setup)
 
     def _tune(self, setup) -> None:
-        from app.robust.tune import run_tune
 
         def on_trial(study, trial):
             self.progress.value = 100.0 * (trial.number + 1) / setup.budget
@@ -330,8 +320,6 @@ class ContactNotice:
 
     def update(self) -> bool:
         """Show or hide the notice for the current scenario; True when shown."""
-        from app.io.base_joint import to_1dof_preset
-
         try:
             show = not has_input(to_1dof_preset(self.sim.to_preset()))
         except Exception:  # noqa: BLE001 - a scenario the translation refuses: no notice
@@ -354,8 +342,6 @@ class ContactNotice:
                 log.debug("map notice:\n%s", traceback.format_exc())
 
     def _on_load(self, event) -> None:
-        from app.io.presets import load_preset
-
         self.sim.apply_preset(load_preset(CONTACT_PRESET))
         self.app.sync_panel()
         self.update()
