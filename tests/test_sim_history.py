@@ -131,7 +131,7 @@ def test_the_page_plots_a_fixed_window_ending_now():
     import viser
 
     from app.server.app import TunerApp
-    from app.server.panel import PLOT_SIGNALS, PLOT_WINDOW
+    from app.server.panel_ranges import PLOT_SIGNALS, PLOT_WINDOW
 
     try:
         from browser_util import free_port

@@ -57,7 +57,7 @@ def bench_rows(seconds: float = 3.0, realtime_seconds: float = 2.0) -> list[Benc
     import viser
 
     from app.server.app import READOUT_HZ, SCENE_HZ, TunerApp
-    from app.server.panel import PLOT_SIGNALS
+    from app.server.panel_ranges import PLOT_SIGNALS
     from app.sim import Simulation
     from app.traces import LiveStream
     from controllers import LABELS

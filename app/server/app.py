@@ -11,6 +11,9 @@ control logic (docs/design.md: a thin UI).
 from __future__ import annotations
 
 import logging
+import secrets
+import signal
+import socket
 import sys
 import threading
 import time
@@ -19,10 +22,14 @@ from typing import Any
 
 import numpy as np
 
-from app.io.presets import for_robot
-from app.server.panel import PLOT_SIGNALS, PLOT_WINDOW, PanelMixin
+from app.io.presets import Preset, for_robot, load_preset
+from app.server.guard import MAX_MESSAGE_BYTES, ClientGuard
+from app.server.panel import PanelMixin
+from app.server.panel_ranges import PLOT_SIGNALS, PLOT_WINDOW
 from app.server.scene import ArmsView, LaneView, MarksView, add_environment
-from app.sim import Simulation
+from app.sim import Simulation, default_preset
+from controllers import LABELS
+from plants.robots import is_robot_file, robot_info, set_package_paths
 
 log = logging.getLogger(__name__)
 
@@ -83,8 +90,6 @@ class TunerApp(PanelMixin):
         server.on_client_connect(self._on_connect)
         server.on_client_disconnect(self._on_disconnect)
         self.build_panel()
-        from app.server.guard import ClientGuard
-
         # every client message is checked before viser's handlers (app/server/guard.py)
         self.guard = ClientGuard(self, server, token=token)
         self.refresh()
@@ -341,9 +346,6 @@ def resolve_preset(preset=None, robot: str | None = None):
 
 def load_preset_arg(preset=None):
     """``--preset``'s value as a Preset: a name, a path, a Preset, or None (the default)."""
-    from app.io.presets import Preset, load_preset
-    from app.sim import default_preset
-
     if preset is None:
         return default_preset()
     if isinstance(preset, Preset):
@@ -358,10 +360,7 @@ def make_live(rerun: str, preset, host: str = "127.0.0.1", memory: str | None = 
     """
     if rerun in (None, "off"):
         return None, None
-    import socket
-
-    from app.traces import LiveStream
-    from controllers import LABELS
+    from app.traces import LiveStream  # lazy: rerun is slow to import, --rerun off needs none
 
     kwargs = {} if memory is None else {"server_memory_limit": memory}
     if host not in ("127.0.0.1", "localhost", "::1"):
@@ -381,8 +380,6 @@ def announce_robot(robot: str, package_paths=()) -> None:
     """Set the ``--package-path`` directories and load ``robot`` once; a robot file's
     defaults and missing meshes are printed here, once. A robot that cannot be loaded
     raises :class:`plants.robots.RobotError` (one line: the CLI exits with status 2)."""
-    from plants.robots import is_robot_file, robot_info, set_package_paths
-
     set_package_paths(package_paths)
     if not is_robot_file(robot):
         return
@@ -394,8 +391,6 @@ def announce_robot(robot: str, package_paths=()) -> None:
 
 def _exit_on_sigterm() -> None:
     """Let ``kill PID`` (SIGTERM) run the same clean shutdown as Ctrl-C."""
-    import signal
-
     def interrupt(signum, frame):
         raise KeyboardInterrupt
 
@@ -439,11 +434,10 @@ def serve(
     exist, more rerun memory than RAM) raise a one-line ``ValueError`` before anything
     starts.
     """
-    import secrets
-
+    # lazy: rerun (app.traces) is slow to import, the kernels load only when served, and
+    # app.server.bind is looked up at each call (a test patches bind.is_loopback)
     from app.run.warm import APP_KERNELS, warm_all
     from app.server.bind import check_bind, check_memory, is_loopback, start_viser
-    from app.server.guard import MAX_MESSAGE_BYTES
     from app.traces import parse_memory_limit
     from app.traces.common import parse_rerun_mode
 

@@ -29,16 +29,13 @@ from app.server.hand_env_tab import HandEnvTab
 from app.server.logs_tab import LogsTab
 from app.server.map_tab import MapTab
 from app.server.number_entry import install as install_number_entry
-from app.server.panel_ranges import LANE_COLORS, PLOT_SIGNALS, PLOT_WINDOW, SPEEDS
+from app.server.panel_ranges import LANE_COLORS, PLOT_WINDOW, SPEEDS
 from app.server.plot_range import MIN_SPAN, y_range
 from app.server.presets_tab import PresetsTab
 from app.server.robust_tab import RobustTab
 from app.server.scenario_tab import ScenarioTab
 
 log = logging.getLogger(__name__)
-
-__all__ = ["PLOT_SIGNALS", "PLOT_WINDOW", "PanelMixin"]
-
 
 def _y_scale(rng: tuple[float, float]):
     """A fixed uPlot y scale on ``rng`` (see :mod:`app.server.plot_range`)."""
