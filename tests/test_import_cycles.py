@@ -16,8 +16,6 @@ PACKAGES = ("controllers", "plants", "app", "psmc_tuner")
 
 #: Cycles known and not yet cut, each a set of modules; each is to be cut, then this list is empty.
 KNOWN_CYCLES = [
-    # The panel and its Map tab import each other: cut with the panel's split (issue 19).
-    {"app.server.panel", "app.server.map_tab"},
 ]
 
 

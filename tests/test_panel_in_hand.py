@@ -21,12 +21,11 @@ import math
 
 import numpy as np
 import pytest
-import viser
 
 try:
-    from browser_util import FakeViserClient, free_port, wait_until
+    from browser_util import FakeViserClient, wait_until
 except ImportError:  # tests/ imported as a package
-    from tests.browser_util import FakeViserClient, free_port, wait_until
+    from tests.browser_util import FakeViserClient, wait_until
 
 from app.io.presets import load_preset
 from app.server.plot_range import KEEP_SHARE, MIN_SPAN, nice_step, y_range
@@ -74,7 +73,7 @@ def test_nan_and_empty_data_keep_a_range():
 
 # ------------------------------------------------------------------------------ exp4 plays
 def test_exp4_played_for_300_s_stops_at_its_duration_without_diverging():
-    from app.server.sim import Simulation
+    from app.sim import Simulation
 
     preset = load_preset("exp4")
     sim = Simulation(preset)
@@ -96,7 +95,7 @@ def test_exp4_played_for_300_s_stops_at_its_duration_without_diverging():
 @pytest.mark.parametrize("name", ["default", "exp1-pole"])
 def test_a_free_hand_or_a_force_schedule_plays_on(name):
     from app.io.presets import for_robot
-    from app.server.sim import Simulation
+    from app.sim import Simulation
 
     sim = Simulation(for_robot(load_preset(name), "ur5"))
     assert sim.scenario.hand_motion == "none" and sim.scenario_end is None
@@ -110,7 +109,7 @@ def test_exp4_long_run_the_wrist_drifts_until_joint_3_loses_its_virtual_object()
     duration: for 100 s joint 3 follows its virtual object within 0.2 rad while the wrist
     (joint 4) drifts by more than 0.5 rad in the hand's null space (the joint-space virtual
     object has no spring); by 125 s joint 3's gap exceeds 1 rad (saturated, unlimited)."""
-    from app.server.sim import Simulation
+    from app.sim import Simulation
 
     sim = Simulation(load_preset("exp4"))
     sim.finished = True  # play past the duration
@@ -133,16 +132,9 @@ class Client(FakeViserClient):
 
 
 @pytest.fixture
-def tuner():
-    from app.server.app import TunerApp
-    from app.server.sim import Simulation
-
-    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
-    sim = Simulation()
-    app = TunerApp(server, sim, start_thread=False)
-    yield app
-    sim.stop()
-    server.stop()
+def tuner(tuner_app):
+    with tuner_app(start_thread=False) as app:
+        yield app
 
 
 def test_a_diverged_lanes_notice_is_closed_when_the_lane_is_reset(tuner):
@@ -194,7 +186,7 @@ def test_a_mode_switch_says_the_lanes_restarted_and_folders_follow_the_mode(tune
     assert not tuner.task_folder.visible and tuner.vo_folder.visible
     tuner.messages.clear()
     tuner.mode_dropdown.value = "task space"
-    tuner._on_mode(None)
+    tuner.controller_tab._on_mode(None)
     assert tuner.sim.mode == "task_space"
     bodies = [b for t, b in tuner.messages if t == "Mode switched"]
     assert bodies and "t = 0" in bodies[0] and "restarted" in bodies[0]
@@ -202,7 +194,7 @@ def test_a_mode_switch_says_the_lanes_restarted_and_folders_follow_the_mode(tune
 
 
 def test_gain_labels_carry_units_and_hint_and_refusal_state_one_range(tuner):
-    from app.server.panel import GAIN_SLIDERS, JOINT_UNITS, gain_range_text
+    from app.server.panel_ranges import GAIN_SLIDERS, JOINT_UNITS, gain_range_text
 
     for name, s in tuner.sliders.items():
         assert s.label == f"{name} [{JOINT_UNITS[name]}]"
@@ -213,7 +205,7 @@ def test_gain_labels_carry_units_and_hint_and_refusal_state_one_range(tuner):
     for typed in (-5.0, hi * 2.5, math.inf):
         tuner.messages.clear()
         tuner.sliders["K"].value = typed  # what a client's box sends
-        tuner.guarded(lambda e: tuner._on_gain("K", e))(
+        tuner.guarded(lambda e: tuner.controller_tab._on_gain("K", e))(
             type("E", (), {"target": tuner.sliders["K"], "client": None})())
         (title, body), = tuner.messages
         assert title == "Refused"

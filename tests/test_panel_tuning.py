@@ -10,12 +10,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import viser
-
-try:
-    from browser_util import free_port
-except ImportError:  # tests/ imported as a package
-    from tests.browser_util import free_port
 
 from app.io.presets import load_preset
 
@@ -25,16 +19,9 @@ def per_joint(v, dof):
 
 
 @pytest.fixture(scope="module")
-def tuner():
-    from app.server.app import TunerApp
-    from app.server.sim import Simulation
-
-    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
-    sim = Simulation()
-    app = TunerApp(server, sim, start_thread=False)
-    yield app
-    sim.stop()
-    server.stop()
+def tuner(tuner_app):
+    with tuner_app(start_thread=False) as app:
+        yield app
 
 
 @pytest.fixture
@@ -116,7 +103,7 @@ def test_revert_to_preset_restores_gains_and_virtual_object_live(app):
     app.sliders["F"].value = 2.0
     app.vo_numbers["b"].value = 3.0
     assert per_joint(sim.gains.F, sim.dof).max() == 2.0
-    app._on_revert(None)
+    app.controller_tab._on_revert(None)
     for name in ("K", "B", "L", "M", "H", "J", "F"):
         np.testing.assert_array_equal(
             per_joint(getattr(sim.gains, name), sim.dof),
