@@ -420,3 +420,22 @@ def test_a_second_guard_on_a_server_replaces_the_first():
         assert handlers == original
     finally:
         server.stop()
+
+
+def test_overlapping_syncs_leave_the_callbacks_live():
+    """The display thread and a callback may sync the panel at once; whichever ends first,
+    callbacks are skipped exactly while one of them is still syncing, and run again after
+    (restoring a saved flag left them skipped for good: the hostile suite's load hit it)."""
+    import threading
+
+    from app.server.panel import PanelMixin
+
+    p = PanelMixin.__new__(PanelMixin)
+    p._syncing, p._sync_depth, p._sync_lock = False, 0, threading.Lock()
+    a, b = p.syncing(), p.syncing()
+    a.__enter__()
+    b.__enter__()
+    a.__exit__(None, None, None)
+    assert p._syncing  # b is still setting widgets
+    b.__exit__(None, None, None)
+    assert not p._syncing  # and now callbacks run again

@@ -30,7 +30,7 @@ def test_wxyz_batch_equals_pinocchios_quaternion_up_to_sign():
 def server():
     import viser
 
-    from app.bench.server import _free_port
+    from app.traces.viewer_process import free_port as _free_port
 
     with contextlib.redirect_stdout(io.StringIO()):
         srv = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)

@@ -63,7 +63,9 @@ class TunerApp(PanelMixin):
         self.messages: collections.deque[tuple[str, str]] = collections.deque(maxlen=1000)
         self.lane_notices: dict[str, list] = {}  # lane -> its "diverged" notifications
         self.last_export: str | None = None
-        self._syncing = False
+        self._syncing = False  # widgets are being set from the simulation (PanelMixin.syncing)
+        self._sync_depth = 0
+        self._sync_lock = threading.Lock()
         self._lock = threading.RLock()
         self._drag_client: int | None = None
         self._handle_lock = threading.Lock()  # the drag state against the gizmo's placing

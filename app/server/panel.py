@@ -118,12 +118,18 @@ class PanelMixin:
     def syncing(self) -> Iterator[None]:
         """Inside this block widgets are set from the simulation: their callbacks do not run
         (the guard skips them while ``_syncing``)."""
-        before = getattr(self, "_syncing", False)
-        self._syncing = True
+        # A depth count, not a saved flag: the display thread and a callback may sync at once,
+        # and restoring a saved True when the other finished first left every callback
+        # skipped for good (seen under the hostile suite's load).
+        with self._sync_lock:
+            self._sync_depth += 1
+            self._syncing = True
         try:
             yield
         finally:
-            self._syncing = before
+            with self._sync_lock:
+                self._sync_depth -= 1
+                self._syncing = self._sync_depth > 0
 
     # ------------------------------------------------------------------ layout
     def build_panel(self) -> None:
