@@ -152,6 +152,10 @@ def _cells_1dof(preset, chunk: Chunk) -> list[tuple[str, dict]]:
     new_adm = bool(names & {"m", "b"})
     (base,) = build_lanes(preset, [chunk.variant])
     base_motion = hand_motion(preset, base.plant)
+    if not new_plant and batch1dof.batch_reason(base) is None:
+        rows = _cells_packed(preset, chunk, base, base_motion, schedule)
+        if rows is not None:
+            return rows
     lanes, motions = [], []
     for _, _, xv, yv in chunk.cells:
         cell = cell_preset(preset, chunk.x_name, chunk.y_name, xv, yv)
@@ -177,6 +181,35 @@ def _cells_1dof(preset, chunk: Chunk) -> list[tuple[str, dict]]:
             lanes.append(lane)
         motions = [hand_motion(preset, lane.plant) for lane in lanes]
     return rows_1dof(lanes, motions, chunk.duration, preset.dt, fast)
+
+
+def _cells_packed(preset, chunk: Chunk, base, motion, schedule) -> list | None:
+    """The chunk's cells as rows of one :func:`app.run.batch1dof.pack_cells` batch (axes of
+    gains and of m, b only), the metrics over the whole arrays
+    (:mod:`app.map.batch_metrics`). None when a value is refused, so that the per-cell
+    path names it as before."""
+    from app.map.axes import GAIN_AXES
+    from app.map.batch_metrics import metrics_rows
+    from app.run import batch1dof
+    from controllers import GainError
+
+    cols = {chunk.x_name: [c[2] for c in chunk.cells], chunk.y_name: [c[3] for c in chunk.cells]}
+    gains = {k: np.array(v, dtype=float) for k, v in cols.items() if k in GAIN_AXES}
+    vo = {k: np.array(v, dtype=float) for k, v in cols.items() if k in ("m", "b")}
+    if not chunk.cells or len(gains) + len(vo) != len(cols):
+        return None
+    dt = preset.dt
+    n = int(round(chunk.duration / dt))
+    f_d = [float(schedule(k * dt)) for k in range(n)]
+    try:
+        batch = batch1dof.pack_cells(base, chunk.variant, chunk.duration, dt, motion, f_d,
+                                     gains, vo)
+    except (GainError, ValueError):
+        return None
+    sig, end = batch1dof.run_batch(batch, ("f", "tau"), parallel=False)
+    t = np.arange(n) * dt
+    rows = metrics_rows(t, sig["f"], batch.fd[0], sig["tau"], batch.F, end, dt)
+    return [(label_1dof(m), m) for m in rows]
 
 
 def rows_1dof(lanes, motions, duration: float, dt: float,
