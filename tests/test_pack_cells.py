@@ -144,6 +144,7 @@ def test_array_metrics_equal_one_trace_metrics_on_made_up_signals():
     end[5] = 700
     f[5, 700:] = np.nan
     tau[5, 700:] = np.nan
+    tau[5, 699] = F[5]  # saturated, then NaN: the jump of that transition is NaN
     rows = metrics_rows(t, f, f_d, tau, F, end, dt)
     for i in range(N):
         sat = np.abs(tau[i]) >= F[i] * (1 - 1e-12)
@@ -156,3 +157,4 @@ def test_array_metrics_equal_one_trace_metrics_on_made_up_signals():
         for key, want in m.items():
             assert _same(rows[i][key], float(want)), (i, key, rows[i][key], want)
     assert sum(r["reversals"] for r in rows) > 0 and max(r["max_jump"] for r in rows) > 0
+    assert math.isnan(rows[5]["max_jump"]) and rows[5]["diverged"] == 1.0

@@ -25,8 +25,7 @@ def _rms_rows(x: np.ndarray) -> np.ndarray:
     """``app.metrics.rms`` of each row (NaN for rows of no samples)."""
     if x.shape[1] == 0:
         return np.full(x.shape[0], np.nan)
-    x = np.ascontiguousarray(x)
-    return np.sqrt(np.mean(x * x, axis=1))
+    return np.sqrt(np.mean(x * x, axis=1))  # x * x is a new C-contiguous array: rows whole
 
 
 def _rms_suffixes(x: np.ndarray, start: np.ndarray) -> np.ndarray:
@@ -43,18 +42,29 @@ def _rms_suffixes(x: np.ndarray, start: np.ndarray) -> np.ndarray:
 def _reversals(tau: np.ndarray, sat: np.ndarray) -> np.ndarray:
     """``app.metrics.saturation_reversals`` per row: a saturated sample whose sign differs
     from that of the row's previous saturated sample, at most ``MAX_GAP + 1`` samples
-    before it."""
-    n = tau.shape[1]
-    k = np.arange(n)
-    last = np.maximum.accumulate(np.where(sat, k, -1), axis=1)  # last saturated at or before
-    prev = np.empty_like(last)
-    prev[:, 0] = -1
-    prev[:, 1:] = last[:, :-1]
-    sign = np.sign(tau)
-    has = sat & (prev >= 0)
-    prev_sign = np.take_along_axis(sign, np.maximum(prev, 0), axis=1)
-    flips = has & (sign != prev_sign) & (k - prev <= MAX_GAP + 1)
-    return np.count_nonzero(flips, axis=1).astype(float)
+    before it. Over the saturated samples only (flat indices, row by row)."""
+    N, n = sat.shape
+    idx = np.flatnonzero(sat)
+    r, c = np.divmod(idx, n)
+    sign = np.sign(tau.reshape(-1)[idx])
+    flips = (r[1:] == r[:-1]) & (sign[1:] != sign[:-1]) & (np.diff(c) <= MAX_GAP + 1)
+    return np.bincount(r[1:][flips], minlength=N).astype(float)
+
+
+def _max_jumps(tau: np.ndarray, sat: np.ndarray) -> np.ndarray:
+    """``app.metrics.max_transition_jump`` per row: the largest ``|τ(k+1) - τ(k)|`` with
+    τ(k) saturated and τ(k+1) not (NaN if that jump is NaN), 0 without a transition."""
+    N, n = sat.shape
+    out = np.zeros(N)
+    if n < 2:
+        return out
+    r, k = np.nonzero(sat[:, :-1] & ~sat[:, 1:])
+    if r.size:
+        jump = np.abs(tau[r, k + 1] - tau[r, k])
+        best = np.full(N, -np.inf)
+        np.maximum.at(best, r, jump)  # np.maximum keeps a NaN, as ndarray.max does
+        out[np.unique(r)] = best[np.unique(r)]
+    return out
 
 
 def metrics_rows(t: np.ndarray, f: np.ndarray, f_d: np.ndarray, tau: np.ndarray,
@@ -68,11 +78,6 @@ def metrics_rows(t: np.ndarray, f: np.ndarray, f_d: np.ndarray, tau: np.ndarray,
     fe = f - f_d[None, :]
     # app.metrics.force_metrics from t = 0, then rms_err over t >= T_RMS_FROM
     k_sw = int(np.count_nonzero(t < T_RMS_FROM - 1e-12))  # t is increasing
-    trans = sat[:, :-1] & ~sat[:, 1:]
-    jump = np.abs(tau[:, 1:] - tau[:, :-1])
-    any_trans = trans.any(axis=1)  # a NaN jump (diverged right after) stays NaN, as j.max()
-    max_jump = np.where(any_trans, np.max(np.where(trans, jump, -np.inf), axis=1,
-                                          initial=-np.inf), 0.0)
     want = f_d < 0.0
     n_want = int(np.count_nonzero(want))
     lost = (np.count_nonzero(want[None, :] & (f >= 0.0), axis=1) / n_want if n_want
@@ -83,7 +88,7 @@ def metrics_rows(t: np.ndarray, f: np.ndarray, f_d: np.ndarray, tau: np.ndarray,
         "lost": lost,
         "sat": np.mean(sat, axis=1) if n else np.full(N, np.nan),
         "reversals": _reversals(tau, sat),
-        "max_jump": max_jump,
+        "max_jump": _max_jumps(tau, sat),
         "peak_f": np.max(np.abs(f), axis=1) if n else np.full(N, np.nan),
         "rms_f": _rms_rows(f),
         "roughness": _rms_rows(np.diff(f, axis=1) / dt) if n > 1 else np.full(N, np.nan),

@@ -36,8 +36,11 @@ from app.map.executors import Progress, executor_for
 from controllers import VARIANTS
 
 #: Cells per chunk for the 1-DOF kernel: big enough that a chunk's fixed cost (parsing the
-#: preset, building lanes) is small, small enough that the progress bar moves.
+#: preset, building lanes, f_d) is small, small enough that the progress bar moves; a grid
+#: is cut in at least ``CHUNKS_1DOF`` chunks of CHUNK_1DOF to CHUNK_1DOF_MAX cells.
 CHUNK_1DOF = 64
+CHUNK_1DOF_MAX = 256
+CHUNKS_1DOF = 8
 DEFAULT_DURATION_1DOF = 2.0
 DEFAULT_DURATION_ARM = 6.0
 
@@ -120,7 +123,8 @@ def chunks_for(preset: Preset, x: Axis, y: Axis, variants: Sequence[str], durati
     """The grid cut into chunks of ``size`` cells (1 per chunk on an arm)."""
     text = preset_to_toml(preset)
     if size is None:
-        size = 1 if axes_mod.is_arm(preset) else CHUNK_1DOF
+        size = 1 if axes_mod.is_arm(preset) else min(
+            CHUNK_1DOF_MAX, max(CHUNK_1DOF, -(-x.count * y.count // CHUNKS_1DOF)))
     cells = [(iy, ix, xv, yv) for iy, yv in enumerate(y.values) for ix, xv in enumerate(x.values)]
     px, py = axes_mod.preset_value(preset, x.name), axes_mod.preset_value(preset, y.name)
     point = [(-1, -1, px, py)] if px is not None and py is not None else []
@@ -180,7 +184,9 @@ def compute_map(
                     continue
                 labels[v][iy, ix] = res["labels"][j]
                 for key, vals in res["metrics"].items():
-                    arr = metrics[v].setdefault(key, np.full((y.count, x.count), math.nan))
+                    arr = metrics[v].get(key)
+                    if arr is None:  # not setdefault: that would make a grid per cell and key
+                        arr = metrics[v][key] = np.full((y.count, x.count), math.nan)
                     arr[iy, ix] = vals[j]
             prog.add(len(res["cells"]))
     labels = {v: a.astype(str) for v, a in labels.items()}
