@@ -20,6 +20,16 @@ def _load() -> str:
     return f"load {os.getloadavg()[0]:.1f}" if hasattr(os, "getloadavg") else "load ?"
 
 
+def _cpu() -> float:
+    """CPU seconds of this process and of its finished children (a closed worker pool)."""
+    try:
+        import resource
+    except ImportError:  # not on this system (Windows): no figure
+        return float("nan")
+    own, kids = (resource.getrusage(w) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN))
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
 def _status(value: float, target: float, full: bool) -> str:
     if not full:
         return "n/a"
@@ -67,13 +77,16 @@ def robust_section(ctx: BenchContext) -> list[Row]:
 
     cells = 128 if full else 32
     x, y = parse_axis(f"K:1e4:3e5:{cells}", p), parse_axis(f"L:1e4:3e5:{cells}", p)
+    cpu0 = _cpu()
     t0 = time.perf_counter()
     m = compute_map(p, x, y, ["psmc2+aff"], 2.0, "local")
     wall = time.perf_counter() - t0
+    cpu = _cpu() - cpu0
     rows.append(Row(SECTION, f"map exp1-rubber K × L, {cells} × {cells} cells × 2 s", wall, "s",
                     target="<= 5 s (128 × 128)", status=_status(wall, 5.0, full),
-                    note=f"{cells * cells * 2000 / wall:.3g} lane-steps/s incl. building the "
-                    f"lanes and the metrics per cell, on {m.executor}; {_load()}"))
+                    note=f"{cells * cells * 2000 / wall:.3g} lane-steps/s wall incl. starting "
+                    f"the workers, packing the cells and their metrics, on {m.executor}; "
+                    f"{cpu:.1f} CPU-s in all processes; {_load()}"))
 
     trials, samples = (200, 32) if full else (20, 17)
     setup = TuneSetup(p, box, unc.make_samples(p, box, samples), ("K", "B", "L", "M", "H", "J",
