@@ -80,13 +80,14 @@ def metrics_rows(t: np.ndarray, f: np.ndarray, f_d: np.ndarray, tau: np.ndarray,
     k_sw = int(np.count_nonzero(t < T_RMS_FROM - 1e-12))  # t is increasing
     want = f_d < 0.0
     n_want = int(np.count_nonzero(want))
-    lost = (np.count_nonzero(want[None, :] & (f >= 0.0), axis=1) / n_want if n_want
-            else np.full(N, np.nan))
+    lost_count = np.count_nonzero(want[None, :] & (f >= 0.0), axis=1)
+    lost = lost_count / n_want if n_want else np.full(N, np.nan)
     contact = f < 0.0
     cols = {
         "rms_err": _rms_rows(fe[:, k_sw:]),
         "lost": lost,
-        "sat": np.mean(sat, axis=1) if n else np.full(N, np.nan),
+        # np.mean of a bool row is its count (exact in float64) over n, correctly rounded
+        "sat": np.count_nonzero(sat, axis=1) / n if n else np.full(N, np.nan),
         "reversals": _reversals(tau, sat),
         "max_jump": _max_jumps(tau, sat),
         "peak_f": np.max(np.abs(f), axis=1) if n else np.full(N, np.nan),
@@ -95,30 +96,35 @@ def metrics_rows(t: np.ndarray, f: np.ndarray, f_d: np.ndarray, tau: np.ndarray,
         "bounces": np.count_nonzero(contact[:, :-1] & ~contact[:, 1:], axis=1).astype(float),
         "diverged": (end < n).astype(float),
     }
-    cols["lost_contact"], cols["osc"] = _contact_rows(t, f, f_d, contact, want)
+    cols["lost_contact"], cols["osc"] = _contact_rows(t, f, fe, f_d, contact, want, lost_count)
     keys = list(cols)
     return [{k: float(cols[k][i]) for k in keys} for i in range(N)]
 
 
-def _contact_rows(t, f, f_d, contact, want):
-    """:func:`app.map.cells.contact_metrics` per row."""
+def _contact_rows(t, f, fe, f_d, contact, want, lost_count):
+    """:func:`app.map.cells.contact_metrics` per row (``fe = f - f_d``; ``lost_count`` per row:
+    the samples with contact wanted and ``f >= 0``, all of them)."""
     N, n = f.shape
     settle = RULES["settle_s"]
     if not np.any(want):
         return np.full(N, np.nan), np.full(N, np.nan)
     touched = contact.any(axis=1)
     k0 = np.where(touched, np.argmax(contact, axis=1), n)
-    after = np.arange(n)[None, :] >= k0[:, None]
-    wanted_after = want[None, :] & after
-    lost_contact = (np.count_nonzero(wanted_after & (f >= 0.0), axis=1)
-                    / np.maximum(1, np.count_nonzero(wanted_after, axis=1)))
+    # From k0 = 0 on, that is all samples: lost_count over the samples wanted (> 0 here).
+    lost_contact = lost_count / max(1, int(np.count_nonzero(want)))
+    late = np.flatnonzero(touched & (k0 > 0))  # first contact later: from k0 on only
+    if late.size:
+        after = np.arange(n)[None, :] >= k0[late, None]
+        wanted_after = want[None, :] & after
+        lost_contact[late] = (np.count_nonzero(wanted_after & (f[late] >= 0.0), axis=1)
+                              / np.maximum(1, np.count_nonzero(wanted_after, axis=1)))
     lost_contact = np.where(touched, lost_contact, 1.0)
     changes = np.r_[0, np.flatnonzero(np.diff(f_d) != 0.0) + 1]
     last_change = changes[np.searchsorted(changes, np.arange(t.size), side="right") - 1]
     shared = want & (t - t[last_change] >= settle - 1e-12)  # the part of "settled" all share
     idx = np.flatnonzero(shared)
     # The rest, t - t[k0] >= settle, holds from some sample on: a suffix of idx per row.
-    e = (f - f_d[None, :])[:, idx]
+    e = fe[:, idx]
     k0c = np.minimum(k0, n - 1)
     start = np.full(N, idx.size)
     for s in np.unique(k0c[touched]):
