@@ -158,3 +158,26 @@ def test_array_metrics_equal_one_trace_metrics_on_made_up_signals():
             assert _same(rows[i][key], float(want)), (i, key, rows[i][key], want)
     assert sum(r["reversals"] for r in rows) > 0 and max(r["max_jump"] for r in rows) > 0
     assert math.isnan(rows[5]["max_jump"]) and rows[5]["diverged"] == 1.0
+
+
+@pytest.mark.parametrize("variant", ["psmc2+aff", "spid", "psmc"])
+@pytest.mark.parametrize("grid", [
+    ("exp1-pole", "mass", (4.0, 16.0), "friction", (0.0, 20.0)),
+    ("exp1-rubber", "stiffness", (0.5, 2.0), "K", (2e4, 2e5)),
+    ("exp2", "mass", (6.0, 12.0), "m", (0.5, 5.0)),
+], ids=["pole-mass-friction", "rubber-stiffness-K", "exp2-mass-m"])
+def test_plant_axes_lanes_measured_over_arrays_equal_run_1dof(grid, variant):
+    """Axes of the plant build a lane per cell (rows_1dof), one f_d row shared: the metrics
+    over the arrays are those of each trace alone, to the bit."""
+    name, x_name, xs, y_name, ys = grid
+    preset = load_preset(name)
+    res = cells.run_chunk(_chunk(preset, x_name, xs, y_name, ys, variant, 1.0))
+    j = 0
+    for yv in ys:
+        for xv in xs:
+            label, m = _reference(preset, x_name, xv, y_name, yv, variant, 1.0)
+            assert res["labels"][j] == label
+            assert list(res["metrics"]) == list(m)
+            for key, want in m.items():
+                assert _same(res["metrics"][key][j], float(want)), (xv, yv, key)
+            j += 1

@@ -224,6 +224,7 @@ def rows_1dof(lanes, motions, duration: float, dt: float,
     from app.run.loop import Trace
 
     traces: list = [None] * len(lanes)
+    rows: list = [None] * len(lanes)
     idx = [i for i, ok in enumerate(fast) if ok]
     if idx:
         batch = batch1dof.pack([lanes[i] for i in idx], duration, dt,
@@ -231,6 +232,13 @@ def rows_1dof(lanes, motions, duration: float, dt: float,
         sig, end = batch1dof.run_batch(batch, ("f", "tau"), parallel=False)
         n = batch.samples
         t = np.arange(n) * dt
+        if batch.fd.shape[0] == 1:  # one f_d row for all: the metrics over the arrays at once
+            from app.map.batch_metrics import metrics_rows
+
+            for i, m in zip(idx, metrics_rows(t, sig["f"], batch.fd[0], sig["tau"], batch.F,
+                                              end, dt)):
+                rows[i] = (label_1dof(m), m)
+            idx = []
         for j, i in enumerate(idx):
             tau = sig["tau"][j].reshape(n, 1)
             extra = {} if end[j] == n else {"diverged_at": int(end[j]) * dt}
@@ -241,11 +249,11 @@ def rows_1dof(lanes, motions, duration: float, dt: float,
         if not ok:
             traces[i] = run_1dof([lanes[i]], duration, dt, hand_motion=motions[i],
                                  on_diverge="stop")[0]
-    rows = []
-    for tr in traces:
-        m = lane_metrics(tr, T_RMS_FROM)
-        m["lost_contact"], m["osc"] = contact_metrics(tr.t, tr.f[:, 0], tr.f_d[:, 0])
-        rows.append((label_1dof(m), m))
+    for i, tr in enumerate(traces):
+        if rows[i] is None:
+            m = lane_metrics(tr, T_RMS_FROM)
+            m["lost_contact"], m["osc"] = contact_metrics(tr.t, tr.f[:, 0], tr.f_d[:, 0])
+            rows[i] = (label_1dof(m), m)
     return rows
 
 
