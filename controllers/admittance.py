@@ -35,9 +35,10 @@ from __future__ import annotations
 import numpy as np
 
 from .gains import GainError, check_dt, check_value
+from .scalar_step import ScalarStep
 
 
-class Admittance:
+class Admittance(ScalarStep):
     """Virtual object of mass ``m`` [kg] and damping ``b`` [N·s/m], per DOF or per lane.
 
     Optional limits on its own state (module docstring): ``lower`` / ``upper`` position

@@ -7,12 +7,13 @@ import abc
 import numpy as np
 
 from .gains import GainError, Gains, check_dt
+from .scalar_step import ScalarStep
 
 #: ``[controller] retune``: the paper's law, or the bumpless retune of controllers.retune.
 RETUNE_MODES = ("paper", "bumpless")
 
 
-class Servo(abc.ABC):
+class Servo(ScalarStep, abc.ABC):
     """A discrete-time position servo: ``tau(k) = step(p_d(k), p(k))``, ``|tau| <= F``.
 
     State arrays take the shape given to :meth:`reset`: ``(dof,)`` or ``(batch, dof)``.

@@ -144,6 +144,13 @@ class CartesianAdmittance:
         """``(c_a, c_b)`` of (40a), (6,) each: translation axes, then rotation axes."""
         return self._ca.copy(), self._cb.copy()
 
+    @property
+    def coefficient_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """:attr:`coefficients` without the copies, for a compiled lane that packs them: the
+        arrays are replaced, never edited, by :meth:`set_params`, so a kept reference tells
+        whether they changed. Do not write into them."""
+        return self._ca, self._cb
+
     def reset(self, x0, R0=None, v0=0.0, w0=0.0) -> None:
         """Start at pose ``(x0, R0)`` (default orientation: identity), at rest by default."""
         x0 = np.array(x0, dtype=float).reshape(-1)

@@ -110,7 +110,7 @@ class PSMC2(Servo):
         self._J_T2 = J / (T * T)
         self._E1 = 2.0 * B + K * T  # (36e) numerator coefficients
         self._B = B
-        self._T2 = T * T
+        self._T2 = T * T  # T² of (36e): the scalar step's T_s (see T2)
         self._F = gains.F
         self._scalar = (
             tuple(
@@ -132,6 +132,11 @@ class PSMC2(Servo):
             if gains.is_scalar()
             else None
         )
+
+    @property
+    def T2(self) -> float:
+        """T² [s²], the factor of (36e) that the scalar step uses."""
+        return self._T2
 
     def reset(self, p_d0, p0) -> None:
         p_d0, p0 = self._state_shape(p_d0, p0)

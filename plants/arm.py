@@ -91,6 +91,7 @@ from plants.arm_buffers import (
     PP_UPPER,
     PP_VISCOUS,
     PS_FRICTIONLESS,
+    ArmBuffers,
 )
 
 from ._validate import check_number
@@ -426,6 +427,8 @@ class Arm:
         backend: str | None = None,
     ) -> None:
         self.params = params = params if params is not None else ArmParams()
+        #: The state, parameter and output arrays (:class:`plants.arm_buffers.ArmBuffers`).
+        self.buffers = ArmBuffers()
         self.dt = _check_scalar("dt", dt, 0.0, strict=True)
         self.model, self.visual_model, q_ref = load_robot(params.robot)
         self.data = self.model.createData()
@@ -469,7 +472,7 @@ class Arm:
             rotor = _per_joint("rotor_inertia", params.rotor_inertia, nv, 6e-4, 8e-5)
             self.armature = params.gear_ratio**2 * rotor
         self.model.armature[:] = self.armature
-        self._pay = self._add_payload(float(params.payload))
+        self.payload_model = self._add_payload(float(params.payload))
         self.lower = np.array(self.model.lowerPositionLimit, float)
         self.upper = np.array(self.model.upperPositionLimit, float)
         self._check_limits = params.limit_stiffness > 0 or params.limit_damping > 0
@@ -480,14 +483,14 @@ class Arm:
 
         n_sub = int(params.substeps)
         self._h = self.dt / n_sub
-        self._n_sub = n_sub
+        self.substeps = n_sub
         # Dynamics model: armature + h·D on the diagonal makes viscous friction implicit;
         # gravity dropped when it is compensated exactly (or absent).
-        self._dyn = pin.Model(self.model)
-        self._dyn.armature[:] = self.armature + self._h * self.viscous
+        self.dyn_model = pin.Model(self.model)
+        self.dyn_model.armature[:] = self.armature + self._h * self.viscous
         if params.gravity != "uncompensated":
-            self._dyn.gravity.linear[:] = 0.0
-        self._dd = self._dyn.createData()
+            self.dyn_model.gravity.linear[:] = 0.0
+        self.dyn_data = self.dyn_model.createData()
 
         if params.mode == "base_joint":
             self.active = np.array([0])
@@ -505,8 +508,8 @@ class Arm:
 
             hand = SpringHand()
         self.hand = hand
-        self._sensor = sensor
-        self._read = _sensor_reader(sensor)
+        self.sensor = sensor
+        self.sensor_read = _sensor_reader(sensor)
         if backend is None:
             backend = DEFAULT_BACKEND
         if backend not in BACKENDS:
@@ -514,20 +517,20 @@ class Arm:
         if backend == "numba" and not _kernel.AVAILABLE:
             raise ArmParamError("backend = 'numba' needs the numba package (pip install numba)")
         self.backend = backend
-        self._nb = backend == "numba"
-        self._act = np.ascontiguousarray(self.active, dtype=np.int64)
-        self._PP = PP = np.zeros((6, max(nv, 8)))
+        self.compiled = backend == "numba"
+        self.buffers.act = np.ascontiguousarray(self.active, dtype=np.int64)
+        self.buffers.PP = PP = np.zeros((6, max(nv, 8)))
         PP[PP_COULOMB, : self.dof] = self._c
         PP[PP_VISCOUS, :nv] = self._hD
         PP[PP_LOWER, :nv], PP[PP_UPPER, :nv] = self.lower, self.upper
         PP[PP_SCALARS, : PS_FRICTIONLESS + 1] = (self._h, params.limit_stiffness,
                                                 params.limit_damping,
                      float(self._check_limits), float(self._frictionless))
-        self._gravity_free = params.gravity != "uncompensated"
-        self._zero_nv = np.zeros(nv)
-        self._no_target = np.zeros(3)
-        self._EP = np.zeros(32)
-        self._ep_key = (_UNSET, _UNSET)
+        self.gravity_free = params.gravity != "uncompensated"
+        self.buffers.zero_nv = np.zeros(nv)
+        self.buffers.no_target = np.zeros(3)
+        self.buffers.EP = np.zeros(32)
+        self.buffers.ep_key = (_UNSET, _UNSET)
         chain_joints = []
         j = self.model.frames[self.tool_frame_id].parentJoint
         while j > 0:
@@ -539,11 +542,11 @@ class Arm:
         self.set_ground(params.ground)
         self._oMf_tool = self.data.oMf[self.tool_frame_id]  # live reference into data
         PP[PP_ACTIVE, : self.dof] = self.active  # (as floats, for joint_servo_kernel.lane_step_fk)
-        chain = _kernel.kinematic_chain(self.model, self.tool_frame_id) if self._nb else None
-        self._KIN, self._FP = chain if chain is not None else (None, None)
-        self._X = np.zeros((4, nv))
+        chain = _kernel.kinematic_chain(self.model, self.tool_frame_id) if self.compiled else None
+        self.buffers.KIN, self.buffers.FP = chain if chain is not None else (None, None)
+        self.buffers.X = np.zeros((4, nv))
         self.hand_target: np.ndarray | None = None
-        if self._nb:
+        if self.compiled:
             _warm_up()
         self.reset()
 
@@ -568,55 +571,58 @@ class Arm:
     def payload_gravity(self, q) -> np.ndarray | None:
         """The payload's gravity torque at ``q`` [N·m] that acts on the joints on top of
         the dynamics model's (None: no payload, or its weight is already in the model)."""
-        if self._pay is None:
+        if self.payload_model is None:
             return None
-        return pin.computeGeneralizedGravity(self._pay[0], self._pay[1], np.asarray(q, float))
+        model, data = self.payload_model
+        return pin.computeGeneralizedGravity(model, data, np.asarray(q, float))
 
     # -- state as views of the state array ---------------------------------------------------
     @property
     def q(self) -> np.ndarray:
         """Configuration [rad], (nv,) (a copy)."""
-        return self._X[0].copy()
+        return self.buffers.X[0].copy()
 
     @q.setter
     def q(self, value) -> None:
-        X = self._X.copy()
+        X = self.buffers.X.copy()
         X[0] = value
-        self._X, self._status = X, None
+        self.buffers.X, self.buffers.status = X, None
 
     @property
     def v(self) -> np.ndarray:
         """Joint velocities [rad/s], (nv,) (a copy)."""
-        return self._X[1].copy()
+        return self.buffers.X[1].copy()
 
     @v.setter
     def v(self, value) -> None:
-        X = self._X.copy()
+        X = self.buffers.X.copy()
         X[1] = value
-        self._X, self._status = X, None
+        self.buffers.X, self.buffers.status = X, None
 
     @property
     def lam(self) -> np.ndarray:
         """Coulomb friction impulse of the last step [N·m·s] on the moving joints, (dof,)
         (a copy)."""
-        return self._X[2, : self.dof].copy()
+        return self.buffers.X[2, : self.dof].copy()
 
     @lam.setter
     def lam(self, value) -> None:
-        self._X[2, : self.dof] = value
+        self.buffers.X[2, : self.dof] = value
 
     @property
     def J(self) -> np.ndarray:
         """Translational tool Jacobian (world aligned) at the current state, (3, nv) (a copy)."""
-        return self._J6[:3].copy()
+        return self.buffers.J6[:3].copy()
 
-    x = property(lambda self: self._O[0].copy(), doc="Tool point [m], (3,).")
-    xdot = property(lambda self: self._O[1].copy(), doc="Tool point velocity [m/s], (3,).")
-    f_hand = property(lambda self: self._O[2].copy(), doc="Force robot -> hand [N], (3,).")
-    f_env = property(lambda self: self._O[3].copy(), doc="Force robot -> environment [N], (3,).")
-    f_true = property(lambda self: self._O[4].copy(), doc="f_hand + f_env [N], (3,).")
-    f_sensor = property(lambda self: self._O[5].copy(), doc="Sensor reading of f_true [N], (3,).")
-    _f_joint = property(lambda self: self._JF[1, : self.dof],
+    x = property(lambda self: self.buffers.O[0].copy(), doc="Tool point [m], (3,).")
+    xdot = property(lambda self: self.buffers.O[1].copy(), doc="Tool point velocity [m/s], (3,).")
+    f_hand = property(lambda self: self.buffers.O[2].copy(), doc="Force robot -> hand [N], (3,).")
+    f_env = property(lambda self: self.buffers.O[3].copy(),
+                     doc="Force robot -> environment [N], (3,).")
+    f_true = property(lambda self: self.buffers.O[4].copy(), doc="f_hand + f_env [N], (3,).")
+    f_sensor = property(lambda self: self.buffers.O[5].copy(),
+                        doc="Sensor reading of f_true [N], (3,).")
+    _f_joint = property(lambda self: self.buffers.JF[1, : self.dof],
                         doc="Jᵀ f_sensor on the moving joints [N·m] (what the servo reads).")
 
     # -- set-up ----------------------------------------------------------------------------
@@ -637,15 +643,15 @@ class Arm:
             v[held] = 0.0
         X = np.zeros((4, self.nv))
         X[0], X[1] = q, v
-        self._X = X
-        self._status = None
+        self.buffers.X = X
+        self.buffers.status = None
         self._tau_full = np.zeros(self.nv)
         self._remember_active_set(v[self.active])
-        self._O = np.zeros((6, 3))
-        self._JF = np.zeros((2, self.nv))
-        if self._sensor is not None:
-            self._sensor.reset(np.zeros(3))  # 3-D mode, steady state at 0 (no contact at rest)
-        self._observe(sample=True)
+        self.buffers.O = np.zeros((6, 3))
+        self.buffers.JF = np.zeros((2, self.nv))
+        if self.sensor is not None:
+            self.sensor.reset(np.zeros(3))  # 3-D mode, steady state at 0 (no contact at rest)
+        self.observe(sample=True)
 
     def set_ground(self, on: bool) -> None:
         """Switch the floor contact on or off, live (:attr:`ArmParams.ground`)."""
@@ -654,7 +660,7 @@ class Arm:
         pr = self.params
         self.ground = (ground_plane(pr.ground_height, pr.ground_stiffness, pr.ground_damping)
                        if on else None)
-        self._ep_key = (_UNSET, _UNSET)  # rebuild EP at the next sample
+        self.buffers.ep_key = (_UNSET, _UNSET)  # rebuild EP at the next sample
 
     def ground_contacts(self) -> list[tuple[str, np.ndarray, float]]:
         """Where the floor touches the arm now: ``(name, point, normal force [N])`` for the
@@ -707,12 +713,12 @@ class Arm:
         self.hand.params = HandParams(stiffness, damping, max_force)
 
     # -- observation -------------------------------------------------------------------------
-    def _interaction_params(self) -> np.ndarray:
+    def interaction_params(self) -> np.ndarray:
         """``EP`` of :mod:`plants.arm_physics` from the environment and hand (cached by
         identity)."""
         env, hp = self.environment, self.hand.params
-        if self._ep_key[0] is env and self._ep_key[1] is hp:
-            return self._EP
+        if self.buffers.ep_key[0] is env and self.buffers.ep_key[1] is hp:
+            return self.buffers.EP
         EP = np.zeros(32)
         cls = type(env).__name__
         if env is None or cls == "NoContact":
@@ -738,67 +744,67 @@ class Arm:
             EP[EP_GROUND_STIFFNESS], EP[EP_GROUND_DAMPING] = g.stiffness, g.damping
             EP[EP_GROUND_FIRST_ROW] = 2.0  # the chain's rows from the third joint on
             EP[EP_GROUND_LINK_HEIGHT] = g.point[2] + pr.ground_margin
-        self._EP, self._ep_key = EP, (env, hp)
+        self.buffers.EP, self.buffers.ep_key = EP, (env, hp)
         return EP
 
-    def _observe(self, sample: bool) -> None:
+    def observe(self, sample: bool) -> None:
         """Kinematics and interaction forces at the current state (sensor read if sample)."""
-        if not self._nb:
+        if not self.compiled:
             return self._observe_numpy(sample)
-        X = self._X
-        key = self._ep_key
+        X = self.buffers.X
+        key = self.buffers.ep_key
         if key[0] is self.environment and key[1] is self.hand.params:
-            EP = self._EP
+            EP = self.buffers.EP
         else:
-            EP = self._interaction_params()
+            EP = self.interaction_params()
         OB = np.empty((6, 3))
         JF = np.empty((2, self.nv))
-        ideal = sample and self._read is None
+        ideal = sample and self.sensor_read is None
         if not sample:
-            OB[5] = self._O[5]
-            JF[1] = self._JF[1]
+            OB[5] = self.buffers.O[5]
+            JF[1] = self.buffers.JF[1]
         tgt = self.hand_target
         has = tgt is not None
-        tgt = self._hand_target_array()
-        if self._KIN is not None and EP[EP_KIND] != ENV_GIVEN:  # kinematics in the kernel
+        tgt = self.hand_target_array()
+        if self.buffers.KIN is not None and EP[EP_KIND] != ENV_GIVEN:  # kinematics in the kernel
             J6 = np.empty((3, self.nv))
-            _kernel.observe_fk(self._KIN, self._FP, X, J6, tgt, has, EP, self._act, OB, JF,
-                               ideal)
+            b = self.buffers
+            _kernel.observe_fk(b.KIN, b.FP, X, J6, tgt, has, EP, b.act, OB, JF, ideal)
         else:
             J6 = pin.computeFrameJacobian(self.model, self.data, X[0], self.tool_frame_id,
                                           pin.LOCAL_WORLD_ALIGNED).reshape(6, -1)  # nv = 1
             xw = self._oMf_tool.translation  # updated by computeFrameJacobian
             if EP[EP_KIND] == ENV_GIVEN:
                 EP[EP_F_GIVEN : EP_F_GIVEN + 3] = self.environment.force(xw, J6[:3] @ X[1])
-            _kernel.observe_into(J6, xw, X[1], tgt, has, EP, self._act, OB, JF, ideal)
+            _kernel.observe_into(J6, xw, X[1], tgt, has, EP, self.buffers.act, OB, JF, ideal)
             if self.ground is not None:  # the ground on the elbow and wrist, by pinocchio
                 body = self._ground_body_torque()
                 JF[0] += body
                 if ideal:
                     JF[1, : self.dof] += body[self.active]
-        if sample and self._read is not None:
-            OB[5] = self._read(OB[4].copy())
+        if sample and self.sensor_read is not None:
+            OB[5] = self.sensor_read(OB[4].copy())
             JF[1, : self.dof] = (J6[:3].T @ OB[5])[self.active]
             if self.ground is not None:  # body contacts: in JF[0], not in the 3-D reading
                 JF[1, : self.dof] += (JF[0] - J6[:3].T @ OB[4])[self.active]
-        self._J6, self._O, self._JF = J6, OB, JF
+        self.buffers.J6, self.buffers.O, self.buffers.JF = J6, OB, JF
 
-    def _hand_target_array(self) -> np.ndarray:
+    def hand_target_array(self) -> np.ndarray:
         """:attr:`hand_target` as a contiguous (3,) float array (zeros when None)."""
         tgt = self.hand_target
         if tgt is None:
-            return self._no_target
+            return self.buffers.no_target
         tgt = np.ascontiguousarray(tgt, dtype=np.float64)
         if tgt.shape != (3,):
             raise ArmParamError(f"hand_target must be 3 numbers [m], got shape {tgt.shape}")
         return tgt
 
     def _observe_numpy(self, sample: bool) -> None:
-        """:meth:`_observe` in numpy (the reference path)."""
+        """:meth:`observe` in numpy (the reference path)."""
         m, d, fid = self.model, self.data, self.tool_frame_id
         # (6, nv) also for one joint (pinocchio returns a (6, 1) matrix as a vector)
         J6 = pin.computeFrameJacobian(m, d, self.q, fid, pin.LOCAL_WORLD_ALIGNED).reshape(6, -1)
-        self._J6 = J6
+        self.buffers.J6 = J6
         J = J6[:3]
         OB = np.zeros((6, 3))
         JF = np.zeros((2, self.nv))
@@ -830,8 +836,8 @@ class Arm:
         if body is not None:
             JF[0] += body
         if sample:
-            if self._read is not None:
-                OB[5] = self._read(OB[4].copy())
+            if self.sensor_read is not None:
+                OB[5] = self.sensor_read(OB[4].copy())
                 JF[1, : self.dof] = (J.T @ OB[5])[self.active]
                 if body is not None:
                     JF[1, : self.dof] += body[self.active]
@@ -839,8 +845,8 @@ class Arm:
                 OB[5] = OB[4]
                 JF[1, : self.dof] = JF[0, self.active]
         else:
-            OB[5], JF[1] = self._O[5], self._JF[1]
-        self._O, self._JF = OB, JF
+            OB[5], JF[1] = self.buffers.O[5], self.buffers.JF[1]
+        self.buffers.O, self.buffers.JF = OB, JF
 
     def set_coulomb(self, coulomb) -> None:
         """Change the Coulomb bounds F_c per joint [N·m] from the next step (``params`` keeps
@@ -849,13 +855,13 @@ class Arm:
         self.coulomb = _per_joint("coulomb", coulomb, self.nv, 0.0, 0.0)
         self._c = self._h * self.coulomb[self.active]
         self._frictionless = not self._c.any()
-        self._PP[0, : self.dof] = self._c
-        self._PP[5, 4] = float(self._frictionless)
+        self.buffers.PP[0, : self.dof] = self._c
+        self.buffers.PP[5, 4] = float(self._frictionless)
 
     # -- the Plant protocol ------------------------------------------------------------------
     def position(self) -> np.ndarray:
         """Joint angles of the moving joints [rad], shape ``(dof,)`` (servo coordinates)."""
-        return self._X[0, self.active] if not self._all_active else self._X[0].copy()
+        return self.buffers.X[0, self.active] if not self._all_active else self.buffers.X[0].copy()
 
     def measured_force(self) -> np.ndarray:
         """``J(q)ᵀ f_sensor`` restricted to the moving joints [N·m] (Sec. V-E), ``(dof,)``."""
@@ -870,40 +876,41 @@ class Arm:
         else:
             tau_full = self._tau_full = self._tau_full.copy()
             tau_full[self.active] = tau
-        substep = self._substep_numba if self._nb else self._substep
-        for i in range(self._n_sub):
+        substep = self._substep_numba if self.compiled else self._substep
+        for i in range(self.substeps):
             if i:
-                self._observe(sample=False)
+                self.observe(sample=False)
             substep(tau_full)
-        self._observe(sample=True)
+        self.observe(sample=True)
 
-    def _dynamics_terms(self):
+    def dynamics_terms(self):
         """``M(q)`` (with armature + h D) and ``n(q, v)`` of the dynamics model: 2 pinocchio
         calls, 1 while the gravity-free arm is at rest (``n = 0`` there, exactly)."""
-        X = self._X
-        M = pin.crba(self._dyn, self._dd, X[0])
-        if self._gravity_free and self._status is not None and self._status & 2:
-            nle = self._zero_nv
+        X = self.buffers.X
+        M = pin.crba(self.dyn_model, self.dyn_data, X[0])
+        if self.gravity_free and self.buffers.status is not None and self.buffers.status & 2:
+            nle = self.buffers.zero_nv
         else:
-            nle = pin.nonLinearEffects(self._dyn, self._dd, X[0], X[1])
-        if self._pay is not None:
+            nle = pin.nonLinearEffects(self.dyn_model, self.dyn_data, X[0], X[1])
+        if self.payload_model is not None:
             nle = nle + self.payload_gravity(X[0])
         return M, nle
 
     def _substep_numba(self, tau: np.ndarray) -> None:
-        M, nle = self._dynamics_terms()
-        X = self._X
+        M, nle = self.dynamics_terms()
+        X = self.buffers.X
         Xn = np.empty_like(X)
         tau = np.ascontiguousarray(tau, dtype=np.float64)
-        self._status = _kernel.dynamics_into(self._PP, self._act, X, Xn, M, nle, tau, self._JF[0])
-        self._X = Xn
+        b = self.buffers
+        b.status = _kernel.dynamics_into(b.PP, b.act, X, Xn, M, nle, tau, b.JF[0])
+        self.buffers.X = Xn
 
     def _substep(self, tau: np.ndarray) -> None:
-        h, q, v, dyn, dd = self._h, self.q, self.v, self._dyn, self._dd
+        h, q, v, dyn, dd = self._h, self.q, self.v, self.dyn_model, self.dyn_data
         tau_net = tau - pin.nonLinearEffects(dyn, dd, q, v)
-        if self._pay is not None:
+        if self.payload_model is not None:
             tau_net -= self.payload_gravity(q)
-        tau_net -= self._JF[0]  # force on the robot is −f
+        tau_net -= self.buffers.JF[0]  # force on the robot is −f
         if self._check_limits:
             dist = np.abs(q - self._mid)
             if (dist > self._half).any():
@@ -934,16 +941,16 @@ class Arm:
                 W, u, self._c, stuck, np.sign(va), h * ta if stuck.all() else None, A)
             v_full = np.zeros(self.nv)
             v_full[a] = v_new
-        X = self._X.copy()
+        X = self.buffers.X.copy()
         X[1] = v_full
         X[0] = q + h * v_full
-        self._X, self._status = X, None
+        self.buffers.X, self.buffers.status = X, None
 
     def _remember_active_set(self, v_new: np.ndarray) -> None:
         """Keep the stuck/sliding pattern of this step as the next step's first guess."""
         stuck = v_new == 0.0
         self._sign = np.sign(v_new)
-        self._X[3, : self.dof] = self._sign  # the numba path's copy of the same memory
+        self.buffers.X[3, : self.dof] = self._sign  # the numba path's copy of the same memory
         self._stuck_mask = stuck
         self._stuck_idx = np.flatnonzero(stuck)
         self._n_stuck = int(self._stuck_idx.size)
@@ -990,8 +997,8 @@ class Arm:
 
     def is_finite(self) -> bool:
         """False once q or v is non-finite or runs away (|v| > 1e3 rad/s)."""
-        if self._status is not None:  # the numba kernel's check of this step
-            return bool(self._status & 1)
+        if self.buffers.status is not None:  # the numba kernel's check of this step
+            return bool(self.buffers.status & 1)
         vv = float(self.v @ self.v)  # NaN fails the comparison too
         return vv < 1e6 and math.isfinite(float(self.q @ self.q))
 
@@ -1013,7 +1020,7 @@ class Arm:
         a payload's weight, which the compensation does not know)."""
         q = self.q if q is None else q
         g = pin.computeGeneralizedGravity(self.model, self.data, q).copy()
-        if self._pay is not None:
+        if self.payload_model is not None:
             g -= self.payload_gravity(q)
         return g
 
@@ -1035,8 +1042,8 @@ class Arm:
         e = 0.5 * float(self.v @ M @ self.v)
         if self.params.gravity == "uncompensated":
             e += float(pin.computePotentialEnergy(self.model, self.data, self.q))
-        elif self._pay is not None:  # the payload's weight is not compensated
-            e += float(pin.computePotentialEnergy(self._pay[0], self._pay[1], self.q))
+        elif self.payload_model is not None:  # the payload's weight is not compensated
+            e += float(pin.computePotentialEnergy(*self.payload_model, self.q))
         return e
 
     def mass_matrix(self) -> np.ndarray:

@@ -109,3 +109,43 @@ def dummy_plant_buffers(nv: int = 2) -> dict[str, np.ndarray]:
     return {"PP": PP, "act": act, "X": X, "Xn": np.empty_like(X), "M": np.eye(nv),
             "JF": np.zeros((2, nv)), "KIN": KIN, "FP": FP, "J": np.empty((3, nv)),
             "EP": np.zeros(N_EP), "OB": np.empty((6, 3))}
+
+
+class ArmBuffers:
+    """The arrays an :class:`plants.arm.Arm` keeps its state, parameters and outputs in,
+    public so that the lanes (:mod:`app.run.arm_lanes`, :mod:`app.run.task_space`) can pack
+    them into their own buffer and hand them to the compiled kernels; ``arm.buffers``.
+
+    A field may be replaced (not only edited) by the arm and by a lane: a step makes a new
+    ``X``, a lane's pack makes every array a view of its one buffer. Read a field at the
+    time of use; an ``is`` test against a kept reference tells whether it was replaced.
+
+    ==============  ============================================================================
+    ``X``           the state (4, nv): rows q [rad], v [rad/s], the Coulomb impulse λ of the
+                    last step on the moving joints [N·m·s], and the active-set signs
+    ``PP``          plant parameters (:data:`N_PP`, max(nv, 8)), rows ``PP_*`` above
+    ``EP``          interaction parameters (:data:`N_EP`,), slots ``EP_*`` above
+    ``ep_key``      ``(environment, hand params)`` that ``EP`` was built from: ``EP`` is stale
+                    when either is not the arm's (see ``Arm.interaction_params``)
+    ``O``           outputs (6, 3): tool point [m], its velocity [m/s], f_hand, f_env, f_true,
+                    f_sensor [N]
+    ``JF``          (2, nv): row 0 the joint torque of the environment and ground [N·m],
+                    row 1 Jᵀ f_sensor [N·m]
+    ``J6``          the tool's world-aligned Jacobian (6, nv), translation first
+    ``KIN``, ``FP`` the kinematic chain of :func:`plants.arm_physics.kinematic_chain`
+                    ((rows, 18) and (12,)), None for a chain the kernels do not know or on the
+                    numpy backend
+    ``act``         the moving joints' indices, int64 (dof,)
+    ``status``      the last compiled step's status bits (bit 0: finite, bit 1: at rest),
+                    None when the state was set from Python since
+    ``zero_nv``     zeros (nv,): ``n(q, v)`` of a gravity-free arm at rest
+    ``no_target``   zeros (3,): the hand target passed while the hand holds nothing
+    ==============  ============================================================================
+    """
+
+    __slots__ = ("X", "PP", "EP", "ep_key", "O", "JF", "J6", "KIN", "FP", "act", "status",
+                 "zero_nv", "no_target")
+
+    def __init__(self) -> None:
+        for name in self.__slots__:
+            setattr(self, name, None)

@@ -366,6 +366,31 @@ class Joint1DOF:
             self.stuck,
         )
 
+    # -- the scalar step's numbers, for the runners that inline it (app.run.fast1dof, batch1dof)
+    @property
+    def scalar_coefficients(self) -> tuple:
+        """The step's coefficients ``(M, h, h b, den, ...)`` (read only)."""
+        return self._c
+
+    @property
+    def ideal_sensor(self) -> bool:
+        """True when the sensor reading is the true force (its model is skipped)."""
+        return self._ideal
+
+    @property
+    def scalar_state(self) -> tuple[float, float]:
+        """``(p, v)`` of the rigid joint, as floats."""
+        return self._p, self._v
+
+    @scalar_state.setter
+    def scalar_state(self, value) -> None:
+        self._p, self._v = value
+
+    def steps_rigid_once(self) -> bool:
+        """True when :meth:`step_scalar` is the rigid one-substep step (the one inlined)."""
+        step = getattr(self.step_scalar, "__func__", None)
+        return step in (Joint1DOF._step_inline, Joint1DOF._step_rigid1)
+
     def is_finite(self) -> bool:
         """False once the state is non-finite or beyond the position/speed limits."""
         pr = self.params

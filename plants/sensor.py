@@ -130,6 +130,28 @@ class ForceSensor:
         p = self.params
         return p.noise_std == 0.0 and p.cutoff_hz is None and p.delay == 0
 
+    # -- the scalar filter's state, for app.run.batch1dof, which runs the filter compiled --
+    @property
+    def filter_coefficients(self):
+        """The low-pass filter's coefficients: None (no filter), ``(b0,)`` (first order) or
+        ``(b0, b1, b2, a1, a2)`` (second order)."""
+        return self._coeffs
+
+    @property
+    def filter_state(self):
+        """``(y, z1, z2)``: the filter's output and its two delay states."""
+        return self._y, self._z1, self._z2
+
+    @property
+    def delay_line(self):
+        """The readings waiting out the delay, oldest first (a deque)."""
+        return self._delay
+
+    @property
+    def rng(self):
+        """The noise generator (``random.Random``, seeded by ``params.seed``)."""
+        return self._rng
+
     def _design(self):
         fc, order = self.params.cutoff_hz, self.params.order
         if fc is None:

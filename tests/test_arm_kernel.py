@@ -324,8 +324,8 @@ def test_lane_sample_is_lane_step_fk_on_the_lane_buffers():
     for k in range(150):  # into the drag: saturation, sliding joints
         lane.step(k * 1e-3)
     arm, kern = lane.plant, lane.kernel
-    lay = lane_kernel.arm_layout(arm.nv, arm.dof, arm._KIN.shape[0], arm._EP.size)
-    A, C = lane._A.copy(), kern.C.copy()
+    lay = lane_kernel.arm_layout(arm.nv, arm.dof, arm.buffers.KIN.shape[0], arm.buffers.EP.size)
+    A, C = lane.A.copy(), kern.C.copy()
 
     def view(name):
         o, shape = lay[name]
@@ -361,11 +361,11 @@ def test_lane_updates_its_buffers_in_place_and_the_arm_hands_out_copies():
     lane = _dragged_lane()
     lane.step(0.0)
     arm = lane.plant
-    X = arm._X
+    X = arm.buffers.X
     q, x, f, J = arm.q, arm.x, arm.f_sensor, arm.J
     keep = [a.copy() for a in (q, x, f, J)]
     samples = [lane.step(k * 1e-3) for k in range(1, 60)]
-    assert arm._X is X and np.shares_memory(X, lane._A)
+    assert arm.buffers.X is X and np.shares_memory(X, lane.A)
     for a, b in zip((q, x, f, J), keep):
         np.testing.assert_array_equal(a, b)
     assert not np.array_equal(arm.q, keep[0])

@@ -32,7 +32,7 @@ def fall(backend: str, ground: bool = True, steps: int = 1500):
     for _ in range(steps):
         arm.step(np.zeros(arm.dof))
         lows.append(lowest_points(arm))
-        jf.append(arm._JF.copy())
+        jf.append(arm.buffers.JF.copy())
     return arm, np.array(lows), np.array(jf)
 
 
@@ -80,9 +80,9 @@ def test_body_contact_torque_is_the_transpose_jacobian_of_the_push():
     np.testing.assert_allclose(arm._ground_body_torque(), expect, rtol=1e-12)
     if arm_physics.AVAILABLE:
         nb = Arm(ArmParams(q0=(0.0, 0.9, -0.2, 0.0, 0.0, 0.0), gravity="zero"), backend="numba")
-        np.testing.assert_allclose(nb._JF[0] - nb.J.T @ nb.f_true, expect, rtol=1e-9,
+        np.testing.assert_allclose(nb.buffers.JF[0] - nb.J.T @ nb.f_true, expect, rtol=1e-9,
                                    atol=1e-9 * np.abs(expect).max())
-        np.testing.assert_allclose(nb.measured_force(), nb._JF[0], rtol=1e-12)  # sensed
+        np.testing.assert_allclose(nb.measured_force(), nb.buffers.JF[0], rtol=1e-12)  # sensed
 
 
 def test_tool_point_contact_is_an_environment_force_the_sensor_sees():

@@ -42,7 +42,7 @@ def test_pose_jacobian_equals_pinocchio(arm):
     for _ in range(20):
         q = RNG.uniform(-3, 3, arm.nv)
         J6, x, R = np.empty((6, arm.nv)), np.empty(3), np.empty((3, 3))
-        tk.pose_jacobian(arm._KIN, arm._FP, q, x, R, J6)
+        tk.pose_jacobian(arm.buffers.KIN, arm.buffers.FP, q, x, R, J6)
         Jp = pin.computeFrameJacobian(m, d, q, arm.tool_frame_id, pin.LOCAL_WORLD_ALIGNED)
         np.testing.assert_allclose(J6, Jp, atol=1e-12)
         np.testing.assert_allclose(x, d.oMf[arm.tool_frame_id].translation, atol=1e-12)
@@ -71,8 +71,8 @@ def _compiled_step(arm, ik, q, xt, Rt):
     JL = np.array([ik.lower, ik.upper, ik.velocity_limit * p.velocity_scale * ik.dt])
     TS = np.zeros(tk.N_TS)
     QD, PQ, JQ = np.array(q, float), np.zeros(12), np.zeros((6, arm.nv))
-    tk.pose_jacobian(arm._KIN, arm._FP, QD, PQ[:3], PQ[3:].reshape(3, 3), JQ)
-    ok = tk.ik_step(arm._KIN, arm._FP, TP, JL, TS, QD, PQ, JQ, np.asarray(xt, float),
+    tk.pose_jacobian(arm.buffers.KIN, arm.buffers.FP, QD, PQ[:3], PQ[3:].reshape(3, 3), JQ)
+    ok = tk.ik_step(arm.buffers.KIN, arm.buffers.FP, TP, JL, TS, QD, PQ, JQ, np.asarray(xt, float),
                     np.ascontiguousarray(Rt, dtype=float))
     return QD, ok, TS
 

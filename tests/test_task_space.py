@@ -219,9 +219,9 @@ def test_task_lane_sample_is_task_lane_step_on_the_lane_buffers(setup):
     for k in range(200):  # into the drag: the object moving, joints saturating
         lane.step(k * 1e-3)
     assert np.linalg.norm(lane.admittance.v_d) > 1e-3  # the object is moving
-    lay = ak.arm_layout(arm.nv, arm.dof, arm._KIN.shape[0], arm._EP.size)
+    lay = ak.arm_layout(arm.nv, arm.dof, arm.buffers.KIN.shape[0], arm.buffers.EP.size)
     tl = tk.task_layout(arm.nv)
-    A, C, T = lane._A.copy(), lane.kernel.C.copy(), lane.T.copy()
+    A, C, T = lane.A.copy(), lane.kernel.C.copy(), lane.T.copy()
 
     def view(buf, layout, name):
         o, shape = layout[name]

@@ -68,7 +68,7 @@ def _exp4_lanes(variants, backend=None):
         for ln in lanes:
             a = ln.plant
             arm = Arm(a.params, dt=a.dt, environment=a.environment, hand=a.hand,
-                      sensor=a._sensor, backend=backend)
+                      sensor=a.sensor, backend=backend)
             out.append(ArmLane(ln.name, ln.servo, ln.admittance, arm, ln.f_d))
         lanes = out
     return setup, lanes
@@ -142,8 +142,8 @@ def arm_section(ctx: BenchContext) -> list[Row]:
             step(t_now)
 
     # the breakdown, on a copy of the fused lane's state (the lane itself is not disturbed)
-    dyn, dd = arm._dyn, arm._dd
-    X = arm._X.copy()
+    dyn, dd = arm.dyn_model, arm.dyn_data
+    X = arm.buffers.X.copy()
     q0, v0 = X[0].copy(), X[1].copy()
 
     def pinocchio_calls(n):
@@ -154,10 +154,10 @@ def arm_section(ctx: BenchContext) -> list[Row]:
     M = pin.crba(dyn, dd, q0)
     nle = pin.nonLinearEffects(dyn, dd, q0, v0)
     tgt = np.ascontiguousarray(target, dtype=float)
-    KIN = arm._KIN
+    KIN = arm.buffers.KIN
     # the lane's two buffers (control C, plant A), copied: what ArmLane.step passes
     C = lane.kernel.C.copy()
-    A = lane._A.copy() if getattr(lane, "_A", None) is not None else None
+    A = lane.A.copy() if getattr(lane, "A", None) is not None else None
 
     def kernels(n):
         step = joint_servo_kernel.lane_sample

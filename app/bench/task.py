@@ -86,12 +86,12 @@ def task_section(ctx: BenchContext) -> list[Row]:
     JL = task.JL.copy()
     TS = np.zeros(tk.N_TS)
     PQ0, JQ0 = np.zeros(12), np.zeros((6, arm.nv))
-    tk.pose_jacobian(arm._KIN, arm._FP, q_d, PQ0[:3], PQ0[3:].reshape(3, 3), JQ0)
+    tk.pose_jacobian(arm.buffers.KIN, arm.buffers.FP, q_d, PQ0[:3], PQ0[3:].reshape(3, 3), JQ0)
 
     def ik_compiled(n):
         for _ in range(n):
             QD, PQ, JQ = q_d.copy(), PQ0.copy(), JQ0.copy()
-            tk.ik_step(arm._KIN, arm._FP, TP, JL, TS, QD, PQ, JQ, xt, Rt)
+            tk.ik_step(arm.buffers.KIN, arm.buffers.FP, TP, JL, TS, QD, PQ, JQ, xt, Rt)
 
     def ik_reference(n):
         for _ in range(n):

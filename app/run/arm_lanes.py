@@ -95,7 +95,7 @@ class JointControl:
         self.spid = isinstance(servo, SPID)
         self.dt = float(servo.dt)
         self.dof = int(servo.dof)
-        self._eg = None
+        self.synced_gains = None
         self._adm_params = (None, None, None)
         # numba layout (app.run.joint_servo_kernel.control_into): coefficients CP, state CS and the
         # desired force fd, views of one array C (what app.run.joint_servo_kernel.lane_sample reads)
@@ -107,22 +107,22 @@ class JointControl:
         # the lanes' output block (app.run.joint_servo_kernel.lane_sample)
         self.out_shape = (8, self.dof)
         self.H = self.CS[:N_HIST].reshape(3, N_LAGS, self.dof)  # views of CS
-        self._flat = self.CS[:N_HIST]
+        self.hist = self.CS[:N_HIST]
         self.vd = self.CS[CS_V_D]
         self._views = None
-        self._res = (None,) * 7  # the last step's rows: p_d 1, sigma 5, tau_star 6
+        self.results = (None,) * 7  # the last step's rows: p_d 1, sigma 5, tau_star 6
         self.load()
 
     def _set_result(self, row: int, value) -> None:
-        res = list(self._res)
+        res = list(self.results)
         res[row] = value
-        self._res = tuple(res)
+        self.results = tuple(res)
 
-    p_d = property(lambda self: self._res[1], lambda self, v: self._set_result(1, v),
+    p_d = property(lambda self: self.results[1], lambda self, v: self._set_result(1, v),
                    doc="p_d(k) of the last step, (dof,).")
-    sigma = property(lambda self: self._res[5], lambda self, v: self._set_result(5, v),
+    sigma = property(lambda self: self.results[5], lambda self, v: self._set_result(5, v),
                      doc="σ(k) of the last step, (dof,).")
-    tau_star = property(lambda self: self._res[6], lambda self, v: self._set_result(6, v),
+    tau_star = property(lambda self: self.results[6], lambda self, v: self._set_result(6, v),
                         doc="τ*(k) of the last step, (dof,).")
 
     # -- coefficients ------------------------------------------------------------------
@@ -153,14 +153,15 @@ class JointControl:
             gamma = T * T / D  # (36e)
             C[O_A] = -gamma * tau_f
             C[O_A, G_A, 1], C[O_A, G_A, 2] = (2 * B + K * T) / D, -B / D
-        self._C = C.reshape(3, N_HIST, d).copy()
-        self._gamma = gamma
-        self._F, self._mF = F.copy(), -F
+        self.hist_coef = C.reshape(3, N_HIST, d).copy()
+        self.gamma = gamma
+        self.tau_max, self.tau_min = F.copy(), -F
         self._F_sat = F * (1 - 1e-12)
         CP = self.CP
-        CP[:CP_GAMMA] = self._C.reshape(CP_GAMMA, d)
-        CP[CP_GAMMA], CP[CP_F], CP[CP_NEG_F], CP[CP_F_SAT] = gamma, self._F, self._mF, self._F_sat
-        self._eg = g
+        CP[:CP_GAMMA] = self.hist_coef.reshape(CP_GAMMA, d)
+        CP[CP_GAMMA], CP[CP_F], CP[CP_NEG_F] = gamma, self.tau_max, self.tau_min
+        CP[CP_F_SAT] = self._F_sat
+        self.synced_gains = g
 
     def _admittance_coefficients(self) -> None:
         adm = self.adm
@@ -210,17 +211,17 @@ class JointControl:
         adm, key = self.adm, self._adm_params
         return key[0] is not adm.m or key[1] is not adm.b or key[2] is not adm.limits
 
-    def _stale(self) -> bool:
+    def stale(self) -> bool:
         s, adm = self.servo, self.adm
         return self._views is None or s.pd1 is not self._views[0] or adm.v_d is not self._views[1]
 
     def sync(self) -> None:
         """Pick up new gains, virtual-object parameters or a directly stepped/reset servo."""
-        if self._eg is not self.servo.effective_gains:
+        if self.synced_gains is not self.servo.effective_gains:
             self._coefficients()
         if self._adm_changed():
             self._admittance_coefficients()
-        if self._stale():
+        if self.stale():
             self.load()
 
     def step(self, p: np.ndarray, f: np.ndarray, f_d=0.0) -> np.ndarray:
@@ -232,7 +233,7 @@ class JointControl:
             _kernel.control_into(self.CP, self.CS, np.ascontiguousarray(p, dtype=np.float64),
                                  np.ascontiguousarray(f, dtype=np.float64),
                                  _as_row(f_d, self.dof), out, sat)
-            self._res = out
+            self.results = out
             s = self.servo
             s.sigma, s.tau_star = out[5], out[6]
             return out[2]
@@ -255,11 +256,11 @@ class JointControl:
             np.clip(pd, self._lo, self._hi, out=pd)
             vd[(over & (vd > 0.0)) | (under & (vd < 0.0))] = 0.0
         np.subtract(H[G_PD, 0], p, out=H[G_E, 0])  # e(k)
-        R = (self._C * self._flat).sum(axis=1)  # τ*, σ, a(k) without its τ term
-        tau = np.minimum(np.maximum(R[0], self._mF), self._F)  # (36d)
-        np.multiply(self._gamma, tau, out=H[G_A, 0])
+        R = (self.hist_coef * self.hist).sum(axis=1)  # τ*, σ, a(k) without its τ term
+        tau = np.minimum(np.maximum(R[0], self.tau_min), self.tau_max)  # (36d)
+        np.multiply(self.gamma, tau, out=H[G_A, 0])
         H[G_A, 0] += R[2]  # (36e)
-        self._res = (None, H[G_PD, 0].copy(), None, None, None, R[1], R[0])
+        self.results = (None, H[G_PD, 0].copy(), None, None, None, R[1], R[0])
         s = self.servo
         s.sigma, s.tau_star = R[1], R[0]
         return tau
@@ -336,11 +337,11 @@ class ArmLane(Lane):
         self._backend = getattr(arm, "backend", None)
         self.kernel = JointControl(self.servo, self.admittance, self._backend)
         self._zero = np.zeros(arm.dof)
-        self._fused = bool(getattr(arm, "_nb", False)) and getattr(arm, "_n_sub", 0) == 1
+        self._fused = bool(getattr(arm, "compiled", False)) and getattr(arm, "substeps", 0) == 1
         self._out = None
         self._fd_key = self._fd = None
         self._fd_kernel = None  # the kernel whose fd row holds _fd
-        self._A = None  # the plant buffer of lane_sample (built by _pack)
+        self.A = None  # the plant buffer of lane_sample (built by _pack)
         self._packed = None
         self._tgt_key, self._tgt = None, None
 
@@ -348,8 +349,8 @@ class ArmLane(Lane):
         """Build the plant buffer ``A`` from the arm's arrays (copies) and make the arm's
         state arrays views of it (:func:`app.run.joint_servo_kernel.arm_layout`)."""
         arm = self.plant
-        EP = arm._interaction_params()
-        KIN, FP = arm._KIN, arm._FP
+        EP = arm.interaction_params()
+        KIN, FP = arm.buffers.KIN, arm.buffers.FP
         lay = _kernel.arm_layout(arm.nv, arm.dof, KIN.shape[0], EP.size)
         A = np.zeros(lay["size"][0])
         A[: _kernel.N_HEAD] = arm.nv, arm.dof, KIN.shape[0], EP.size
@@ -357,23 +358,24 @@ class ArmLane(Lane):
         for name in _kernel.ARM_SECTIONS:
             o, shape = lay[name]
             views[name] = A[o : o + int(np.prod(shape))].reshape(shape)
-        src = {"PP": arm._PP, "X": arm._X, "JF": arm._JF, "EP": EP, "OB": arm._O,
-               "J": arm._J6[:3], "KIN": KIN, "FP": FP}
+        b = arm.buffers
+        src = {"PP": b.PP, "X": b.X, "JF": b.JF, "EP": EP, "OB": b.O, "J": b.J6[:3], "KIN": KIN,
+               "FP": FP}
         for name, arr in src.items():
             views[name][...] = arr
-        arm._PP, arm._KIN, arm._FP = views["PP"], views["KIN"], views["FP"]
-        arm._X, arm._JF, arm._O, arm._J6 = views["X"], views["JF"], views["OB"], views["J"]
-        self._A = A
+        b.PP, b.KIN, b.FP = views["PP"], views["KIN"], views["FP"]
+        b.X, b.JF, b.O, b.J6 = views["X"], views["JF"], views["OB"], views["J"]
+        self.A = A
         self._packed = (arm, views["X"], views["JF"], views["OB"], views["J"], EP)
         # pinocchio's arguments: the dynamics model and data, the state's rows (in place)
-        self._pin = (arm._dyn, arm._dd, views["X"][0], views["X"][1])
-        self._rest_skip = arm._gravity_free
+        self._pin = (arm.dyn_model, arm.dyn_data, views["X"][0], views["X"][1])
+        self._rest_skip = arm.gravity_free
 
     def _fk_ok(self, arm) -> bool:
         """:func:`app.run.joint_servo_kernel.lane_sample` applies: a revolute chain, an ideal sensor
         and an environment the kernel knows (``EP[EP_KIND] != ENV_GIVEN``)."""
-        EP = arm._interaction_params()
-        return arm._KIN is not None and EP[EP_KIND] != ENV_GIVEN and arm._read is None
+        EP = arm.interaction_params()
+        return arm.buffers.KIN is not None and EP[EP_KIND] != ENV_GIVEN and arm.sensor_read is None
 
     def step(self, t: float) -> StepSample:
         """Steps 1-4 of :mod:`app.run.loop` with the fused kernel."""
@@ -389,7 +391,7 @@ class ArmLane(Lane):
         if not self._fused:
             return self._step_modular(k, f_d)
         views, ak = k._views, k._adm_params
-        if (k._eg is not s.effective_gains or views is None or s.pd1 is not views[0]
+        if (k.synced_gains is not s.effective_gains or views is None or s.pd1 is not views[0]
                 or adm.v_d is not views[1] or ak[0] is not adm.m or ak[1] is not adm.b
                 or ak[2] is not adm.limits):
             k.sync()  # new gains or virtual object, or a servo stepped / reset directly
@@ -398,10 +400,11 @@ class ArmLane(Lane):
             self._fd_kernel = None
         arm = self.plant
         pk = self._packed
-        key = arm._ep_key
-        if (pk is None or pk[0] is not arm or arm._X is not pk[1] or arm._JF is not pk[2]
-                or arm._O is not pk[3] or arm._J6 is not pk[4] or key[0] is not arm.environment
-                or key[1] is not arm.hand.params or arm._EP is not pk[5]):
+        b = arm.buffers
+        key = b.ep_key
+        if (pk is None or pk[0] is not arm or b.X is not pk[1] or b.JF is not pk[2]
+                or b.O is not pk[3] or b.J6 is not pk[4] or key[0] is not arm.environment
+                or key[1] is not arm.hand.params or b.EP is not pk[5]):
             if not self._fk_ok(arm):
                 return self._step_split(k)
             self._pack()  # the arm's arrays were replaced (reset, q = ..., step): pack them
@@ -412,9 +415,9 @@ class ArmLane(Lane):
         # forces; before it pinocchio's two calls on the buffer's q and v
         M, nle, tgt, has_target = self._sample_inputs(arm)
         out = np.empty(k.out_shape)
-        status = _kernel.lane_sample(k.C, self._A, M, nle, tgt, has_target, out)
-        arm._status = status
-        k._res = out  # p_d, sigma, tau_star: rows of out
+        status = _kernel.lane_sample(k.C, self.A, M, nle, tgt, has_target, out)
+        arm.buffers.status = status
+        k.results = out  # p_d, sigma, tau_star: rows of out
         sample = _new(KernelSample)
         sample.block = out
         self.last, self._out = sample, out
@@ -428,18 +431,18 @@ class ArmLane(Lane):
         rest), and the hand target as a float64 (3,) array with its flag."""
         dyn, dd, q, v = self._pin
         M = pin.crba(dyn, dd, q)
-        st = arm._status
+        st = arm.buffers.status
         if self._rest_skip and st is not None and st & 2:
-            nle = arm._zero_nv
+            nle = arm.buffers.zero_nv
         else:
             nle = pin.nonLinearEffects(dyn, dd, q, v)
-        if arm._pay is not None:  # the payload's weight, not in the gravity compensation
+        if arm.payload_model is not None:  # the payload's weight, not in the gravity compensation
             nle = nle + arm.payload_gravity(q)
         tgt = arm.hand_target
         if tgt is None:
-            return M, nle, arm._no_target, False
+            return M, nle, arm.buffers.no_target, False
         if tgt is not self._tgt_key:  # a float64 (3,) array is checked once
-            self._tgt = arm._hand_target_array()
+            self._tgt = arm.hand_target_array()
             self._tgt_key = tgt if self._tgt is tgt else None
         return M, nle, self._tgt, True
 
@@ -451,15 +454,16 @@ class ArmLane(Lane):
         if self._fd_kernel is not k:
             k.fd[:] = self._fd
             self._fd_kernel = k
-        M, nle = arm._dynamics_terms()
+        M, nle = arm.dynamics_terms()
         out = np.empty((8, k.dof))
-        X = arm._X
+        X = arm.buffers.X
         Xn = np.empty_like(X)
-        status = _kernel.lane_step(k.CP, k.CS, k.fd, out, out[7], arm._PP, arm._act, X, Xn, M,
-                                   nle, arm._JF)
-        arm._X, arm._status = Xn, status
-        arm._observe(True)
-        k._res = out
+        b = arm.buffers
+        status = _kernel.lane_step(k.CP, k.CS, k.fd, out, out[7], b.PP, b.act, X, Xn, M, nle,
+                                   b.JF)
+        arm.buffers.X, arm.buffers.status = Xn, status
+        arm.observe(True)
+        k.results = out
         sample = KernelSample(out)
         self.last, self._out = sample, out
         if not status & 1:
@@ -589,7 +593,7 @@ def run_arm(lanes: Sequence[Lane], duration: float, dt: float = DT, hand_motion=
             if target is not None:
                 arm.hand_target = target
             if is_arm_lane:
-                ob[k] = arm._O
+                ob[k] = arm.buffers.O
                 s = lane.step(t)
                 out = lane._out
                 if out is not None:  # (8, dof) from ArmLane and the compiled task-space lanes

@@ -287,24 +287,24 @@ class Batch:
 def _servo_columns(servo) -> list[float]:
     col = [0.0] * 16
     if isinstance(servo, SPID):
-        M_T2, B_T, K, L, F = servo._scalar
+        M_T2, B_T, K, L, F = servo.scalar_coefficients
         col[SPIDF], col[MT2], col[BT], col[KP], col[LI], col[FF] = 1.0, M_T2, B_T, K, L, F
         col[TS] = servo.dt
     else:
         (col[CS], col[C1], col[C2], col[C3], col[DD], col[MT2], col[HT], col[JT2], col[E1],
-         col[BD], col[FF]) = servo._scalar
-        col[TS] = servo._T2
+         col[BD], col[FF]) = servo.scalar_coefficients
+        col[TS] = servo.T2
     return col
 
 
 def _servo_state(servo, adm) -> list[float]:
     st = [0.0] * 11
     if isinstance(servo, SPID):
-        st[SPD1], st[SPD2], st[SE1], st[SINT] = servo._s
+        st[SPD1], st[SPD2], st[SE1], st[SINT] = servo.scalar_state
     else:
-        st[SA1], st[SA2], st[SA3], st[SPD1], st[SPD2], st[SE1], st[SE2] = servo._s
+        st[SA1], st[SA2], st[SA3], st[SPD1], st[SPD2], st[SE1], st[SE2] = servo.scalar_state
     st[SSIG] = getattr(servo, "sigma_scalar", 0.0)
-    st[SPD], st[SVD] = adm._s
+    st[SPD], st[SVD] = adm.scalar_state
     return st
 
 
@@ -395,9 +395,9 @@ def pack(
             raise ValueError(f"lane {lane.name!r}: servo, admittance and plant dt must be {dt:g}")
         c = C[i]
         c[:16] = _servo_columns(servo)
-        c[CA], c[CB] = adm._scalar
+        c[CA], c[CB] = adm.scalar_coefficients
         c[TA] = adm.dt
-        c[MASS], c[HH], c[HB], c[DEN] = plant._c[:4]
+        c[MASS], c[HH], c[HB], c[DEN] = plant.scalar_coefficients[:4]
         c[NSUB] = plant.substeps
         c[PLIM], c[VLIM] = plant.params.position_limit, plant.params.speed_limit
         c[KS], c[DS], c[SURF], c[C3E], c[EXP] = _env_columns(plant.environment)
@@ -413,11 +413,11 @@ def pack(
                 c[CEN] = plant.hand_target
                 h_row[i] = h_rows.index(("const",), lambda: np.zeros(n))
         sensor = plant.sensor
-        c[IDEAL] = 1.0 if plant._ideal else 0.0
-        if not plant._ideal:
+        c[IDEAL] = 1.0 if plant.ideal_sensor else 0.0
+        if not plant.ideal_sensor:
             sp = sensor.params
             c[SD] = sp.noise_std
-            coeffs = sensor._coeffs
+            coeffs = sensor.filter_coefficients
             if coeffs is None:
                 c[ORD] = 0.0
             elif len(coeffs) == 1:
@@ -425,12 +425,12 @@ def pack(
             else:
                 c[ORD] = 2.0
                 c[F0], c[F1], c[F2], c[FA1], c[FA2] = coeffs
-            S[i, SY], S[i, SZ1], S[i, SZ2] = sensor._y, sensor._z1, sensor._z2
+            S[i, SY], S[i, SZ1], S[i, SZ2] = sensor.filter_state
             if delays[i]:
                 c[DLY] = float(delays[i])
-                db[i, :delays[i]] = list(sensor._delay)
+                db[i, :delays[i]] = list(sensor.delay_line)
             if sp.noise_std > 0.0:
-                state = sensor._rng.getstate()
+                state = sensor.rng.getstate()
 
                 def draw(state=state):
                     rng = random.Random()
@@ -439,7 +439,7 @@ def pack(
 
                 z_row[i] = z_rows.index(state, draw)
         S[i, :11] = _servo_state(servo, adm)
-        S[i, SP], S[i, SV] = plant._p, plant._v
+        S[i, SP], S[i, SV] = plant.scalar_state
         S[i, SFE], S[i, SFH], S[i, SFM] = plant.f_env, plant.f_hand, plant.f_measured
         if shared_fd is not None:
             fd_row[i] = fd_rows.index(("shared",), lambda: shared_fd)

@@ -63,8 +63,7 @@ def fused_reason(servo, admittance, plant) -> str | None:
         return "elastic joint (two masses) is not inlined"
     if plant.substeps != 1:
         return f"plant takes {plant.substeps} substeps per sample (only 1 is inlined)"
-    step = getattr(plant.step_scalar, "__func__", None)
-    if step not in (Joint1DOF._step_inline, Joint1DOF._step_rigid1):
+    if not plant.steps_rigid_once():
         return "plant.step_scalar is not the rigid one-substep step"
     if type(plant.environment) not in (Wall, RubberSheet, NoContact):
         return f"environment {type(plant.environment).__name__} is not inlined"
@@ -129,24 +128,24 @@ def run_fused(
     # -- coefficients, from the objects themselves --------------------------------------
     spid = isinstance(servo, SPID)
     if spid:
-        M_T2, B_T, Kp, Li, F = servo._scalar
+        M_T2, B_T, Kp, Li, F = servo.scalar_coefficients
         Cs = C1 = C2 = C3 = D = H_T = J_T2 = E1 = Bd = 0.0
         T_s = servo.dt
-        pd1, pd2, e1, integral = servo._s
+        pd1, pd2, e1, integral = servo.scalar_state
         a1 = a2 = a3 = e2 = 0.0
     else:
-        Cs, C1, C2, C3, D, M_T2, H_T, J_T2, E1, Bd, F = servo._scalar
+        Cs, C1, C2, C3, D, M_T2, H_T, J_T2, E1, Bd, F = servo.scalar_coefficients
         B_T = Kp = Li = 0.0
-        T_s = servo._T2  # T² of (36e)
-        a1, a2, a3, pd1, pd2, e1, e2 = servo._s
+        T_s = servo.T2  # T² of (36e)
+        a1, a2, a3, pd1, pd2, e1, e2 = servo.scalar_state
         integral = 0.0
     mF = -F
     sigma = getattr(servo, "sigma_scalar", 0.0)
-    ca, cb = admittance._scalar
+    ca, cb = admittance.scalar_coefficients
     T_a = admittance.dt
-    p_d, v_d = admittance._s
+    p_d, v_d = admittance.scalar_state
 
-    M, h, hb, den = plant._c[:4]
+    M, h, hb, den = plant.scalar_coefficients[:4]
     env = plant.environment
     if type(env) is Wall:
         ks, ds, surface, c3, ex = env.stiffness, env.damping, env.surface, 0.0, 1.0
@@ -155,7 +154,7 @@ def run_fused(
     else:
         ks, ds, surface, c3, ex = 0.0, 0.0, -math.inf, 0.0, 1.0
     sensor = plant.sensor
-    ideal = plant._ideal
+    ideal = plant.ideal_sensor
     measure = sensor.measure_scalar
     hand_obj = plant.hand
     target = plant.hand_target
@@ -170,7 +169,7 @@ def run_fused(
     # f_hand when the hand is off: the plant writes 0.0 if it has a hand, else leaves it.
     fh_off = 0.0 if hand_obj is not None else plant.f_hand
 
-    p, v = plant._p, plant._v
+    p, v = plant.scalar_state
     fe, fh, fm = plant.f_env, plant.f_hand, plant.f_measured
 
     chunk = max(1, int(check_every))
@@ -242,12 +241,12 @@ def run_fused(
             fm = f if ideal else measure(f)
         # write the state back (the per-call path's state after sample k1 - 1)
         if spid:
-            servo._s = [pd1, pd2, e1, integral]
+            servo.scalar_state = [pd1, pd2, e1, integral]
         else:
-            servo._s = [a1, a2, a3, pd1, pd2, e1, e2]
+            servo.scalar_state = [a1, a2, a3, pd1, pd2, e1, e2]
         servo.sigma_scalar = sigma
-        admittance._s = [p_d, v_d]
-        plant._p, plant._v = p, v
+        admittance.scalar_state = [p_d, v_d]
+        plant.scalar_state = p, v
         plant.f_env, plant.f_hand, plant.f_measured = fe, fh, fm
         if has_targets:
             plant.hand_target = target

@@ -90,14 +90,14 @@ class AxisServos:
         H[:, 1:] = H[:, :-1]
         H[1, 0] = p_d
         H[2, 0] = e
-        R = (k._C * k._flat).sum(axis=1)
+        R = (k.hist_coef * k.hist).sum(axis=1)
         self.tau_star, self.sigma, self._r2 = R[0], R[1], R[2]
-        return np.minimum(np.maximum(R[0], k._mF), k._F)
+        return np.minimum(np.maximum(R[0], k.tau_min), k.tau_max)
 
     def commit(self, applied: np.ndarray) -> None:
         """(36e) with the force applied on each axis (``s w``)."""
         k = self._k
-        np.multiply(k._gamma, applied, out=k.H[0, 0])
+        np.multiply(k.gamma, applied, out=k.H[0, 0])
         k.H[0, 0] += self._r2
 
 

@@ -169,8 +169,8 @@ class TaskSpaceLane(ArmLane):
         self._dummy.reset(q0)
         self.kernel = JointControl(self.servo, self._dummy, self._backend)
         self._zero = np.zeros(arm.dof)
-        self._fused = (bool(getattr(arm, "_nb", False)) and getattr(arm, "_n_sub", 0) == 1
-                       and arm._KIN is not None)
+        self._fused = (bool(getattr(arm, "compiled", False)) and getattr(arm, "substeps", 0) == 1
+                       and arm.buffers.KIN is not None)
         self._out = None
         self._fd_key = self._fd = None
         self._wd_key = None  # the wrench last copied into WD
@@ -190,11 +190,11 @@ class TaskSpaceLane(ArmLane):
             setattr(self, name, T[o : o + int(np.prod(shape))].reshape(shape))
         self.QD[:] = q0
         if self._fused:
-            _tk.pose_jacobian(arm._KIN, arm._FP, self.QD, self.PQ[:3], self.PQ[3:].reshape(3, 3),
-                              self.JQ)
+            _tk.pose_jacobian(arm.buffers.KIN, arm.buffers.FP, self.QD, self.PQ[:3],
+                              self.PQ[3:].reshape(3, 3), self.JQ)
         self._load_object()
         self._tp_key = None
-        self._A = None  # the arm's buffer of the compiled sample (ArmLane._pack)
+        self.A = None  # the arm's buffer of the compiled sample (ArmLane._pack)
         self._packed = None
         self._tgt_key, self._tgt = None, None
 
@@ -216,14 +216,15 @@ class TaskSpaceLane(ArmLane):
         """``TP`` and ``JL`` from the object's coefficients and the IK's parameters."""
         adm, ik = self.admittance, self.ik
         k = self._tp_key  # the objects TP and JL were made from (replaced, not edited, live)
-        if (k is not None and k[0] is adm._ca and k[1] is adm._cb and k[2] is ik.params
+        ca, cb = adm.coefficient_arrays
+        if (k is not None and k[0] is ca and k[1] is cb and k[2] is ik.params
                 and k[3] == ik.dt and k[4] is ik.lower and k[5] is ik.upper
                 and k[6] is ik.velocity_limit and k[7] is self.grasp_offset):
             return
-        key = (adm._ca, adm._cb, ik.params, ik.dt, ik.lower, ik.upper, ik.velocity_limit,
+        key = (ca, cb, ik.params, ik.dt, ik.lower, ik.upper, ik.velocity_limit,
                self.grasp_offset)
         p, TP, JL = ik.params, self.TP, self.JL
-        TP[TP_C_A : TP_C_A + 6], TP[TP_C_B : TP_C_B + 6] = adm._ca, adm._cb
+        TP[TP_C_A : TP_C_A + 6], TP[TP_C_B : TP_C_B + 6] = ca, cb
         TP[TP_T], TP[TP_LAMBDA_MAX], TP[TP_EPS] = self.servo.dt, p.damping, p.singular_threshold
         TP[TP_HOLD_TRANSLATION], TP[TP_HOLD_ROTATION] = p.hold_translation, p.hold_rotation
         TP[TP_GRASP : TP_GRASP + 3] = self.grasp_offset
@@ -240,10 +241,10 @@ class TaskSpaceLane(ArmLane):
         if wd is not self._fd_key:  # the default schedule returns the same object
             self._fd_key, self._fd = wd, _wrench(wd)
         wd = self._fd
-        key = arm._ep_key
-        EP = (arm._EP if key[0] is arm.environment and key[1] is arm.hand.params
-              else arm._interaction_params())
-        if (self._fused and EP[EP_KIND] != ENV_GIVEN and arm._read is None
+        key = arm.buffers.ep_key
+        EP = (arm.buffers.EP if key[0] is arm.environment and key[1] is arm.hand.params
+              else arm.interaction_params())
+        if (self._fused and EP[EP_KIND] != ENV_GIVEN and arm.sensor_read is None
                 and getattr(self.servo, "_bumpless_old", None) is None):  # see ArmLane.step
             return self._step_fused(arm, wd, EP)
         return self._step_reference(arm, wd)
@@ -255,30 +256,31 @@ class TaskSpaceLane(ArmLane):
         if k.servo is not self.servo:
             self.kernel = k = JointControl(self.servo, self._dummy, self._backend)
         s = self.servo
-        if k._eg is not s.effective_gains or k._stale():
+        if k.synced_gains is not s.effective_gains or k.stale():
             k.sync()
         if self._object_stale():
             self._load_object()
         if self._qd_moved:  # the reference path stepped last
             self._qd_moved = False
             self.QD[:] = self.q_d
-            _tk.pose_jacobian(arm._KIN, arm._FP, self.QD, self.PQ[:3],
+            _tk.pose_jacobian(arm.buffers.KIN, arm.buffers.FP, self.QD, self.PQ[:3],
                               self.PQ[3:].reshape(3, 3), self.JQ)
         self._parameters()
         if wd is not self._wd_key:
             self.WD[:] = wd
             self._wd_key = wd
         pk = self._packed
-        key = arm._ep_key
-        if (pk is None or pk[0] is not arm or arm._X is not pk[1] or arm._JF is not pk[2]
-                or arm._O is not pk[3] or arm._J6 is not pk[4] or key[0] is not arm.environment
-                or key[1] is not arm.hand.params or arm._EP is not pk[5]):
+        b = arm.buffers
+        key = b.ep_key
+        if (pk is None or pk[0] is not arm or b.X is not pk[1] or b.JF is not pk[2]
+                or b.O is not pk[3] or b.J6 is not pk[4] or key[0] is not arm.environment
+                or key[1] is not arm.hand.params or b.EP is not pk[5]):
             self._pack()  # the arm's arrays were replaced (reset, q = ..., step): pack them
         M, nle, tgt, has_target = self._sample_inputs(arm)  # ArmLane's
         out = np.empty((8, arm.dof))
-        status = _tk.task_lane_sample(k.C, self.T, self._A, M, nle, tgt, has_target, out)
-        arm._status = status
-        k._res = out  # p_d, sigma, tau_star: rows of out (servo.sigma is not written, as in
+        status = _tk.task_lane_sample(k.C, self.T, self.A, M, nle, tgt, has_target, out)
+        arm.buffers.status = status
+        k.results = out  # p_d, sigma, tau_star: rows of out (servo.sigma is not written, as in
         # ArmLane.step: the sample and lane.kernel have them)
         self.q_d = self.QD.copy()
         last = self.TS[TS_HELD : TS_RESIDUAL + 1].tolist()
