@@ -21,6 +21,8 @@ sweeps, warm-started from ``v``).
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 from numba import njit
 
@@ -116,8 +118,10 @@ def replay_windows(Mlink, u, q_log, v_log, starts, W, A, D, Fc, h, sweeps, out_q
                 out_v[w, j, a] = v[a]
 
 
-def warm_up() -> None:
-    """Compile (or load from numba's cache) the kernels: one joint and two (``psmc-tuner warm``)."""
+def warm_up() -> float:
+    """Compile (or load from numba's cache) the kernels: one joint and two (``psmc-tuner
+    warm``). Returns the seconds taken, as every module's ``warm_up`` does."""
+    t0 = time.perf_counter()
     for n in (1, 2):
         N, W = 4, 2
         M = np.zeros((N, n, n))
@@ -128,3 +132,4 @@ def warm_up() -> None:
         ov = np.empty((1, W, n))
         replay_windows(M, u, q, v, np.zeros(1, np.int64), W, np.ones(n), np.ones(n),
                        np.ones(n), 1e-3, 5, oq, ov)
+    return time.perf_counter() - t0
