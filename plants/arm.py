@@ -52,38 +52,16 @@ Defaults (documented choices, all overridable in :class:`ArmParams`):
 
 from __future__ import annotations
 
-import dataclasses
 import math
-from typing import Optional, Sequence, Union
 
 import numpy as np
 import pinocchio as pin
-from scipy.linalg.lapack import dposv as _dposv
 
 from plants import arm_physics as _kernel
 from plants.arm_buffers import (
     ENV_GIVEN,
-    ENV_POLE,
-    ENV_WALL,
-    EP_DAMPING,
     EP_F_GIVEN,
-    EP_GROUND_DAMPING,
-    EP_GROUND_FIRST_ROW,
-    EP_GROUND_HEIGHT,
-    EP_GROUND_LINK_HEIGHT,
-    EP_GROUND_ON,
-    EP_GROUND_STIFFNESS,
-    EP_HAND_MAX_FORCE,
-    EP_HAND_STIFFNESS,
     EP_KIND,
-    EP_LAW,
-    EP_POLE_CENTER,
-    EP_POLE_REACH,
-    EP_POLE_Z_MAX,
-    EP_POLE_Z_MIN,
-    EP_STIFFNESS,
-    EP_WALL_NORMAL,
-    EP_WALL_POINT,
     PP_ACTIVE,
     PP_COULOMB,
     PP_LOWER,
@@ -94,7 +72,17 @@ from plants.arm_buffers import (
     ArmBuffers,
 )
 
-from ._validate import check_number
+from .arm_contact import ArmContact
+from .arm_friction import solve_friction  # noqa: F401 - importable from plants.arm, as before
+from .arm_params import (  # noqa: F401 - importable from plants.arm, as before
+    GRAVITY_MODES,
+    MODES,
+    ArmParams,
+    Vector,
+    _check_scalar,
+    _per_joint,
+)
+from .arm_reference import ArmReferencePath
 from .robots import (  # noqa: F401 - importable from plants.arm, as before
     DEFAULT_Q0,
     LOCKED_JOINTS,
@@ -104,256 +92,6 @@ from .robots import (  # noqa: F401 - importable from plants.arm, as before
     is_robot_file,
     load_robot,
 )
-
-Vector = Union[float, Sequence[float]]
-
-GRAVITY_MODES = ("compensated", "zero", "uncompensated")
-MODES = ("joint_space", "base_joint")
-
-def _per_joint(
-    name: str, value, n: int, default_major: float, default_minor: float, low: float = 0.0
-) -> np.ndarray:
-    """Expand a scalar / sequence / None (defaults: joints 1-3 major, others minor) to (n,)."""
-    if value is None:
-        arr = np.array([default_major if i < 3 else default_minor for i in range(n)], float)
-    else:
-        try:
-            arr = np.array(value, dtype=float)
-        except (TypeError, ValueError):
-            raise ArmParamError(
-                f"{name} must be a number or a list of numbers, got {value!r}"
-            ) from None
-        if arr.ndim == 0:
-            arr = np.full(n, float(arr))
-        if arr.shape != (n,):
-            raise ArmParamError(f"{name} must have {n} entries (one per joint), got {arr.shape[0]}")
-    if not np.all(np.isfinite(arr)) or np.any(arr < low):
-        raise ArmParamError(f"{name} = {value!r} is out of range; allowed range [{low:g}, inf)")
-    return arr
-
-
-def _check_scalar(name: str, value, low: float, strict: bool = False) -> float:
-    return check_number(name, value, low, strict, ArmParamError)
-
-
-@dataclasses.dataclass(frozen=True)
-class ArmParams:
-    """Parameters of :class:`Arm` (SI units, joint quantities in N·m, rad, kg·m²).
-
-    Per-joint fields accept a scalar (all joints), a list (one per joint) or None (the
-    documented default of the module docstring).
-
-    Attributes:
-        robot: example-robot-data name (``ur5``, ``ur10``, ``panda``, ...) or a URDF / MJCF
-            file (:mod:`plants.robots`; a file's friction and armature are its own, zero
-            unless given, instead of the defaults below).
-        q0: initial configuration [rad] (None: :data:`DEFAULT_Q0` or the robot's ``q0``).
-        coulomb: Coulomb friction bound F_c per joint [N·m].
-        viscous: viscous friction D per joint [N·m·s/rad].
-        gear_ratio: reduction ratio of every joint (armature = ratio² · rotor_inertia).
-        rotor_inertia: motor rotor inertia per joint [kg·m²].
-        armature: reflected inertia per joint [kg·m²]; overrides gear_ratio/rotor_inertia.
-        gravity: ``"compensated"`` | ``"zero"`` | ``"uncompensated"``.
-        mode: ``"joint_space"`` (all joints) | ``"base_joint"`` (joint 1 only).
-        limit_stiffness: soft joint-limit spring [N·m/rad].
-        limit_damping: soft joint-limit damper [N·m·s/rad] (acts only beyond a limit).
-        substeps: integration substeps per sample (stiff contacts may need more).
-        tool_frame: frame name of the tool point (None: :data:`TOOL_FRAMES`).
-        ground: the floor the arm stands on (:func:`plants.task_env.ground_plane`): the tool
-            point and the origins of the chain's joints from the third on (a UR's elbow and
-            wrist) meet it through the linear penalty law of the plane wall.
-        ground_height: the floor's height in the base frame [m].
-        ground_stiffness: its stiffness [N/m], > 0.
-        ground_damping: its damping [N·s/m], >= 0 (acts only while pressed, only pushing).
-        ground_margin: the links' radius around the joint origins [m], >= 0 (the tool
-            point, on the flange's face, meets the floor at 0).
-        payload: a point mass at the tool point [kg], >= 0, carried by the tool frame's
-            parent link: it adds to that link's inertia (pinocchio's ``model.inertias``)
-            and so to ``M(q)`` and the Coriolis terms. Its weight is not in the gravity
-            compensation, which knows the arm alone (``gravity = "compensated"``: the
-            payload's gravity torque acts on the joints; ``"uncompensated"``: the whole
-            weight does; ``"zero"``: none).
-    """
-
-    robot: str = "ur5"
-    q0: Optional[tuple] = None
-    coulomb: Optional[Vector] = None
-    viscous: Optional[Vector] = None
-    gear_ratio: float = 100.0
-    rotor_inertia: Optional[Vector] = None
-    armature: Optional[Vector] = None
-    gravity: str = "compensated"
-    mode: str = "joint_space"
-    limit_stiffness: float = 2e4
-    limit_damping: float = 200.0
-    substeps: int = 1
-    tool_frame: Optional[str] = None
-    ground: bool = True
-    ground_height: float = 0.0
-    ground_stiffness: float = 2e4
-    ground_damping: float = 500.0
-    ground_margin: float = 0.05
-    payload: float = 0.0
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.robot, str) or not self.robot:
-            raise ArmParamError(
-                f"robot must be an example-robot-data name or a file, got {self.robot!r}"
-            )
-        if self.gravity not in GRAVITY_MODES:
-            raise ArmParamError(f"gravity = {self.gravity!r}; allowed: {', '.join(GRAVITY_MODES)}")
-        if self.mode not in MODES:
-            raise ArmParamError(f"mode = {self.mode!r}; allowed: {', '.join(MODES)}")
-        _check_scalar("gear_ratio", self.gear_ratio, 0.0, strict=True)
-        _check_scalar("limit_stiffness", self.limit_stiffness, 0.0)
-        _check_scalar("limit_damping", self.limit_damping, 0.0)
-        if not isinstance(self.ground, (bool, np.bool_)):
-            raise ArmParamError(f"ground = {self.ground!r}; allowed: true or false")
-        height = float(self.ground_height) if isinstance(self.ground_height, (int, float)) else None
-        if height is None or not math.isfinite(height):
-            raise ArmParamError(f"ground_height = {self.ground_height!r} must be a finite number")
-        _check_scalar("ground_stiffness", self.ground_stiffness, 0.0, strict=True)
-        _check_scalar("ground_damping", self.ground_damping, 0.0)
-        _check_scalar("ground_margin", self.ground_margin, 0.0)
-        _check_scalar("payload", self.payload, 0.0)
-        if (
-            isinstance(self.substeps, bool)
-            or int(self.substeps) != self.substeps
-            or not (1 <= self.substeps <= 100)
-        ):
-            raise ArmParamError(f"substeps = {self.substeps!r}; allowed: integers in [1, 100]")
-        for name in ("coulomb", "viscous", "rotor_inertia", "armature"):
-            value = getattr(self, name)
-            if value is not None:
-                try:
-                    arr = np.asarray(value, dtype=float)
-                except (TypeError, ValueError):
-                    raise ArmParamError(f"{name} must be a number or a list of numbers") from None
-                if not np.all(np.isfinite(arr)) or np.any(arr < 0):
-                    raise ArmParamError(
-                        f"{name} = {value!r} is out of range; allowed range [0, inf)"
-                    )
-                if arr.ndim == 1:
-                    object.__setattr__(self, name, tuple(float(x) for x in arr))
-        if self.q0 is not None:
-            arr = np.asarray(self.q0, dtype=float)
-            if arr.ndim != 1 or not np.all(np.isfinite(arr)):
-                raise ArmParamError(f"q0 must be a finite list of joint angles, got {self.q0!r}")
-            object.__setattr__(self, "q0", tuple(float(x) for x in arr))
-
-
-def solve_friction(
-    W: np.ndarray,
-    u: np.ndarray,
-    c: np.ndarray,
-    stuck_hint: np.ndarray | None = None,
-    sign_hint: np.ndarray | None = None,
-    Wu_inv: np.ndarray | None = None,
-    A=None,
-    max_pivots: int = 8,
-    max_sweeps: int = 500,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Exact implicit Coulomb friction coupled through the inverse inertia ``W``.
-
-    Find the friction impulse ``λ`` and velocity ``v = u − W λ`` with ``|λ_i| ≤ c_i`` and
-    ``λ_i = c_i sgn(v_i)`` whenever ``v_i ≠ 0`` (the maximal-dissipation / box-LCP
-    conditions; ``W`` symmetric positive definite makes the solution unique). ``u`` is the
-    velocity the joints would have without Coulomb friction.
-
-    Method (exact for the active set): guess which joints stick (``S``, ``v_S = 0``) and the
-    signs of the sliding ones (``R``, ``λ_R = c_R s_R``); then ``λ_S`` solves the small
-    linear system ``W_SS λ_S = u_S − W_SR λ_R`` (Cholesky). The guess is accepted only if every KKT
-    condition holds (``|λ_S| ≤ c_S``, ``s_R v_R ≥ 0``); otherwise the violating joints are
-    flipped (block principal pivoting). If that does not settle within ``max_pivots``,
-    projected Gauss-Seidel sweeps on ``λ`` (convergent for SPD ``W``) produce a new guess,
-    which is polished the same way. Stuck joints get exactly ``v_i = 0``.
-
-    Args:
-        W: inverse of the (damped) inertia of the moving joints, (n, n).
-        u: friction-free velocity, (n,).
-        c: impulse bounds ``h F_c`` (≥ 0), (n,).
-        stuck_hint, sign_hint: warm start (e.g. the previous step's ``v == 0`` and signs).
-        Wu_inv: ``W⁻¹ u`` if known (it is ``h τ`` when the arm starts at rest); used to
-            test "everything sticks" without a solve.
-        A: unused (kept for callers of the first version).
-
-    Returns:
-        ``(v, lam)``.
-    """
-    n = u.shape[0]
-    if Wu_inv is not None and (np.abs(Wu_inv) <= c).all():
-        return np.zeros(n), Wu_inv.copy()
-    if stuck_hint is None:
-        stuck = np.zeros(n, bool)
-        sign = np.sign(u)
-    else:
-        stuck = stuck_hint
-        sign = sign_hint
-        if not stuck.any() and not sign.all():
-            sign = np.where(sign == 0, np.sign(u), sign)
-            stuck = sign == 0
-    cache = [A]
-    for _ in range(max_pivots):
-        ok, v, lam, flip_stuck, flip_slide = _polish(W, u, c, stuck, sign, Wu_inv, cache)
-        if ok:
-            return v, lam
-        stuck = (stuck & ~flip_slide) | flip_stuck
-        sign = np.where(stuck, 0.0, np.where(flip_slide, np.sign(lam), sign))
-    # Projected Gauss-Seidel on λ (dual coordinate descent), then polish its active set.
-    lam = np.zeros(n)
-    v = u.copy()
-    diag = np.diag(W).copy()
-    for sweep in range(max_sweeps):
-        for i in range(n):
-            new = min(max(lam[i] + v[i] / diag[i], -c[i]), c[i])
-            d = new - lam[i]
-            if d != 0.0:
-                v -= W[:, i] * d
-                lam[i] = new
-        if sweep % 5 == 4:
-            stuck = np.abs(lam) < c * (1.0 - 1e-12)
-            sign = np.where(stuck, 0.0, np.sign(lam))
-            ok, v2, lam2, _, _ = _polish(W, u, c, stuck, sign, Wu_inv, cache)
-            if ok:
-                return v2, lam2
-    return v, lam
-
-
-def _polish(W, u, c, stuck, sign, Wu_inv, cache):
-    """Solve the linear system of one active-set guess and check its KKT conditions.
-
-    With ``λ_R = c_R s_R`` and ``r = u − W_{:,R} λ_R``, the stuck joints need
-    ``W_SS λ_S = r_S`` (Cholesky, LAPACK ``dposv``); then ``v = r − W_{:,S} λ_S``.
-    """
-    n = u.shape[0]
-    lam = c * sign
-    n_stuck = int(np.count_nonzero(stuck))
-    if n_stuck == 0:
-        v = u - W @ lam
-    elif n_stuck == n:
-        lam = Wu_inv.copy() if Wu_inv is not None else np.linalg.solve(W, u)
-        v = np.zeros(n)
-    else:
-        S = np.flatnonzero(stuck)
-        r = u - W @ lam
-        if n_stuck == 1:
-            i = S[0]
-            lam_i = r[i] / W[i, i]
-            v = r - W[:, i] * lam_i
-            lam[i] = lam_i
-        else:
-            _, lam_S, info = _dposv(W[S][:, S], r[S])
-            if info != 0:  # not positive definite numerically: fall back to LU
-                lam_S = np.linalg.solve(W[S][:, S], r[S])
-            v = r - W[:, S] @ lam_S
-            lam[S] = lam_S
-        v[S] = 0.0
-    slide_ok = (sign * v > 0.0) | stuck
-    hold_ok = np.abs(lam) <= c  # sliding joints have |λ| = c exactly
-    if slide_ok.all() and hold_ok.all():
-        return True, v, lam, None, None
-    return False, v, lam, ~slide_ok, ~hold_ok  # flips: slide -> stick, stick -> slide
-
 
 _ZERO3 = np.zeros(3)
 _ZERO3.setflags(write=False)
@@ -387,7 +125,7 @@ def _sensor_reader(sensor):
     raise ArmParamError(f"sensor {type(sensor).__name__} has no measure(f) method")
 
 
-class Arm:
+class Arm(ArmContact, ArmReferencePath):
     """A pinocchio arm with friction, armature, soft limits, hand, environment and sensor.
 
     Args:
@@ -662,50 +400,6 @@ class Arm:
                        if on else None)
         self.buffers.ep_key = (_UNSET, _UNSET)  # rebuild EP at the next sample
 
-    def ground_contacts(self) -> list[tuple[str, np.ndarray, float]]:
-        """Where the floor touches the arm now: ``(name, point, normal force [N])`` for the
-        tool point and every ground joint pressed into it (empty when off or free)."""
-        out = []
-        g = self.ground
-        if g is None:
-            return out
-        pin.forwardKinematics(self.model, self.data, self.q, self.v)
-        pin.computeJointJacobians(self.model, self.data, self.q)
-        for name, x, xdot, margin in self._ground_points():
-            n = -float(g.force(x - [0.0, 0.0, margin], xdot)[2])
-            if n > 0.0:
-                out.append((name, x.copy(), n))
-        return out
-
-    def _ground_points(self):
-        """``(name, x, ẋ, margin)`` of the tool point and the ground joints' origins (needs
-        ``forwardKinematics`` and ``computeJointJacobians`` at the current state)."""
-        pts = [(self.tool_frame, np.array(self.x, float), np.array(self.xdot, float), 0.0)]
-        for j in self.ground_joints:
-            Jj = pin.getJointJacobian(self.model, self.data, j,
-                                      pin.LOCAL_WORLD_ALIGNED).reshape(6, -1)[:3]
-            pts.append((self.model.names[j], np.array(self.data.oMi[j].translation),
-                        Jj @ self.v, self.params.ground_margin))
-        return pts
-
-    def _ground_body_torque(self) -> np.ndarray:
-        """``Σ J_cᵀ f_c`` of the ground on the ground joints' origins [N·m], (nv,) (the
-        numpy reference of :func:`plants.arm_physics.ground_into`)."""
-        tq = np.zeros(self.nv)
-        g = self.ground
-        if g is None:
-            return tq
-        m, d = self.model, self.data
-        pin.forwardKinematics(m, d, self.q, self.v)
-        pin.computeJointJacobians(m, d, self.q)
-        margin = np.array([0.0, 0.0, self.params.ground_margin])
-        for j in self.ground_joints:
-            Jj = pin.getJointJacobian(m, d, j, pin.LOCAL_WORLD_ALIGNED).reshape(6, -1)[:3]
-            f = g.force(d.oMi[j].translation - margin, Jj @ self.v)
-            if f[2] != 0.0:
-                tq += Jj.T @ f
-        return tq
-
     def set_hand(self, stiffness: float, damping: float, max_force: float) -> None:
         """Change the hand's spring-damper live (validated ``HandParams``); next sample on."""
         from plants.hand import HandParams
@@ -713,40 +407,6 @@ class Arm:
         self.hand.params = HandParams(stiffness, damping, max_force)
 
     # -- observation -------------------------------------------------------------------------
-    def interaction_params(self) -> np.ndarray:
-        """``EP`` of :mod:`plants.arm_physics` from the environment and hand (cached by
-        identity)."""
-        env, hp = self.environment, self.hand.params
-        if self.buffers.ep_key[0] is env and self.buffers.ep_key[1] is hp:
-            return self.buffers.EP
-        EP = np.zeros(32)
-        cls = type(env).__name__
-        if env is None or cls == "NoContact":
-            pass
-        elif cls == "PlaneWall" and env.law in ("linear", "rubber"):
-            EP[EP_KIND], EP[EP_LAW] = ENV_WALL, env.law == "rubber"
-            EP[EP_STIFFNESS], EP[EP_DAMPING] = env.stiffness, env.damping
-            EP[EP_WALL_POINT : EP_WALL_POINT + 3] = env.point
-            EP[EP_WALL_NORMAL : EP_WALL_NORMAL + 3] = env.normal
-        elif cls == "Pole" and env.law in ("linear", "rubber"):
-            EP[EP_KIND], EP[EP_LAW] = ENV_POLE, env.law == "rubber"
-            EP[EP_STIFFNESS], EP[EP_DAMPING] = env.stiffness, env.damping
-            EP[EP_POLE_CENTER : EP_POLE_CENTER + 2] = env.center
-            EP[EP_POLE_REACH] = env.radius + env.tool_radius
-            EP[EP_POLE_Z_MIN], EP[EP_POLE_Z_MAX] = env.z_min, env.z_max
-        else:
-            EP[EP_KIND] = ENV_GIVEN  # any other environment: its force(x, v) is called from Python
-        EP[EP_HAND_STIFFNESS : EP_HAND_MAX_FORCE + 1] = hp.stiffness, hp.damping, hp.max_force
-        g = self.ground
-        if g is not None:
-            pr = self.params
-            EP[EP_GROUND_ON], EP[EP_GROUND_HEIGHT] = 1.0, g.point[2]
-            EP[EP_GROUND_STIFFNESS], EP[EP_GROUND_DAMPING] = g.stiffness, g.damping
-            EP[EP_GROUND_FIRST_ROW] = 2.0  # the chain's rows from the third joint on
-            EP[EP_GROUND_LINK_HEIGHT] = g.point[2] + pr.ground_margin
-        self.buffers.EP, self.buffers.ep_key = EP, (env, hp)
-        return EP
-
     def observe(self, sample: bool) -> None:
         """Kinematics and interaction forces at the current state (sensor read if sample)."""
         if not self.compiled:
@@ -798,55 +458,6 @@ class Arm:
         if tgt.shape != (3,):
             raise ArmParamError(f"hand_target must be 3 numbers [m], got shape {tgt.shape}")
         return tgt
-
-    def _observe_numpy(self, sample: bool) -> None:
-        """:meth:`observe` in numpy (the reference path)."""
-        m, d, fid = self.model, self.data, self.tool_frame_id
-        # (6, nv) also for one joint (pinocchio returns a (6, 1) matrix as a vector)
-        J6 = pin.computeFrameJacobian(m, d, self.q, fid, pin.LOCAL_WORLD_ALIGNED).reshape(6, -1)
-        self.buffers.J6 = J6
-        J = J6[:3]
-        OB = np.zeros((6, 3))
-        JF = np.zeros((2, self.nv))
-        OB[0] = x = self._oMf_tool.translation
-        OB[1] = xdot = J @ self.v
-        if self.hand_target is not None:
-            # Same law as SpringHand.force_on_robot, in plain floats (3 components).
-            hp = self.hand.params
-            k, dmp = hp.stiffness, hp.damping
-            tx, ty, tz = (float(c) for c in np.asarray(self.hand_target, float).reshape(3))
-            px, py, pz = x.tolist()
-            vx, vy, vz = xdot.tolist()
-            hx = k * (tx - px) - dmp * vx
-            hy = k * (ty - py) - dmp * vy
-            hz = k * (tz - pz) - dmp * vz
-            norm = math.sqrt(hx * hx + hy * hy + hz * hz)
-            if norm > hp.max_force:
-                sc = hp.max_force / norm
-                hx, hy, hz = hx * sc, hy * sc, hz * sc
-            OB[2] = (-hx, -hy, -hz)
-        if self.environment is not None:
-            OB[3] = self.environment.force(x, xdot)
-        body = None
-        if self.ground is not None:  # the floor: at the tool point (sensed) and the joints
-            OB[3] = OB[3] + self.ground.force(x, xdot)
-            body = self._ground_body_torque()
-        OB[4] = OB[2] + OB[3]
-        JF[0] = J.T @ OB[4]
-        if body is not None:
-            JF[0] += body
-        if sample:
-            if self.sensor_read is not None:
-                OB[5] = self.sensor_read(OB[4].copy())
-                JF[1, : self.dof] = (J.T @ OB[5])[self.active]
-                if body is not None:
-                    JF[1, : self.dof] += body[self.active]
-            else:
-                OB[5] = OB[4]
-                JF[1, : self.dof] = JF[0, self.active]
-        else:
-            OB[5], JF[1] = self.buffers.O[5], self.buffers.JF[1]
-        self.buffers.O, self.buffers.JF = OB, JF
 
     def set_coulomb(self, coulomb) -> None:
         """Change the Coulomb bounds F_c per joint [N·m] from the next step (``params`` keeps
@@ -904,96 +515,6 @@ class Arm:
         b = self.buffers
         b.status = _kernel.dynamics_into(b.PP, b.act, X, Xn, M, nle, tau, b.JF[0])
         self.buffers.X = Xn
-
-    def _substep(self, tau: np.ndarray) -> None:
-        h, q, v, dyn, dd = self._h, self.q, self.v, self.dyn_model, self.dyn_data
-        tau_net = tau - pin.nonLinearEffects(dyn, dd, q, v)
-        if self.payload_model is not None:
-            tau_net -= self.payload_gravity(q)
-        tau_net -= self.buffers.JF[0]  # force on the robot is −f
-        if self._check_limits:
-            dist = np.abs(q - self._mid)
-            if (dist > self._half).any():
-                tau_net += self._limit_torque(q, v)
-        if self._all_active:
-            W = pin.computeMinverse(dyn, dd, q)
-            u = v + W @ (h * tau_net - self._hD * v)
-            if self._frictionless:
-                v_new = u
-            else:
-                v_new = self._warm_friction(W, u)
-                if v_new is None:
-                    stuck = v == 0.0
-                    v_new, self.lam = solve_friction(
-                        W, u, self._c, stuck, np.sign(v),
-                        h * tau_net if stuck.all() else None)
-                    self._remember_active_set(v_new)  # (a warm success keeps the set)
-            v_full = v_new
-        else:
-            a = self.active
-            A = pin.crba(dyn, dd, q)[np.ix_(a, a)]
-            W = np.linalg.inv(A)
-            va = v[a]
-            ta = tau_net[a]
-            stuck = va == 0.0
-            u = va + W @ (h * ta - self._hD[a] * va)
-            v_new, self.lam = solve_friction(
-                W, u, self._c, stuck, np.sign(va), h * ta if stuck.all() else None, A)
-            v_full = np.zeros(self.nv)
-            v_full[a] = v_new
-        X = self.buffers.X.copy()
-        X[1] = v_full
-        X[0] = q + h * v_full
-        self.buffers.X, self.buffers.status = X, None
-
-    def _remember_active_set(self, v_new: np.ndarray) -> None:
-        """Keep the stuck/sliding pattern of this step as the next step's first guess."""
-        stuck = v_new == 0.0
-        self._sign = np.sign(v_new)
-        self.buffers.X[3, : self.dof] = self._sign  # the numba path's copy of the same memory
-        self._stuck_mask = stuck
-        self._stuck_idx = np.flatnonzero(stuck)
-        self._n_stuck = int(self._stuck_idx.size)
-    def _warm_friction(self, W: np.ndarray, u: np.ndarray):
-        """:func:`_polish` for last step's active set, inlined (the usual case); None if the
-        set changed, then :func:`solve_friction` pivots from it."""
-        n_stuck = self._n_stuck
-        if n_stuck == self.dof:
-            return None
-        sign = self._sign
-        c = self._c
-        lam = c * sign
-        r = u - W @ lam
-        if n_stuck == 0:
-            v_new = r
-        elif n_stuck == 1:
-            i = int(self._stuck_idx[0])
-            lam_i = r[i] / W[i, i]
-            if abs(lam_i) > c[i]:
-                return None
-            v_new = r - W[:, i] * lam_i
-            v_new[i] = 0.0
-            lam[i] = lam_i
-        else:
-            S = self._stuck_idx
-            _, lam_S, info = _dposv(W[S][:, S], r[S])
-            if info != 0 or (np.abs(lam_S) > c[S]).any():
-                return None
-            v_new = r - W[:, S] @ lam_S
-            v_new[S] = 0.0
-            lam[S] = lam_S
-        if not ((sign * v_new > 0.0) | self._stuck_mask).all():
-            return None
-        self.lam = lam
-        return v_new
-
-    def _limit_torque(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """Soft joint limits: spring-damper pushing back beyond the URDF limits [N·m]."""
-        over = np.maximum(q - self.upper, 0.0)
-        under = np.maximum(self.lower - q, 0.0)
-        outside = (over > 0) | (under > 0)
-        k, d = self.params.limit_stiffness, self.params.limit_damping
-        return -k * over + k * under - d * v * outside
 
     def is_finite(self) -> bool:
         """False once q or v is non-finite or runs away (|v| > 1e3 rad/s)."""

@@ -583,7 +583,7 @@ def run_arm(lanes: Sequence[Lane], duration: float, dt: float = DT, hand_motion=
     if hand_motion is not None:
         targets = np.array([hand_motion.target(t) for t in times.tolist()], float).reshape(n, -1)
     fast = [isinstance(lane, ArmLane) for lane in lanes]
-    obs = [np.zeros((n, 6, 3)) if f else None for f in fast]  # Arm._O rows before the step
+    obs = [np.zeros((n, 6, 3)) if f else None for f in fast]  # arm.buffers.O rows before the step
     rec = [np.zeros((n, 8, lane.plant.dof)) if f else None for f, lane in zip(fast, lanes)]
     for k in steps:
         t = k * dt
