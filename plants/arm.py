@@ -466,8 +466,8 @@ class Arm(ArmContact, ArmReferencePath):
         self.coulomb = _per_joint("coulomb", coulomb, self.nv, 0.0, 0.0)
         self._c = self._h * self.coulomb[self.active]
         self._frictionless = not self._c.any()
-        self.buffers.PP[0, : self.dof] = self._c
-        self.buffers.PP[5, 4] = float(self._frictionless)
+        self.buffers.PP[PP_COULOMB, : self.dof] = self._c
+        self.buffers.PP[PP_SCALARS, PS_FRICTIONLESS] = float(self._frictionless)
 
     # -- the Plant protocol ------------------------------------------------------------------
     def position(self) -> np.ndarray:

@@ -29,14 +29,13 @@ ground): their rows and slots are named in :mod:`plants.arm_buffers`.
 from __future__ import annotations
 
 import math
-import os
 import sys
 import time
 
 import numpy as np
 
 import plants.arm_buffers
-from plants import _numba_cache
+from plants import _numba_cache, arm_friction_kernel, arm_kinematics
 from plants.arm_buffers import (
     ENV_GIVEN,
     ENV_POLE,
@@ -74,289 +73,26 @@ from plants.arm_buffers import (
     PS_LIMIT_STIFFNESS,
     dummy_plant_buffers,
 )
-
-try:
-    if os.environ.get("PSMC_TUNER_NUMBA", "1") == "0":
-        raise ImportError("disabled by PSMC_TUNER_NUMBA=0")
-    from numba import njit
-
-    AVAILABLE = True
-except ImportError:  # pragma: no cover - exercised only without numba
-    AVAILABLE = False
-
-    def njit(*args, **kwargs):  # type: ignore[no-redef]
-        """Stand-in: the functions stay plain Python (never called by plants.arm)."""
-        if args and callable(args[0]):
-            return args[0]
-        return lambda f: f
-
+from plants.arm_friction_kernel import (  # noqa: F401 - importable from plants.arm_physics
+    MAX_PIVOTS,
+    MAX_SWEEPS,
+    _cholesky_inverse,
+    _solve_small,
+    _warm,
+    chol_solve_into,
+    cholesky_into,
+    solve_friction,
+)
+from plants.arm_kinematics import (  # noqa: F401 - importable from plants.arm_physics
+    AXIS_CODES,
+    chain_fk,
+    kinematic_chain,
+    tool_from_fk,
+    tool_kinematics,
+)
+from plants.jit import AVAILABLE, njit
 
 RUBBER_C3, RUBBER_EXPONENT, RUBBER_C1 = 7.02e7, 3.28, 600.0
-MAX_PIVOTS, MAX_SWEEPS = 8, 500
-
-
-# ---------------------------------------------------------------------------------------
-# small dense linear algebra (n <= a dozen)
-# ---------------------------------------------------------------------------------------
-
-
-@njit(inline="always")  # part of its callers' code only: not cached alone
-def cholesky_into(A, L):
-    """``A = L Lᵀ`` for SPD ``A`` (n, n), ``L`` lower triangular (its upper part zeroed);
-    False if a pivot is not positive (``L`` then partly written)."""
-    n = A.shape[0]
-    for j in range(n):
-        s = A[j, j]
-        for k in range(j):
-            s -= L[j, k] * L[j, k]
-        if not s > 0.0:
-            return False
-        d = math.sqrt(s)
-        L[j, j] = d
-        for i in range(j + 1, n):
-            t = A[i, j]
-            for k in range(j):
-                t -= L[i, k] * L[j, k]
-            L[i, j] = t / d
-        for i in range(j):
-            L[i, j] = 0.0
-    return True
-
-
-@njit(inline="always")  # part of its callers' code only: not cached alone
-def _cholesky_inverse(A, W):
-    """``W = A⁻¹`` for SPD ``A`` (n, n) by Cholesky; returns False if A is not SPD."""
-    n = A.shape[0]
-    L = np.zeros((n, n))
-    if not cholesky_into(A, L):
-        return False
-    # inverse of L (lower), then W = L⁻ᵀ L⁻¹
-    Li = np.zeros((n, n))
-    for j in range(n):
-        Li[j, j] = 1.0 / L[j, j]
-        for i in range(j + 1, n):
-            s = 0.0
-            for k in range(j, i):
-                s -= L[i, k] * Li[k, j]
-            Li[i, j] = s / L[i, i]
-    for i in range(n):
-        for j in range(i + 1):
-            s = 0.0
-            for k in range(i, n):
-                s += Li[k, i] * Li[k, j]
-            W[i, j] = s
-            W[j, i] = s
-    return True
-
-
-@njit(inline="always")  # part of its callers' code only: not cached alone
-def chol_solve_into(L, b, x):
-    """``x = (L Lᵀ)⁻¹ b`` for the factor ``L`` of :func:`cholesky_into` (``x`` may not be
-    ``b``)."""
-    n = L.shape[0]
-    for i in range(n):
-        s = b[i]
-        for k in range(i):
-            s -= L[i, k] * x[k]
-        x[i] = s / L[i, i]
-    for i in range(n - 1, -1, -1):
-        s = x[i]
-        for k in range(i + 1, n):
-            s -= L[k, i] * x[k]
-        x[i] = s / L[i, i]
-
-
-@njit(cache=True)
-def _solve_small(A, b, x):
-    """``x = A⁻¹ b``: Cholesky, or Gaussian elimination with pivoting if A is not SPD."""
-    n = A.shape[0]
-    L = np.zeros((n, n))
-    if cholesky_into(A, L):
-        chol_solve_into(L, b, x)
-        return
-    G = A.copy()
-    r = b.copy()
-    for j in range(n):
-        p = j
-        for i in range(j + 1, n):
-            if abs(G[i, j]) > abs(G[p, j]):
-                p = i
-        if p != j:
-            for k in range(n):
-                G[j, k], G[p, k] = G[p, k], G[j, k]
-            r[j], r[p] = r[p], r[j]
-        for i in range(j + 1, n):
-            m = G[i, j] / G[j, j]
-            for k in range(j, n):
-                G[i, k] -= m * G[j, k]
-            r[i] -= m * r[j]
-    for i in range(n - 1, -1, -1):
-        s = r[i]
-        for k in range(i + 1, n):
-            s -= G[i, k] * x[k]
-        x[i] = s / G[i, i]
-
-
-# ---------------------------------------------------------------------------------------
-# exact implicit Coulomb friction (plants.arm.solve_friction, ported)
-# ---------------------------------------------------------------------------------------
-
-
-@njit(cache=True)
-def _polish(W, A, u, c, stuck, sign, has_wu, wu, v, lam):
-    """One active-set guess: solve for λ_S, set v; return (ok, flip_stuck, flip_slide)."""
-    n = u.shape[0]
-    n_stuck = 0
-    for i in range(n):
-        lam[i] = c[i] * sign[i]
-        if stuck[i]:
-            n_stuck += 1
-    if n_stuck == 0:
-        for i in range(n):
-            s = u[i]
-            for j in range(n):
-                s -= W[i, j] * lam[j]
-            v[i] = s
-    elif n_stuck == n:
-        for i in range(n):
-            if has_wu:
-                lam[i] = wu[i]
-            else:  # W⁻¹ u = A u
-                s = 0.0
-                for j in range(n):
-                    s += A[i, j] * u[j]
-                lam[i] = s
-            v[i] = 0.0
-    else:
-        r = np.empty(n)
-        for i in range(n):
-            s = u[i]
-            for j in range(n):
-                s -= W[i, j] * lam[j]
-            r[i] = s
-        S = np.empty(n_stuck, np.int64)
-        k = 0
-        for i in range(n):
-            if stuck[i]:
-                S[k] = i
-                k += 1
-        if n_stuck == 1:
-            i = S[0]
-            lam_i = r[i] / W[i, i]
-            for j in range(n):
-                v[j] = r[j] - W[j, i] * lam_i
-            lam[i] = lam_i
-        else:
-            WS = np.empty((n_stuck, n_stuck))
-            rS = np.empty(n_stuck)
-            for a in range(n_stuck):
-                rS[a] = r[S[a]]
-                for b in range(n_stuck):
-                    WS[a, b] = W[S[a], S[b]]
-            lS = np.empty(n_stuck)
-            _solve_small(WS, rS, lS)
-            for j in range(n):
-                s = r[j]
-                for a in range(n_stuck):
-                    s -= W[j, S[a]] * lS[a]
-                v[j] = s
-            for a in range(n_stuck):
-                lam[S[a]] = lS[a]
-        for a in range(n_stuck):
-            v[S[a]] = 0.0
-    flip_stuck = np.zeros(n, np.bool_)
-    flip_slide = np.zeros(n, np.bool_)
-    ok = True
-    for i in range(n):
-        if not (sign[i] * v[i] > 0.0 or stuck[i]):
-            flip_stuck[i] = True
-            ok = False
-        if not abs(lam[i]) <= c[i]:
-            flip_slide[i] = True
-            ok = False
-    return ok, flip_stuck, flip_slide
-
-
-@njit(cache=True)
-def solve_friction(W, A, u, c, stuck0, sign0, has_wu, wu, v, lam):
-    """:func:`plants.arm.solve_friction` (block principal pivoting, then projected
-    Gauss-Seidel polished the same way) writing ``v`` and ``λ``; ``A = W⁻¹``."""
-    n = u.shape[0]
-    if has_wu:
-        rest = True
-        for i in range(n):
-            if not abs(wu[i]) <= c[i]:
-                rest = False
-        if rest:
-            for i in range(n):
-                v[i] = 0.0
-                lam[i] = wu[i]
-            return
-    stuck = stuck0.copy()
-    sign = sign0.copy()
-    any_stuck = False
-    all_sign = True
-    for i in range(n):
-        any_stuck = any_stuck or stuck[i]
-        all_sign = all_sign and sign[i] != 0.0
-    if not any_stuck and not all_sign:
-        for i in range(n):
-            if sign[i] == 0.0:
-                sign[i] = np.sign(u[i])
-            stuck[i] = sign[i] == 0.0
-    for _ in range(MAX_PIVOTS):
-        ok, flip_stuck, flip_slide = _polish(W, A, u, c, stuck, sign, has_wu, wu, v, lam)
-        if ok:
-            return
-        for i in range(n):
-            stuck[i] = (stuck[i] and not flip_slide[i]) or flip_stuck[i]
-            if stuck[i]:
-                sign[i] = 0.0
-            elif flip_slide[i]:
-                sign[i] = np.sign(lam[i])
-    # projected Gauss-Seidel on λ, then polish its active set
-    pl = np.zeros(n)
-    pv = u.copy()
-    v2 = np.empty(n)
-    l2 = np.empty(n)
-    for sweep in range(MAX_SWEEPS):
-        for i in range(n):
-            new = min(max(pl[i] + pv[i] / W[i, i], -c[i]), c[i])
-            d = new - pl[i]
-            if d != 0.0:
-                for j in range(n):
-                    pv[j] -= W[j, i] * d
-                pl[i] = new
-        if sweep % 5 == 4:
-            for i in range(n):
-                stuck[i] = abs(pl[i]) < c[i] * (1.0 - 1e-12)
-                sign[i] = 0.0 if stuck[i] else np.sign(pl[i])
-            ok, _, _ = _polish(W, A, u, c, stuck, sign, has_wu, wu, v2, l2)
-            if ok:
-                for i in range(n):
-                    v[i] = v2[i]
-                    lam[i] = l2[i]
-                return
-    for i in range(n):
-        v[i] = pv[i]
-        lam[i] = pl[i]
-
-
-@njit(inline="always")  # part of its callers' code only: not cached alone
-def _warm(W, u, c, sign, v, lam):
-    """Last step's active set (``sign == 0``: stuck) if it still holds; else False."""
-    n = u.shape[0]
-    n_stuck = 0
-    for i in range(n):
-        if sign[i] == 0.0:
-            n_stuck += 1
-    if n_stuck == n:
-        return False
-    stuck = np.empty(n, np.bool_)
-    for i in range(n):
-        stuck[i] = sign[i] == 0.0
-    ok, _, _ = _polish(W, W, u, c, stuck, sign, False, u, v, lam)
-    return ok
 
 
 # ---------------------------------------------------------------------------------------
@@ -577,138 +313,6 @@ def observe_into(J, xw, v, target, has_target, EP, act, OB, JF, ideal):
 # kinematics: the tool point and its world-aligned Jacobian (serial revolute chains)
 # ---------------------------------------------------------------------------------------
 
-AXIS_CODES = {"JointModelRX": 0.0, "JointModelRY": 1.0, "JointModelRZ": 2.0}
-
-
-def kinematic_chain(model, frame_id: int):
-    """``KIN`` (n_chain, 18) and ``FP`` (12,) for :func:`tool_kinematics`, or None if a
-    joint on the way to the frame is not a revolute joint about a coordinate axis or a
-    fixed unaligned axis (then :mod:`plants.arm` keeps pinocchio's Jacobian).
-
-    Row c of ``KIN``: parent row (-1: the world), velocity index, axis code (0/1/2: x/y/z,
-    3: unaligned), the joint placement's rotation (9, row major) and translation (3), the
-    unit axis (3). ``FP``: the frame placement in its joint (rotation, translation).
-    """
-    frame = model.frames[frame_id]
-    chain = []
-    j = frame.parentJoint
-    while j > 0:
-        chain.append(j)
-        j = model.parents[j]
-    chain.reverse()
-    KIN = np.zeros((len(chain), 18))
-    for c, j in enumerate(chain):
-        jm = model.joints[j]
-        name = jm.shortname()
-        if name in AXIS_CODES:
-            code = AXIS_CODES[name]
-            axis = np.zeros(3)
-            axis[int(code)] = 1.0
-        elif name == "JointModelRevoluteUnaligned":
-            code, axis = 3.0, np.array(jm.extract().axis, float)
-        else:
-            return None
-        if jm.nv != 1 or jm.nq != 1:
-            return None
-        par = model.parents[j]
-        KIN[c, 0] = chain.index(par) if par > 0 else -1
-        KIN[c, 1], KIN[c, 2] = jm.idx_v, code
-        pl = model.jointPlacements[j]
-        KIN[c, 3:12] = np.asarray(pl.rotation).reshape(9)
-        KIN[c, 12:15] = pl.translation
-        KIN[c, 15:18] = axis
-    FP = np.zeros(12)
-    FP[:9] = np.asarray(frame.placement.rotation).reshape(9)
-    FP[9:] = frame.placement.translation
-    return KIN, FP
-
-
-@njit(cache=True)
-def tool_kinematics(KIN, FP, q, J, x):
-    """Forward kinematics along the chain (pinocchio's order: ``oMi = oMparent · placement ·
-    R(q)``), the tool point ``x = p + R p_f`` and ``J[:, v] = ω × (x − p_joint)`` (3, nv)."""
-    nc = KIN.shape[0]
-    oR = np.empty((nc, 3, 3))
-    op = np.empty((nc, 3))
-    chain_fk(KIN, q, oR, op)
-    tool_from_fk(KIN, FP, oR, op, J, x)
-
-
-@njit(cache=True)
-def chain_fk(KIN, q, oR, op):
-    """World rotation ``oR[c]`` and origin ``op[c]`` of every joint of the chain at ``q``."""
-    nc = KIN.shape[0]
-    Rq = np.empty((3, 3))
-    Rl = np.empty((3, 3))
-    for c in range(nc):
-        th = q[int(KIN[c, 1])]
-        co, si = math.cos(th), math.sin(th)
-        code = KIN[c, 2]
-        if code == 0.0:
-            Rq[0, 0], Rq[0, 1], Rq[0, 2] = 1.0, 0.0, 0.0
-            Rq[1, 0], Rq[1, 1], Rq[1, 2] = 0.0, co, -si
-            Rq[2, 0], Rq[2, 1], Rq[2, 2] = 0.0, si, co
-        elif code == 1.0:
-            Rq[0, 0], Rq[0, 1], Rq[0, 2] = co, 0.0, si
-            Rq[1, 0], Rq[1, 1], Rq[1, 2] = 0.0, 1.0, 0.0
-            Rq[2, 0], Rq[2, 1], Rq[2, 2] = -si, 0.0, co
-        elif code == 2.0:
-            Rq[0, 0], Rq[0, 1], Rq[0, 2] = co, -si, 0.0
-            Rq[1, 0], Rq[1, 1], Rq[1, 2] = si, co, 0.0
-            Rq[2, 0], Rq[2, 1], Rq[2, 2] = 0.0, 0.0, 1.0
-        else:
-            ax, ay, az = KIN[c, 15], KIN[c, 16], KIN[c, 17]
-            t = 1.0 - co
-            Rq[0, 0] = co + t * ax * ax
-            Rq[0, 1] = t * ax * ay - si * az
-            Rq[0, 2] = t * ax * az + si * ay
-            Rq[1, 0] = t * ax * ay + si * az
-            Rq[1, 1] = co + t * ay * ay
-            Rq[1, 2] = t * ay * az - si * ax
-            Rq[2, 0] = t * ax * az - si * ay
-            Rq[2, 1] = t * ay * az + si * ax
-            Rq[2, 2] = co + t * az * az
-        for a in range(3):  # liMi rotation: placement · R(q)
-            for b in range(3):
-                Rl[a, b] = (KIN[c, 3 + 3 * a] * Rq[0, b] + KIN[c, 4 + 3 * a] * Rq[1, b]
-                            + KIN[c, 5 + 3 * a] * Rq[2, b])
-        par = int(KIN[c, 0])
-        if par < 0:
-            for a in range(3):
-                op[c, a] = KIN[c, 12 + a]
-                for b in range(3):
-                    oR[c, a, b] = Rl[a, b]
-        else:
-            for a in range(3):
-                op[c, a] = op[par, a] + (oR[par, a, 0] * KIN[c, 12] + oR[par, a, 1] * KIN[c, 13]
-                                         + oR[par, a, 2] * KIN[c, 14])
-                for b in range(3):
-                    oR[c, a, b] = (oR[par, a, 0] * Rl[0, b] + oR[par, a, 1] * Rl[1, b]
-                                   + oR[par, a, 2] * Rl[2, b])
-
-
-@njit(cache=True)
-def tool_from_fk(KIN, FP, oR, op, J, x):
-    """The tool point ``x`` and its Jacobian ``J`` (3, nv) from :func:`chain_fk`'s output."""
-    nc = KIN.shape[0]
-    last = nc - 1
-    for a in range(3):
-        x[a] = op[last, a] + oR[last, a, 0] * FP[9] + oR[last, a, 1] * FP[10] \
-            + oR[last, a, 2] * FP[11]
-    for i in range(J.shape[1]):
-        for a in range(3):
-            J[a, i] = 0.0
-    for c in range(nc):
-        w0 = oR[c, 0, 0] * KIN[c, 15] + oR[c, 0, 1] * KIN[c, 16] + oR[c, 0, 2] * KIN[c, 17]
-        w1 = oR[c, 1, 0] * KIN[c, 15] + oR[c, 1, 1] * KIN[c, 16] + oR[c, 1, 2] * KIN[c, 17]
-        w2 = oR[c, 2, 0] * KIN[c, 15] + oR[c, 2, 1] * KIN[c, 16] + oR[c, 2, 2] * KIN[c, 17]
-        d0, d1, d2 = x[0] - op[c, 0], x[1] - op[c, 1], x[2] - op[c, 2]
-        i = int(KIN[c, 1])
-        J[0, i] = w1 * d2 - w2 * d1
-        J[1, i] = w2 * d0 - w0 * d2
-        J[2, i] = w0 * d1 - w1 * d0
-
-
 @njit(cache=True, inline="always")
 def observe_fk(KIN, FP, X, J, target, has_target, EP, act, OB, JF, ideal):
     """:func:`tool_kinematics` at ``X``'s q, then :func:`observe_into` (no pinocchio call),
@@ -758,7 +362,8 @@ def ground_into(KIN, oR, op, v, EP, act, JF, ideal):
 
 # numba's cache checks only this file; the buffers' named indices are compiled in as constants,
 # so a change of plants.arm_buffers must make the cache stale too (plants/_numba_cache.py).
-_numba_cache.depends_on(_numba_cache.kernels_of(sys.modules[__name__]), plants.arm_buffers)
+_numba_cache.depends_on(_numba_cache.kernels_of(sys.modules[__name__]), plants.arm_buffers,
+                        arm_friction_kernel, arm_kinematics)
 
 #: Rough CPU seconds to compile these kernels on a cold cache (app/run/warm.py's progress).
 WARM_UP_COLD_S = 15.0

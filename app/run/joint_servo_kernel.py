@@ -37,6 +37,8 @@ import numpy as np
 
 import app.run.kernel_buffers
 import plants.arm_buffers
+import plants.arm_friction_kernel
+import plants.arm_kinematics
 import plants.arm_physics
 from app.run.kernel_buffers import (
     CP_A,
@@ -247,11 +249,13 @@ def lane_sample(C, A, M, nle, target, has_target, out):
     return status
 
 
-# numba's cache checks only this file; these kernels compile plants.arm_physics's in, so its
+# numba's cache checks only this file; these kernels compile plants.arm_physics's (and the
+# friction and kinematics kernels it calls) in, so its
 # changes must make their cache stale too (plants/_numba_cache.py); so must the buffers' named
 # indices (plants.arm_buffers, app.run.kernel_buffers), compiled in as constants.
 _numba_cache.depends_on(_numba_cache.kernels_of(sys.modules[__name__]), plants.arm_physics,
-                        plants.arm_buffers, app.run.kernel_buffers)
+                        plants.arm_friction_kernel, plants.arm_kinematics, plants.arm_buffers,
+                        app.run.kernel_buffers)
 
 #: Rough CPU seconds to compile this module's own kernels on a cold cache (app/run/warm.py).
 WARM_UP_COLD_S = 5.0
