@@ -129,6 +129,15 @@ class ArmLane(Lane):
         self._pin = (arm.dyn_model, arm.dyn_data, views["X"][0], views["X"][1])
         self._rest_skip = arm.gravity_free
 
+    def _pack_stale(self, arm) -> bool:
+        """The arm's arrays were replaced since :meth:`_pack` (reset, ``q = ...``, a step of
+        its own, a new environment or hand parameters), or there is no pack yet."""
+        pk, b = self._packed, arm.buffers
+        key = b.ep_key
+        return (pk is None or pk[0] is not arm or b.X is not pk[1] or b.JF is not pk[2]
+                or b.O is not pk[3] or b.J6 is not pk[4] or key[0] is not arm.environment
+                or key[1] is not arm.hand.params or b.EP is not pk[5])
+
     def _fk_ok(self, arm) -> bool:
         """:func:`app.run.joint_servo_kernel.lane_sample` applies: a revolute chain, an ideal sensor
         and an environment the kernel knows (``EP[EP_KIND] != ENV_GIVEN``)."""
@@ -157,12 +166,7 @@ class ArmLane(Lane):
             self._fd_key, self._fd = f_d, _as_row(f_d, k.dof)
             self._fd_kernel = None
         arm = self.plant
-        pk = self._packed
-        b = arm.buffers
-        key = b.ep_key
-        if (pk is None or pk[0] is not arm or b.X is not pk[1] or b.JF is not pk[2]
-                or b.O is not pk[3] or b.J6 is not pk[4] or key[0] is not arm.environment
-                or key[1] is not arm.hand.params or b.EP is not pk[5]):
+        if self._pack_stale(arm):
             if not self._fk_ok(arm):
                 return self._step_split(k)
             self._pack()  # the arm's arrays were replaced (reset, q = ..., step): pack them

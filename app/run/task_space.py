@@ -269,12 +269,7 @@ class TaskSpaceLane(ArmLane):
         if wd is not self._wd_key:
             self.WD[:] = wd
             self._wd_key = wd
-        pk = self._packed
-        b = arm.buffers
-        key = b.ep_key
-        if (pk is None or pk[0] is not arm or b.X is not pk[1] or b.JF is not pk[2]
-                or b.O is not pk[3] or b.J6 is not pk[4] or key[0] is not arm.environment
-                or key[1] is not arm.hand.params or b.EP is not pk[5]):
+        if self._pack_stale(arm):  # ArmLane's
             self._pack()  # the arm's arrays were replaced (reset, q = ..., step): pack them
         M, nle, tgt, has_target = self._sample_inputs(arm)  # ArmLane's
         out = np.empty((8, arm.dof))
