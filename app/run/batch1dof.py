@@ -37,17 +37,21 @@ from __future__ import annotations
 import dataclasses
 import math
 import random
+import sys
 import time
 from typing import Sequence
 
 import numpy as np
 from numba import njit, prange
 
+import plants.joint1dof_laws
 from app.run.loop import Lane, Trace
 from controllers import PSMC2, SPID, Admittance
+from plants import _numba_cache
 from plants.contact import NoContact, RubberSheet, Wall
 from plants.hand import BackAndForth
 from plants.joint1dof import Joint1DOF
+from plants.joint1dof_laws import contact_force, coulomb_step, hand_force
 
 __all__ = [
     "Batch",
@@ -90,7 +94,6 @@ def _lane(i, C, S, fd, fd_row, hoff, h_row, noise, z_row, DB, OP, OPD, OTAU, OF,
     ks, ds, surface, c3, ex = c[KS], c[DS], c[SURF], c[C3E], c[EXP]
     hand = c[HON] != 0.0
     Kh, Dh, cap, center = c[KH], c[DH], c[CAP], c[CEN]
-    mcap = -cap
     ideal = c[IDEAL] != 0.0
     sd, order = c[SD], int(c[ORD])
     b0, b1, b2, a1f, a2f = c[F0], c[F1], c[F2], c[FA1], c[FA2]
@@ -150,33 +153,15 @@ def _lane(i, C, S, fd, fd_row, hoff, h_row, noise, z_row, DB, OP, OPD, OTAU, OF,
             # (5) over one sample in nsub substeps, friction by relation (4)
             for j in range(nsub):
                 if j > 0:
-                    x = surface - p
-                    if x > 0.0:
-                        push = (c3 * x**ex + ks * x if c3 != 0.0 else ks * x) - ds * v
-                        fe = -push if push > 0.0 else 0.0
-                    else:
-                        fe = 0.0
+                    fe = contact_force(surface, p, v, c3, ex, ks, ds)
                 u = tau - fe
                 if hand:
-                    hf = Kh * (target - p) - Dh * v
-                    u += cap if hf > cap else (mcap if hf < mcap else hf)
-                q = M * v + h * u
-                if q > hb:
-                    v = (q - hb) / den
-                elif q < -hb:
-                    v = (q + hb) / den
-                else:
-                    v = 0.0
+                    u += hand_force(Kh, Dh, cap, target, p, v)
+                v = coulomb_step(M, v, h, u, hb, den)
                 p = p + h * v
-            x = surface - p
-            if x > 0.0:
-                push = (c3 * x**ex + ks * x if c3 != 0.0 else ks * x) - ds * v
-                fe = -push if push > 0.0 else 0.0
-            else:
-                fe = 0.0
+            fe = contact_force(surface, p, v, c3, ex, ks, ds)
             if hand:
-                hf = Kh * (target - p) - Dh * v
-                fh = -(cap if hf > cap else (mcap if hf < mcap else hf))
+                fh = -hand_force(Kh, Dh, cap, target, p, v)
                 f = fe + fh
             else:
                 fh = 0.0
@@ -228,6 +213,11 @@ def _run_parallel(C, S, fd, fd_row, hoff, h_row, noise, z_row, DB, OP, OPD, OTAU
     for i in prange(C.shape[0]):
         _lane(i, C, S, fd, fd_row, hoff, h_row, noise, z_row, DB, OP, OPD, OTAU, OF, OSIG, END,
               check_every)
+
+
+# numba's cache checks only this file; the kernels compile plants.joint1dof_laws's helpers in,
+# so a change there must make their cache stale too (plants/_numba_cache.py).
+_numba_cache.depends_on(_numba_cache.kernels_of(sys.modules[__name__]), plants.joint1dof_laws)
 
 
 # -- packing lanes -------------------------------------------------------------------------
