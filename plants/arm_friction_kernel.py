@@ -7,6 +7,7 @@ loop (tests compare them).
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 
@@ -279,15 +280,18 @@ def _warm(W, u, c, sign, v, lam):
     return ok
 
 
-#: Rough CPU seconds to compile these kernels on a cold cache (app/run/warm.py's progress;
-#: they compile as parts of plants.arm_physics's kernels, whose estimate covers them).
-WARM_UP_COLD_S = 1.0
+
+#: Rough CPU seconds to compile these kernels on a cold cache (app/run/warm.py's progress).
+WARM_UP_COLD_S = 4.0
 
 
 def warm_up() -> float:
-    """Compile (or load from numba's cache) these kernels with the types plants.arm_physics
-    passes them: they are called only from its kernels, so its warm-up compiles them;
-    seconds taken."""
-    from plants import arm_physics  # here, not at the top: arm_physics imports this module
-
-    return arm_physics.warm_up()
+    """Compile (or load from numba's cache) the kernels alone, on a small problem; seconds
+    taken (plants.arm_physics's warm-up compiles them again as parts of its kernels)."""
+    t0 = time.perf_counter()
+    n = 2
+    W, A, e = np.eye(n), np.eye(n), np.ones(n)
+    _solve_small(A, e, np.empty(n))
+    solve_friction(W, A, e, np.full(n, 0.1), np.zeros(n, np.bool_), np.ones(n), False,
+                   np.zeros(n), np.empty(n), np.empty(n))
+    return time.perf_counter() - t0

@@ -7,9 +7,11 @@ Jacobian on a serial revolute chain (moved from :mod:`plants.arm_physics`, whose
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 
+from plants.arm_buffers import dummy_plant_buffers
 from plants.jit import njit
 
 AXIS_CODES = {"JointModelRX": 0.0, "JointModelRY": 1.0, "JointModelRZ": 2.0}
@@ -144,16 +146,15 @@ def tool_from_fk(KIN, FP, oR, op, J, x):
         J[2, i] = w0 * d1 - w1 * d0
 
 
-#: Rough CPU seconds to compile these kernels on a cold cache (app/run/warm.py's progress;
-#: they compile as parts of plants.arm_physics's kernels, whose estimate covers them).
-WARM_UP_COLD_S = 1.0
+
+#: Rough CPU seconds to compile these kernels on a cold cache (app/run/warm.py's progress).
+WARM_UP_COLD_S = 3.0
 
 
 def warm_up() -> float:
-    """Compile (or load from numba's cache) these kernels with the types plants.arm_physics
-    passes them: they are called only from its kernels and
-    from Python (its warm-up calls tool_kinematics), so its warm-up compiles them;
-    seconds taken."""
-    from plants import arm_physics  # here, not at the top: arm_physics imports this module
-
-    return arm_physics.warm_up()
+    """Compile (or load from numba's cache) the kernels with the dummy plant's chain
+    (:func:`plants.arm_buffers.dummy_plant_buffers`); seconds taken."""
+    t0 = time.perf_counter()
+    b = dummy_plant_buffers(2)
+    tool_kinematics(b["KIN"], b["FP"], b["X"][0], b["J"], np.empty(3))
+    return time.perf_counter() - t0

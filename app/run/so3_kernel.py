@@ -88,19 +88,17 @@ def _rot_error(Rt, R, w):
     log3_into(E, w)
 
 
-#: Rough CPU seconds to compile these kernels on a cold cache (app/run/warm.py's progress;
-#: they compile as parts of app.run.task_kernel's, whose estimate covers them).
-WARM_UP_COLD_S = 1.0
+
+#: Rough CPU seconds to compile these kernels on a cold cache (app/run/warm.py's progress).
+WARM_UP_COLD_S = 3.0
 
 
 def warm_up() -> float:
-    """Compile (or load from numba's cache) these kernels with the types the task kernel
-    and the tests pass them; seconds taken."""
-    from app.run import task_kernel  # here, not at the top: task_kernel imports this module
-
+    """Compile (or load from numba's cache) the kernels with the types the task kernel and
+    the tests pass them; seconds taken."""
     t0 = time.perf_counter()
-    task_kernel.warm_up()
     R, w = np.eye(3), np.zeros(3)
-    exp3_into(0.1, 0.2, 0.3, R)  # called from Python too (tests)
+    exp3_into(0.1, 0.2, 0.3, R)
     log3_into(R, w)
+    _rot_error(np.eye(3), R, w)
     return time.perf_counter() - t0
