@@ -71,6 +71,23 @@ class Servo(ScalarStep, abc.ABC):
         if mode == "paper":
             self._bumpless_old = None
 
+    def _clear_outputs(self) -> None:
+        """At a reset: ``sigma`` and ``tau_star`` to zero, no bumpless retune pending."""
+        self.sigma = np.zeros(self._shape)
+        self.tau_star = np.zeros(self._shape)
+        self._bumpless_old = None
+
+    def _error(self, p_d, p) -> tuple[np.ndarray, np.ndarray]:
+        """``(p_d, e)`` of a step, ``e = p_d − p``, with ``p_d`` a float copy (kept as history:
+        the caller may reuse its buffer), after a pending bumpless retune is applied
+        (:mod:`controllers.retune`)."""
+        p_d = np.array(p_d, dtype=float)
+        e = p_d - p
+        if self._bumpless_old is not None:
+            old, self._bumpless_old = self._bumpless_old, None
+            self._bumpless(old, p_d, e)
+        return p_d, e
+
     def _coefficient_set(self) -> dict:
         """The coefficients in force (what a bumpless retune compares the new ones with)."""
         return {}

@@ -155,17 +155,11 @@ class PSMC2(Servo):
             float(e0.flat[0]),
             float(e0.flat[0]),
         ]
-        self.sigma = np.zeros(self._shape)
-        self.tau_star = np.zeros(self._shape)
-        self._bumpless_old = None
+        self._clear_outputs()
 
     def step(self, p_d, p) -> np.ndarray:
         """(36a)-(36e): return τ(k) for p_d(k), p(k); also sets ``sigma`` and ``tau_star``."""
-        p_d = np.array(p_d, dtype=float)  # a copy: kept as history, caller may reuse its buffer
-        e = p_d - p
-        if self._bumpless_old is not None:
-            old, self._bumpless_old = self._bumpless_old, None
-            self._bumpless(old, p_d, e)
+        p_d, e = self._error(p_d, p)
         tau_f = self._M_T2 * (p_d - 2.0 * self.pd1 + self.pd2)  # (36a)
         e1 = self.e1
         sigma = e + self._H_T * (e - e1) + self._J_T2 * (e - 2.0 * e1 + self.e2)  # (36b)

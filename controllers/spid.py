@@ -74,17 +74,11 @@ class SPID(Servo):
         self.e1 = e0.copy()
         self.integral = np.zeros(self._shape)
         self._s = [float(p_d0.flat[0]), float(p_d0.flat[0]), float(e0.flat[0]), 0.0]
-        self.sigma = np.zeros(self._shape)
-        self.tau_star = np.zeros(self._shape)
-        self._bumpless_old = None
+        self._clear_outputs()
 
     def step(self, p_d, p) -> np.ndarray:
         """(7) clipped; ``sigma`` is reported as the error e for plotting."""
-        p_d = np.array(p_d, dtype=float)  # a copy: kept as history, caller may reuse its buffer
-        e = p_d - p
-        if self._bumpless_old is not None:
-            old, self._bumpless_old = self._bumpless_old, None
-            self._bumpless(old, p_d, e)
+        p_d, e = self._error(p_d, p)
         integral = self.integral + self.dt * e
         tau_star = (
             self._M_T2 * (p_d - 2.0 * self.pd1 + self.pd2)
