@@ -61,6 +61,14 @@ class JointControl:
     ``servo.gains`` or ``admittance.set_params`` is picked up at the next step (identity
     check), and after each step ``servo.a1 ... e2`` / ``admittance.p_d, v_d`` are views of
     this state. If someone steps or resets them directly, the kernel reloads from them.
+
+    What the lanes (:mod:`app.run.arm_lanes`, :mod:`app.run.task_space`,
+    :mod:`app.run.task_jt`) read besides ``C``, ``CP``, ``CS``, ``fd`` and ``H``:
+    ``synced_gains`` (the ``effective_gains`` the coefficients were built from), ``stale()``
+    (the servo's or admittance's state arrays were replaced), ``bound_views`` and
+    ``adm_params`` (what :meth:`sync` bound), ``results`` (the last step's rows: p_d 1,
+    σ 5, τ* 6; a lane sets it to its output block), and the (36d) coefficients
+    ``hist_coef``, ``hist``, ``gamma``, ``tau_max``, ``tau_min``, ``tau_sat``.
     """
 
     def __init__(self, servo, admittance, backend: str | None = None) -> None:
