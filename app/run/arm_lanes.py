@@ -17,29 +17,9 @@ import numpy as np
 import pinocchio as pin
 
 from app.run import joint_servo_kernel as _kernel
-from app.run.kernel_buffers import (
-    CP_C_A,
-    CP_C_B,
-    CP_F,
-    CP_F_SAT,
-    CP_GAMMA,
-    CP_NEG_F,
-    CP_P_MAX,
-    CP_P_MIN,
-    CP_T,
-    CP_V_MAX,
-    CS_V_D,
-    G_A,
-    G_E,
-    G_PD,
-    N_HIST,
-    N_LAGS,
-    O_A,
-    O_SIGMA,
-    O_TAU_STAR,
-)
+from app.run.joint_control import JointControl, _as_row  # noqa: F401 - importable from here
 from app.run.loop import DivergedError, Lane, StepSample, Trace
-from controllers import LABELS, SPID, Admittance, Gains, make_controller, psmc2_coefficients
+from controllers import LABELS, Admittance, Gains, make_controller
 from plants.arm import Arm, ArmParams
 from plants.arm_buffers import (
     ENV_GIVEN,
@@ -50,227 +30,6 @@ from plants.sensor import ForceSensor, SensorParams
 
 DT = 1e-3
 
-
-_WARMED = False
-
-
-def _warm_up() -> None:
-    """Compile (or load from numba's on-disk cache) the lane kernels once per process."""
-    global _WARMED
-    if not _WARMED:
-        _kernel.warm_up()
-        _WARMED = True
-
-
-class JointControl:
-    """Admittance (40) + servo (36)/(7) for all joints of one lane: one compiled call
-    (:func:`app.run.joint_servo_kernel.control_into`, backend ``"numba"``) or a dozen numpy calls
-    (:meth:`step_numpy`, backend ``"numpy"``).
-
-    The same laws as :class:`controllers.Admittance` and the lead's servos (same state,
-    same coefficients (31)-(34), rounding differs at the 1e-12 level), arranged for speed:
-    the state is one array ``H[group, lag, joint]`` with groups ``a`` (the proxy state of
-    (36e), or SPID's integral), ``p_d`` and ``e = p_d − p`` at lags 0-3, so that
-    ``τ*``, ``σ`` and the new ``a`` are one multiply-and-sum with a coefficient tensor and
-    the history shift is one slice copy. ``H`` and ``v_d`` are views of ``CS`` (13, dof), and the
-    coefficients are also laid out in ``CP`` (46, dof), the arrays the numba kernels read
-    (rows named in :mod:`app.run.kernel_buffers`); ``CP``, ``CS`` and the desired force
-    row ``fd`` are views of one array ``C``, the control buffer of
-    :func:`app.run.joint_servo_kernel.lane_sample`.
-
-    The servo and the admittance stay the source of truth for gains and parameters: a new
-    ``servo.gains`` or ``admittance.set_params`` is picked up at the next step (identity
-    check), and after each step ``servo.a1 ... e2`` / ``admittance.p_d, v_d`` are views of
-    this state. If someone steps or resets them directly, the kernel reloads from them.
-    """
-
-    def __init__(self, servo, admittance, backend: str | None = None) -> None:
-        self.servo, self.adm = servo, admittance
-        if backend is None:
-            backend = "numba" if _kernel.AVAILABLE else "numpy"
-        # "numba": app.run.joint_servo_kernel.control_into; "numpy": step_numpy
-        self.backend = backend
-        if backend == "numba":
-            _warm_up()
-        self.spid = isinstance(servo, SPID)
-        self.dt = float(servo.dt)
-        self.dof = int(servo.dof)
-        self._eg = None
-        self._adm_params = (None, None, None)
-        # numba layout (app.run.joint_servo_kernel.control_into): coefficients CP, state CS and the
-        # desired force fd, views of one array C (what app.run.joint_servo_kernel.lane_sample reads)
-        self.C = np.zeros((_kernel.N_C, self.dof))
-        self.CP = self.C[: _kernel.N_CP]
-        self.CP[CP_T] = self.dt
-        self.CS = self.C[_kernel.N_CP : _kernel.N_CP + _kernel.N_CS]
-        self.fd = self.C[_kernel.N_CP + _kernel.N_CS]
-        # the lanes' output block (app.run.joint_servo_kernel.lane_sample)
-        self.out_shape = (8, self.dof)
-        self.H = self.CS[:N_HIST].reshape(3, N_LAGS, self.dof)  # views of CS
-        self._flat = self.CS[:N_HIST]
-        self.vd = self.CS[CS_V_D]
-        self._views = None
-        self._res = (None,) * 7  # the last step's rows: p_d 1, sigma 5, tau_star 6
-        self.load()
-
-    def _set_result(self, row: int, value) -> None:
-        res = list(self._res)
-        res[row] = value
-        self._res = tuple(res)
-
-    p_d = property(lambda self: self._res[1], lambda self, v: self._set_result(1, v),
-                   doc="p_d(k) of the last step, (dof,).")
-    sigma = property(lambda self: self._res[5], lambda self, v: self._set_result(5, v),
-                     doc="σ(k) of the last step, (dof,).")
-    tau_star = property(lambda self: self._res[6], lambda self, v: self._set_result(6, v),
-                        doc="τ*(k) of the last step, (dof,).")
-
-    # -- coefficients ------------------------------------------------------------------
-    def _coefficients(self) -> None:
-        g = self.servo.effective_gains
-        T, d = self.dt, self.dof
-        K, B, L, M, H, J, F = (np.broadcast_to(np.asarray(getattr(g, n), float), (d,))
-                               for n in ("K", "B", "L", "M", "H", "J", "F"))
-        C = np.zeros((3, 3, N_LAGS, d))  # [output: tau*, sigma, a_new][group][lag]
-        M_T2 = M / T**2
-        tau_f = np.zeros((3, N_LAGS, d))
-        tau_f[G_PD, 0], tau_f[G_PD, 1], tau_f[G_PD, 2] = M_T2, -2 * M_T2, M_T2  # (36a)
-        if self.spid:
-            B_T = B / T
-            C[O_TAU_STAR] = tau_f
-            C[O_TAU_STAR, G_E, 0] += B_T + K + L * T
-            C[O_TAU_STAR, G_E, 1] -= B_T
-            C[O_TAU_STAR, G_A, 1] += L
-            C[O_SIGMA, G_E, 0] = 1.0
-            C[O_A, G_A, 1], C[O_A, G_E, 0] = 1.0, T  # I(k) = I(k-1) + T e(k)
-            gamma = np.zeros(d)
-        else:
-            Cs, C1, C2, C3, D = psmc2_coefficients(K, B, L, H, J, T)
-            s0, s1, s2 = 1 + H / T + J / T**2, -(H / T + 2 * J / T**2), J / T**2
-            C[O_SIGMA, G_E, 0], C[O_SIGMA, G_E, 1], C[O_SIGMA, G_E, 2] = s0, s1, s2  # (36b)
-            C[O_TAU_STAR] = tau_f + Cs * C[O_SIGMA]  # (36c)
-            C[O_TAU_STAR, G_A, 1], C[O_TAU_STAR, G_A, 2], C[O_TAU_STAR, G_A, 3] = C1, -C2, C3
-            gamma = T * T / D  # (36e)
-            C[O_A] = -gamma * tau_f
-            C[O_A, G_A, 1], C[O_A, G_A, 2] = (2 * B + K * T) / D, -B / D
-        self._C = C.reshape(3, N_HIST, d).copy()
-        self._gamma = gamma
-        self._F, self._mF = F.copy(), -F
-        self._F_sat = F * (1 - 1e-12)
-        CP = self.CP
-        CP[:CP_GAMMA] = self._C.reshape(CP_GAMMA, d)
-        CP[CP_GAMMA], CP[CP_F], CP[CP_NEG_F], CP[CP_F_SAT] = gamma, self._F, self._mF, self._F_sat
-        self._eg = g
-
-    def _admittance_coefficients(self) -> None:
-        adm = self.adm
-        m = np.broadcast_to(np.asarray(adm.m, float), (self.dof,))
-        b = np.broadcast_to(np.asarray(adm.b, float), (self.dof,))
-        den = m + b * self.dt
-        self._ca, self._cb = m / den, self.dt / den
-        self.CP[CP_C_A], self.CP[CP_C_B] = self._ca, self._cb
-        self._lo, self._hi, self._vmax = adm.limits  # the virtual object's own limits
-        self._limited = adm.has_position_limits or adm.has_speed_limit
-        self.CP[CP_P_MIN], self.CP[CP_P_MAX], self.CP[CP_V_MAX] = adm.limits
-        self._adm_params = (adm.m, adm.b, adm.limits)
-
-    # -- state -------------------------------------------------------------------------
-    def load(self) -> None:
-        """Copy the servo's and the admittance's state in (after their reset or step)."""
-        s, adm, H = self.servo, self.adm, self.H
-        H[:] = 0.0
-        if self.spid:
-            H[G_A, 0] = s.integral
-            H[G_E, 0] = s.e1
-        else:
-            H[G_A, 0], H[G_A, 1], H[G_A, 2] = s.a1, s.a2, s.a3
-            H[G_E, 0], H[G_E, 1] = s.e1, s.e2
-        H[G_PD, 0], H[G_PD, 1] = s.pd1, s.pd2
-        self.vd[:] = adm.v_d
-        self._export()
-
-    def _export(self) -> None:
-        """Point the servo's and admittance's state at this kernel's arrays (views).
-
-        Between steps lag 0 holds sample k, i.e. the servo's ``a1, pd1, e1`` ("k-1" for
-        the next step); the next step shifts the lags before it writes lag 0.
-        """
-        s, adm, H = self.servo, self.adm, self.H
-        if self.spid:
-            s.integral, s.e1 = H[G_A, 0], H[G_E, 0]
-        else:
-            s.a1, s.a2, s.a3 = H[G_A, 0], H[G_A, 1], H[G_A, 2]
-            s.e1, s.e2 = H[G_E, 0], H[G_E, 1]
-        s.pd1, s.pd2 = H[G_PD, 0], H[G_PD, 1]
-        adm.p_d, adm.v_d = H[G_PD, 0], self.vd
-        self._views = (s.pd1, adm.v_d)
-
-    def _adm_changed(self) -> bool:
-        """New ``m``, ``b`` or limits on the admittance since the coefficients were built."""
-        adm, key = self.adm, self._adm_params
-        return key[0] is not adm.m or key[1] is not adm.b or key[2] is not adm.limits
-
-    def _stale(self) -> bool:
-        s, adm = self.servo, self.adm
-        return self._views is None or s.pd1 is not self._views[0] or adm.v_d is not self._views[1]
-
-    def sync(self) -> None:
-        """Pick up new gains, virtual-object parameters or a directly stepped/reset servo."""
-        if self._eg is not self.servo.effective_gains:
-            self._coefficients()
-        if self._adm_changed():
-            self._admittance_coefficients()
-        if self._stale():
-            self.load()
-
-    def step(self, p: np.ndarray, f: np.ndarray, f_d=0.0) -> np.ndarray:
-        """(40) then (36)/(7): return ``τ(k)``; ``p_d``, ``sigma`` are left in attributes."""
-        self.sync()
-        if self.backend == "numba":
-            out = np.empty((7, self.dof))
-            sat = np.empty(self.dof, np.bool_)
-            _kernel.control_into(self.CP, self.CS, np.ascontiguousarray(p, dtype=np.float64),
-                                 np.ascontiguousarray(f, dtype=np.float64),
-                                 _as_row(f_d, self.dof), out, sat)
-            self._res = out
-            s = self.servo
-            s.sigma, s.tau_star = out[5], out[6]
-            return out[2]
-        return self.step_numpy(p, f, f_d)
-
-    def step_numpy(self, p: np.ndarray, f: np.ndarray, f_d=0.0) -> np.ndarray:
-        """:meth:`step` in numpy (the reference path; used when numba is missing)."""
-        self.sync()
-        H = self.H
-        H[:, 1:] = H[:, :-1]  # lag shift: k-1 -> k-2 ...
-        vd = self.vd
-        vd *= self._ca
-        vd -= self._cb * (f - f_d)  # (40a)
-        if self._limited:  # the virtual object's own limits (controllers.admittance)
-            np.clip(vd, -self._vmax, self._vmax, out=vd)
-        np.add(H[G_PD, 1], self.dt * vd, out=H[G_PD, 0])  # (40b): p_d(k)
-        if self._limited:
-            pd = H[G_PD, 0]
-            over, under = pd >= self._hi, pd <= self._lo
-            np.clip(pd, self._lo, self._hi, out=pd)
-            vd[(over & (vd > 0.0)) | (under & (vd < 0.0))] = 0.0
-        np.subtract(H[G_PD, 0], p, out=H[G_E, 0])  # e(k)
-        R = (self._C * self._flat).sum(axis=1)  # τ*, σ, a(k) without its τ term
-        tau = np.minimum(np.maximum(R[0], self._mF), self._F)  # (36d)
-        np.multiply(self._gamma, tau, out=H[G_A, 0])
-        H[G_A, 0] += R[2]  # (36e)
-        self._res = (None, H[G_PD, 0].copy(), None, None, None, R[1], R[0])
-        s = self.servo
-        s.sigma, s.tau_star = R[1], R[0]
-        return tau
-
-
-def _as_row(f_d, dof: int) -> np.ndarray:
-    """``f_d`` (scalar or array) as a contiguous float64 ``(dof,)`` array (no copy if it is)."""
-    a = np.ascontiguousarray(f_d, dtype=np.float64)
-    if a.shape != (dof,):
-        a = np.ascontiguousarray(np.broadcast_to(a, (dof,)))
-    return a
 
 
 class KernelSample(StepSample):
@@ -336,11 +95,11 @@ class ArmLane(Lane):
         self._backend = getattr(arm, "backend", None)
         self.kernel = JointControl(self.servo, self.admittance, self._backend)
         self._zero = np.zeros(arm.dof)
-        self._fused = bool(getattr(arm, "_nb", False)) and getattr(arm, "_n_sub", 0) == 1
+        self._fused = bool(getattr(arm, "compiled", False)) and getattr(arm, "substeps", 0) == 1
         self._out = None
         self._fd_key = self._fd = None
         self._fd_kernel = None  # the kernel whose fd row holds _fd
-        self._A = None  # the plant buffer of lane_sample (built by _pack)
+        self.A = None  # the plant buffer of lane_sample (built by _pack)
         self._packed = None
         self._tgt_key, self._tgt = None, None
 
@@ -348,8 +107,8 @@ class ArmLane(Lane):
         """Build the plant buffer ``A`` from the arm's arrays (copies) and make the arm's
         state arrays views of it (:func:`app.run.joint_servo_kernel.arm_layout`)."""
         arm = self.plant
-        EP = arm._interaction_params()
-        KIN, FP = arm._KIN, arm._FP
+        EP = arm.interaction_params()
+        KIN, FP = arm.buffers.KIN, arm.buffers.FP
         lay = _kernel.arm_layout(arm.nv, arm.dof, KIN.shape[0], EP.size)
         A = np.zeros(lay["size"][0])
         A[: _kernel.N_HEAD] = arm.nv, arm.dof, KIN.shape[0], EP.size
@@ -357,23 +116,33 @@ class ArmLane(Lane):
         for name in _kernel.ARM_SECTIONS:
             o, shape = lay[name]
             views[name] = A[o : o + int(np.prod(shape))].reshape(shape)
-        src = {"PP": arm._PP, "X": arm._X, "JF": arm._JF, "EP": EP, "OB": arm._O,
-               "J": arm._J6[:3], "KIN": KIN, "FP": FP}
+        b = arm.buffers
+        src = {"PP": b.PP, "X": b.X, "JF": b.JF, "EP": EP, "OB": b.O, "J": b.J6[:3], "KIN": KIN,
+               "FP": FP}
         for name, arr in src.items():
             views[name][...] = arr
-        arm._PP, arm._KIN, arm._FP = views["PP"], views["KIN"], views["FP"]
-        arm._X, arm._JF, arm._O, arm._J6 = views["X"], views["JF"], views["OB"], views["J"]
-        self._A = A
+        b.PP, b.KIN, b.FP = views["PP"], views["KIN"], views["FP"]
+        b.X, b.JF, b.O, b.J6 = views["X"], views["JF"], views["OB"], views["J"]
+        self.A = A
         self._packed = (arm, views["X"], views["JF"], views["OB"], views["J"], EP)
         # pinocchio's arguments: the dynamics model and data, the state's rows (in place)
-        self._pin = (arm._dyn, arm._dd, views["X"][0], views["X"][1])
-        self._rest_skip = arm._gravity_free
+        self._pin = (arm.dyn_model, arm.dyn_data, views["X"][0], views["X"][1])
+        self._rest_skip = arm.gravity_free
+
+    def _pack_stale(self, arm) -> bool:
+        """The arm's arrays were replaced since :meth:`_pack` (reset, ``q = ...``, a step of
+        its own, a new environment or hand parameters), or there is no pack yet."""
+        pk, b = self._packed, arm.buffers
+        key = b.ep_key
+        return (pk is None or pk[0] is not arm or b.X is not pk[1] or b.JF is not pk[2]
+                or b.O is not pk[3] or b.J6 is not pk[4] or key[0] is not arm.environment
+                or key[1] is not arm.hand.params or b.EP is not pk[5])
 
     def _fk_ok(self, arm) -> bool:
         """:func:`app.run.joint_servo_kernel.lane_sample` applies: a revolute chain, an ideal sensor
         and an environment the kernel knows (``EP[EP_KIND] != ENV_GIVEN``)."""
-        EP = arm._interaction_params()
-        return arm._KIN is not None and EP[EP_KIND] != ENV_GIVEN and arm._read is None
+        EP = arm.interaction_params()
+        return arm.buffers.KIN is not None and EP[EP_KIND] != ENV_GIVEN and arm.sensor_read is None
 
     def step(self, t: float) -> StepSample:
         """Steps 1-4 of :mod:`app.run.loop` with the fused kernel."""
@@ -388,8 +157,8 @@ class ArmLane(Lane):
         f_d = self.f_d(t)
         if not self._fused:
             return self._step_modular(k, f_d)
-        views, ak = k._views, k._adm_params
-        if (k._eg is not s.effective_gains or views is None or s.pd1 is not views[0]
+        views, ak = k.bound_views, k.adm_params
+        if (k.synced_gains is not s.effective_gains or views is None or s.pd1 is not views[0]
                 or adm.v_d is not views[1] or ak[0] is not adm.m or ak[1] is not adm.b
                 or ak[2] is not adm.limits):
             k.sync()  # new gains or virtual object, or a servo stepped / reset directly
@@ -397,11 +166,7 @@ class ArmLane(Lane):
             self._fd_key, self._fd = f_d, _as_row(f_d, k.dof)
             self._fd_kernel = None
         arm = self.plant
-        pk = self._packed
-        key = arm._ep_key
-        if (pk is None or pk[0] is not arm or arm._X is not pk[1] or arm._JF is not pk[2]
-                or arm._O is not pk[3] or arm._J6 is not pk[4] or key[0] is not arm.environment
-                or key[1] is not arm.hand.params or arm._EP is not pk[5]):
+        if self._pack_stale(arm):
             if not self._fk_ok(arm):
                 return self._step_split(k)
             self._pack()  # the arm's arrays were replaced (reset, q = ..., step): pack them
@@ -412,9 +177,9 @@ class ArmLane(Lane):
         # forces; before it pinocchio's two calls on the buffer's q and v
         M, nle, tgt, has_target = self._sample_inputs(arm)
         out = np.empty(k.out_shape)
-        status = _kernel.lane_sample(k.C, self._A, M, nle, tgt, has_target, out)
-        arm._status = status
-        k._res = out  # p_d, sigma, tau_star: rows of out
+        status = _kernel.lane_sample(k.C, self.A, M, nle, tgt, has_target, out)
+        arm.buffers.status = status
+        k.results = out  # p_d, sigma, tau_star: rows of out
         sample = _new(KernelSample)
         sample.block = out
         self.last, self._out = sample, out
@@ -428,18 +193,18 @@ class ArmLane(Lane):
         rest), and the hand target as a float64 (3,) array with its flag."""
         dyn, dd, q, v = self._pin
         M = pin.crba(dyn, dd, q)
-        st = arm._status
+        st = arm.buffers.status
         if self._rest_skip and st is not None and st & 2:
-            nle = arm._zero_nv
+            nle = arm.buffers.zero_nv
         else:
             nle = pin.nonLinearEffects(dyn, dd, q, v)
-        if arm._pay is not None:  # the payload's weight, not in the gravity compensation
+        if arm.payload_model is not None:  # the payload's weight, not in the gravity compensation
             nle = nle + arm.payload_gravity(q)
         tgt = arm.hand_target
         if tgt is None:
-            return M, nle, arm._no_target, False
+            return M, nle, arm.buffers.no_target, False
         if tgt is not self._tgt_key:  # a float64 (3,) array is checked once
-            self._tgt = arm._hand_target_array()
+            self._tgt = arm.hand_target_array()
             self._tgt_key = tgt if self._tgt is tgt else None
         return M, nle, self._tgt, True
 
@@ -451,15 +216,16 @@ class ArmLane(Lane):
         if self._fd_kernel is not k:
             k.fd[:] = self._fd
             self._fd_kernel = k
-        M, nle = arm._dynamics_terms()
+        M, nle = arm.dynamics_terms()
         out = np.empty((8, k.dof))
-        X = arm._X
+        X = arm.buffers.X
         Xn = np.empty_like(X)
-        status = _kernel.lane_step(k.CP, k.CS, k.fd, out, out[7], arm._PP, arm._act, X, Xn, M,
-                                   nle, arm._JF)
-        arm._X, arm._status = Xn, status
-        arm._observe(True)
-        k._res = out
+        b = arm.buffers
+        status = _kernel.lane_step(k.CP, k.CS, k.fd, out, out[7], b.PP, b.act, X, Xn, M, nle,
+                                   b.JF)
+        arm.buffers.X, arm.buffers.status = Xn, status
+        arm.observe(True)
+        k.results = out
         sample = KernelSample(out)
         self.last, self._out = sample, out
         if not status & 1:
@@ -475,7 +241,7 @@ class ArmLane(Lane):
         arm.step(tau)
         f_d = _as_row(f_d, p.shape[0])
         sample = StepSample(p=p, p_d=k.p_d.copy(), tau=tau, f=f, f_d=f_d, sigma=k.sigma,
-                            saturated=np.abs(tau) >= k._F_sat)
+                            saturated=np.abs(tau) >= k.tau_sat)
         self.last = sample
         if not arm.is_finite():
             self.diverged = True
@@ -579,7 +345,7 @@ def run_arm(lanes: Sequence[Lane], duration: float, dt: float = DT, hand_motion=
     if hand_motion is not None:
         targets = np.array([hand_motion.target(t) for t in times.tolist()], float).reshape(n, -1)
     fast = [isinstance(lane, ArmLane) for lane in lanes]
-    obs = [np.zeros((n, 6, 3)) if f else None for f in fast]  # Arm._O rows before the step
+    obs = [np.zeros((n, 6, 3)) if f else None for f in fast]  # arm.buffers.O rows before the step
     rec = [np.zeros((n, 8, lane.plant.dof)) if f else None for f, lane in zip(fast, lanes)]
     for k in steps:
         t = k * dt
@@ -589,7 +355,7 @@ def run_arm(lanes: Sequence[Lane], duration: float, dt: float = DT, hand_motion=
             if target is not None:
                 arm.hand_target = target
             if is_arm_lane:
-                ob[k] = arm._O
+                ob[k] = arm.buffers.O
                 s = lane.step(t)
                 out = lane._out
                 if out is not None:  # (8, dof) from ArmLane and the compiled task-space lanes

@@ -37,17 +37,21 @@ from __future__ import annotations
 import dataclasses
 import math
 import random
+import sys
 import time
 from typing import Sequence
 
 import numpy as np
 from numba import njit, prange
 
+import plants.joint1dof_laws
 from app.run.loop import Lane, Trace
 from controllers import PSMC2, SPID, Admittance
+from plants import _numba_cache
 from plants.contact import NoContact, RubberSheet, Wall
 from plants.hand import BackAndForth
 from plants.joint1dof import Joint1DOF
+from plants.joint1dof_laws import contact_force, coulomb_step, hand_force
 
 __all__ = [
     "Batch",
@@ -91,7 +95,6 @@ def _lane(i, C, S, fd, fd_row, hoff, h_row, noise, z_row, DB, OP, OPD, OTAU, OF,
     ks, ds, surface, c3, ex = c[KS], c[DS], c[SURF], c[C3E], c[EXP]
     hand = c[HON] != 0.0
     Kh, Dh, cap, center = c[KH], c[DH], c[CAP], c[CEN]
-    mcap = -cap
     ideal = c[IDEAL] != 0.0
     sd, order = c[SD], int(c[ORD])
     b0, b1, b2, a1f, a2f = c[F0], c[F1], c[F2], c[FA1], c[FA2]
@@ -151,33 +154,15 @@ def _lane(i, C, S, fd, fd_row, hoff, h_row, noise, z_row, DB, OP, OPD, OTAU, OF,
             # (5) over one sample in nsub substeps, friction by relation (4)
             for j in range(nsub):
                 if j > 0:
-                    x = surface - p
-                    if x > 0.0:
-                        push = (c3 * x**ex + ks * x if c3 != 0.0 else ks * x) - ds * v
-                        fe = -push if push > 0.0 else 0.0
-                    else:
-                        fe = 0.0
+                    fe = contact_force(surface, p, v, c3, ex, ks, ds)
                 u = tau - fe
                 if hand:
-                    hf = Kh * (target - p) - Dh * v
-                    u += cap if hf > cap else (mcap if hf < mcap else hf)
-                q = M * v + h * u
-                if q > hb:
-                    v = (q - hb) / den
-                elif q < -hb:
-                    v = (q + hb) / den
-                else:
-                    v = 0.0
+                    u += hand_force(Kh, Dh, cap, target, p, v)
+                v = coulomb_step(M, v, h, u, hb, den)
                 p = p + h * v
-            x = surface - p
-            if x > 0.0:
-                push = (c3 * x**ex + ks * x if c3 != 0.0 else ks * x) - ds * v
-                fe = -push if push > 0.0 else 0.0
-            else:
-                fe = 0.0
+            fe = contact_force(surface, p, v, c3, ex, ks, ds)
             if hand:
-                hf = Kh * (target - p) - Dh * v
-                fh = -(cap if hf > cap else (mcap if hf < mcap else hf))
+                fh = -hand_force(Kh, Dh, cap, target, p, v)
                 f = fe + fh
             else:
                 fh = 0.0
@@ -229,6 +214,11 @@ def _run_parallel(C, S, fd, fd_row, hoff, h_row, noise, z_row, DB, OP, OPD, OTAU
     for i in prange(C.shape[0]):
         _lane(i, C, S, fd, fd_row, hoff, h_row, noise, z_row, DB, OP, OPD, OTAU, OF, OSIG, END,
               check_every)
+
+
+# numba's cache checks only this file; the kernels compile plants.joint1dof_laws's helpers in,
+# so a change there must make their cache stale too (plants/_numba_cache.py).
+_numba_cache.depends_on(_numba_cache.kernels_of(sys.modules[__name__]), plants.joint1dof_laws)
 
 
 # -- packing lanes -------------------------------------------------------------------------
@@ -288,24 +278,24 @@ class Batch:
 def _servo_columns(servo) -> list[float]:
     col = [0.0] * 16
     if isinstance(servo, SPID):
-        M_T2, B_T, K, L, F = servo._scalar
+        M_T2, B_T, K, L, F = servo.scalar_coefficients
         col[SPIDF], col[MT2], col[BT], col[KP], col[LI], col[FF] = 1.0, M_T2, B_T, K, L, F
         col[TS] = servo.dt
     else:
         (col[CS], col[C1], col[C2], col[C3], col[DD], col[MT2], col[HT], col[JT2], col[E1],
-         col[BD], col[FF]) = servo._scalar
-        col[TS] = servo._T2
+         col[BD], col[FF]) = servo.scalar_coefficients
+        col[TS] = servo.T2
     return col
 
 
 def _servo_state(servo, adm) -> list[float]:
     st = [0.0] * 11
     if isinstance(servo, SPID):
-        st[SPD1], st[SPD2], st[SE1], st[SINT] = servo._s
+        st[SPD1], st[SPD2], st[SE1], st[SINT] = servo.scalar_state
     else:
-        st[SA1], st[SA2], st[SA3], st[SPD1], st[SPD2], st[SE1], st[SE2] = servo._s
+        st[SA1], st[SA2], st[SA3], st[SPD1], st[SPD2], st[SE1], st[SE2] = servo.scalar_state
     st[SSIG] = getattr(servo, "sigma_scalar", 0.0)
-    st[SPD], st[SVD] = adm._s
+    st[SPD], st[SVD] = adm.scalar_state
     return st
 
 
@@ -396,9 +386,9 @@ def pack(
             raise ValueError(f"lane {lane.name!r}: servo, admittance and plant dt must be {dt:g}")
         c = C[i]
         c[:16] = _servo_columns(servo)
-        c[CA], c[CB] = adm._scalar
+        c[CA], c[CB] = adm.scalar_coefficients
         c[TA] = adm.dt
-        c[MASS], c[HH], c[HB], c[DEN] = plant._c[:4]
+        c[MASS], c[HH], c[HB], c[DEN] = plant.scalar_coefficients[:4]
         c[NSUB] = plant.substeps
         c[PLIM], c[VLIM] = plant.params.position_limit, plant.params.speed_limit
         c[KS], c[DS], c[SURF], c[C3E], c[EXP] = _env_columns(plant.environment)
@@ -414,11 +404,11 @@ def pack(
                 c[CEN] = plant.hand_target
                 h_row[i] = h_rows.index(("const",), lambda: np.zeros(n))
         sensor = plant.sensor
-        c[IDEAL] = 1.0 if plant._ideal else 0.0
-        if not plant._ideal:
+        c[IDEAL] = 1.0 if plant.ideal_sensor else 0.0
+        if not plant.ideal_sensor:
             sp = sensor.params
             c[SD] = sp.noise_std
-            coeffs = sensor._coeffs
+            coeffs = sensor.filter_coefficients
             if coeffs is None:
                 c[ORD] = 0.0
             elif len(coeffs) == 1:
@@ -426,12 +416,12 @@ def pack(
             else:
                 c[ORD] = 2.0
                 c[F0], c[F1], c[F2], c[FA1], c[FA2] = coeffs
-            S[i, SY], S[i, SZ1], S[i, SZ2] = sensor._y, sensor._z1, sensor._z2
+            S[i, SY], S[i, SZ1], S[i, SZ2] = sensor.filter_state
             if delays[i]:
                 c[DLY] = float(delays[i])
-                db[i, :delays[i]] = list(sensor._delay)
+                db[i, :delays[i]] = list(sensor.delay_line)
             if sp.noise_std > 0.0:
-                state = sensor._rng.getstate()
+                state = sensor.rng.getstate()
 
                 def draw(state=state):
                     rng = random.Random()
@@ -440,7 +430,7 @@ def pack(
 
                 z_row[i] = z_rows.index(state, draw)
         S[i, :11] = _servo_state(servo, adm)
-        S[i, SP], S[i, SV] = plant._p, plant._v
+        S[i, SP], S[i, SV] = plant.scalar_state
         S[i, SFE], S[i, SFH], S[i, SFM] = plant.f_env, plant.f_hand, plant.f_measured
         if shared_fd is not None:
             fd_row[i] = fd_rows.index(("shared",), lambda: shared_fd)
