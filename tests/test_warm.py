@@ -232,3 +232,24 @@ def test_psmc_tuner_warm_from_another_directory_loads_what_the_tests_compiled(tm
                          timeout=300, cwd=tmp_path, env=_env(ROOT))
     assert out.returncode == 0, out.stderr
     assert "loaded from the cache" in out.stdout and "compiling" not in out.stdout, out.stdout
+
+
+def test_warm_all_times_a_warm_up_that_returns_nothing(monkeypatch):
+    """A kernel module's warm_up() need not return its seconds: warm_all times it itself
+    (app.logs.fit_kernel's returned None, and on a cold cache `psmc-tuner warm` crashed on
+    formatting it, leaving the kernels after it uncompiled)."""
+    import sys
+    import types
+
+    from app.run import warm
+
+    calls = []
+    fake = types.ModuleType("fake_cold_kernels")
+    fake.warm_up = lambda: calls.append(1)  # returns None
+    monkeypatch.setitem(sys.modules, "fake_cold_kernels", fake)
+    monkeypatch.setattr(warm._numba_cache, "kernels_of", lambda m: [fake.warm_up])
+    monkeypatch.setattr(warm, "cold_kernels", lambda m: ["k"])  # cold: the compiling path
+    said = []
+    seconds = warm.warm_all(["fake_cold_kernels"], say=said.append, tick=60.0)
+    assert calls == [1] and seconds["fake_cold_kernels"] >= 0.0
+    assert any("fake_cold_kernels: 0 s" in s for s in said), said

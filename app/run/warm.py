@@ -58,6 +58,14 @@ def cold_kernels(module) -> list[str]:
     return [k.__name__ for k in _numba_cache.kernels_of(module) if not _numba_cache.is_cached(k)]
 
 
+def _timed(warm_up: Callable[[], object]) -> float:
+    """Seconds ``warm_up()`` took, timed here (a module's own return value is not relied on:
+    one that returned None crashed ``psmc-tuner warm`` on a cold cache)."""
+    t0 = time.perf_counter()
+    warm_up()
+    return time.perf_counter() - t0
+
+
 def warm_all(modules: list[str] | None = None, say: Callable[[str], None] = _say,
              tick: float = 10.0, quiet: bool = False) -> dict[str, float]:
     """Compile (or load from numba's cache) the kernels of ``modules`` (default: all kernel
@@ -83,7 +91,7 @@ def warm_all(modules: list[str] | None = None, say: Callable[[str], None] = _say
     if not todo:
         t0 = time.perf_counter()
         for m in mods:
-            seconds[m.__name__] = m.warm_up()
+            seconds[m.__name__] = _timed(m.warm_up)
         if not quiet:
             where = sorted({str(_numba_cache.cache_dir(k)) for m in mods
                             for k in _numba_cache.kernels_of(m)})
@@ -119,7 +127,7 @@ def warm_all(modules: list[str] | None = None, say: Callable[[str], None] = _say
         for i, m in enumerate(mods):
             state.update(module=m.__name__, wall=time.perf_counter(), cpu=time.process_time(),
                          after=sum(estimate[n.__name__] for n in mods[i + 1:]))
-            seconds[m.__name__] = m.warm_up()
+            seconds[m.__name__] = _timed(m.warm_up)
             if cold[m.__name__]:
                 say(f"  {m.__name__}: {seconds[m.__name__]:.0f} s")
     finally:
