@@ -116,6 +116,12 @@ class Admittance(ScalarStep):
         self._cb = T / den
         self._scalar = (float(np.ravel(self._ca)[0]), float(np.ravel(self._cb)[0]))
 
+    @property
+    def coefficient_arrays(self) -> tuple:
+        """(c_a, c_b) of the backward-Euler step, one value (or array of lanes) each:
+        ``v_d(k) = c_a v_d(k-1) - c_b (f - f_d)``."""
+        return self._ca, self._cb
+
     def reset(self, p_d0, v_d0=0.0) -> None:
         """Start at ``p_d0`` with velocity ``v_d0`` (at rest by default)."""
         p = np.array(p_d0, dtype=float, ndmin=1)

@@ -134,6 +134,13 @@ class PSMC2(Servo):
         )
 
     @property
+    def coefficient_arrays(self) -> tuple:
+        """The coefficients of :meth:`step`, one value (or array of lanes) each, in the
+        order of :attr:`scalar_coefficients`: Cs, C1, C2, C3, D, M/T², H/T, J/T², E1, B, F."""
+        return (self._Cs, self._C1, self._C2, self._C3, self._D, self._M_T2, self._H_T,
+                self._J_T2, self._E1, self._B, self._F)
+
+    @property
     def T2(self) -> float:
         """T² [s²], the factor of (36e) that the scalar step uses."""
         return self._T2

@@ -67,6 +67,12 @@ class SPID(Servo):
             else None
         )
 
+    @property
+    def coefficient_arrays(self) -> tuple:
+        """The coefficients of :meth:`step`, one value (or array of lanes) each, in the
+        order of :attr:`scalar_coefficients`: M/T², B/T, K, L, F."""
+        return (self._M_T2, self._B_T, self._K, self._L, self._F)
+
     def reset(self, p_d0, p0) -> None:
         p_d0, p0 = self._state_shape(p_d0, p0)
         e0 = p_d0 - p0

@@ -21,7 +21,7 @@ def test_app_dragging_the_handle_moves_the_arm_and_a_dropped_tab_releases_it(tun
     appears and the arm follows; when the tab disconnects mid-drag the hand lets go."""
     sim, app = tuner.sim, tuner.app
     tab = tuner.client()
-    home = app._home_world()
+    home = app.home_world()
     np.testing.assert_allclose(app.handle.position, home, atol=1e-3)  # handle at the tool
     d = np.array([0.05, 0.0, 0.0])
     tab.drag("/hand", [home + d / 2, home + d], end=False)
@@ -43,7 +43,7 @@ def test_app_dragging_the_handle_moves_the_arm_and_a_dropped_tab_releases_it(tun
 def test_app_drag_end_releases_unless_hold(tuner):
     sim, app = tuner.sim, tuner.app
     tab = tuner.client()
-    home = app._home_world()
+    home = app.home_world()
     tab.drag("/hand", [home + [0.0, 0.03, 0.0]], end=True)
     wait_until(lambda: sim.hand_displacement is None and app._drag_client is None, 20,
                "release at drag end")
@@ -77,7 +77,7 @@ def test_app_drag_is_not_undone_by_the_drawing_thread(tuner):
     try:
         for k in range(12):
             d = np.array([0.0, 0.01 * (k + 1), 0.005 * (k % 3)])
-            tab.drag("/hand", [app._home_world() + d], end=False)
+            tab.drag("/hand", [app.home_world() + d], end=False)
             wait_until(lambda: sim.hand_displacement is not None, 20, "the hand target")
             got = sim.hand_displacement
             np.testing.assert_allclose(got, d, atol=1e-9, err_msg=f"grab {k}")

@@ -39,14 +39,7 @@ ALLOWED = {
 
 #: Accesses in the server package, which is being restructured in parallel (the panel tabs
 #: as classes): each is a debt, to be given a public name there; none may be added.
-PENDING = {
-    ("app/server/guard.py", "_psmc_guard"),
-    ("app/server/logs_tab.py", "_on"),
-    ("app/server/map_tab.py", "_on"),
-    ("app/server/robust_tab.py", "_on"),
-    ("app/server/panel.py", "_unit"),
-    ("app/bench/server.py", "_home_world"),  # the served app's home pose (app/server/app.py)
-}
+PENDING: set[tuple[str, str]] = set()
 
 
 def own_names(tree: ast.Module) -> set[str]:

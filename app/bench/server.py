@@ -160,7 +160,7 @@ def bench_rows(seconds: float = 3.0, realtime_seconds: float = 2.0) -> list[Benc
         t0 = time.perf_counter()
         k0 = sim.k
         while time.perf_counter() - t0 < realtime_seconds:
-            app2.move_hand(app2._home_world() + _circle(time.perf_counter() - t0))
+            app2.move_hand(app2.home_world() + _circle(time.perf_counter() - t0))
             time.sleep(1.0 / 30.0)
         elapsed = time.perf_counter() - t0
         sim.pause()

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from app.map.cells import RULES, T_RMS_FROM
+from app.map.rules import RULES, T_RMS_FROM
 
 #: ``app.metrics.saturation_reversals``'s ``max_gap``.
 MAX_GAP = 50

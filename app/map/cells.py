@@ -46,16 +46,7 @@ from typing import Sequence
 
 import numpy as np
 
-LABELS = ("stable", "bouncing", "oscillating", "diverged")
-#: Label thresholds (see the module docstring).
-RULES = {
-    "lost_contact": 0.01,
-    "osc_N": 1.0,
-    "settle_s": 0.3,
-    "arm_path_fraction_of_radius": 0.5,
-    "arm_roughness_N_per_s": 30.0,
-}
-T_RMS_FROM = 0.5  #: Exp. I's rms_err is taken after the first switch, t >= 0.5 s
+from app.map.rules import LABELS, RULES, T_RMS_FROM  # noqa: F401 - part of this module's API
 
 
 @dataclasses.dataclass(frozen=True)
@@ -142,7 +133,8 @@ def _cells_1dof(preset, chunk: Chunk) -> list[tuple[str, dict]]:
     from app.io.presets import build_lanes, hand_motion
     from app.run import batch1dof
     from app.run.loop import Lane
-    from controllers import LABELS, Admittance, make_controller
+    from controllers import LABELS as SCHEME_LABELS
+    from controllers import Admittance, make_controller
 
     schedule = preset.scenario.f_d_schedule()  # one schedule object: evaluated once
     names = {chunk.x_name, chunk.y_name}
@@ -166,7 +158,7 @@ def _cells_1dof(preset, chunk: Chunk) -> list[tuple[str, dict]]:
             vo = cell.virtual_object
             adm = Admittance(vo.m, vo.b, cell.dt, 1) if new_adm else base.admittance
             servo = make_controller(chunk.variant, cell.gains, cell.dt, 1)
-            lane = Lane(LABELS[chunk.variant], servo, adm, base.plant)
+            lane = Lane(SCHEME_LABELS[chunk.variant], servo, adm, base.plant)
             motion = base_motion
         lane.f_d = schedule
         lanes.append(lane)

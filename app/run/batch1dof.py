@@ -452,16 +452,14 @@ def _servo_columns_vec(servo, N: int) -> np.ndarray:
 
     if isinstance(servo, SPID):
         col[:, SPIDF] = 1.0
-        for j, x in zip((MT2, BT, KP, LI, FF),
-                        (servo._M_T2, servo._B_T, servo._K, servo._L, servo._F)):
+        for j, x in zip((MT2, BT, KP, LI, FF), servo.coefficient_arrays):
             col[:, j] = row(x)
         col[:, TS] = servo.dt
     else:
         for j, x in zip((CS, C1, C2, C3, DD, MT2, HT, JT2, E1, BD, FF),
-                        (servo._Cs, servo._C1, servo._C2, servo._C3, servo._D, servo._M_T2,
-                         servo._H_T, servo._J_T2, servo._E1, servo._B, servo._F)):
+                        servo.coefficient_arrays):
             col[:, j] = row(x)
-        col[:, TS] = servo._T2
+        col[:, TS] = servo.T2
     return col
 
 
@@ -517,8 +515,9 @@ def pack_cells(
         b = np.asarray(virtual_object.get("b", adm.b), dtype=float).reshape(-1)
         cells_adm = Admittance(np.broadcast_to(m, (N,)).copy(), np.broadcast_to(b, (N,)).copy(),
                                dt, N)
-        C[:, CA] = np.broadcast_to(cells_adm._ca, (N,))
-        C[:, CB] = np.broadcast_to(cells_adm._cb, (N,))
+        ca, cb = cells_adm.coefficient_arrays
+        C[:, CA] = np.broadcast_to(ca, (N,))
+        C[:, CB] = np.broadcast_to(cb, (N,))
     db = np.repeat(one.db, N, axis=0) if one.db is not None else None
     z = np.zeros(N, np.int64)
     return Batch(C, S, one.fd, z + one.fd_row[0], one.hoff, z + one.h_row[0], one.noise,

@@ -154,7 +154,7 @@ class TunerApp(PanelMixin):
             c.camera.look_at = look
 
     # ------------------------------------------------------------------ the hand handle
-    def _home_world(self) -> np.ndarray:
+    def home_world(self) -> np.ndarray:
         sl = self.sim.lanes[0]
         return sl.offset + sl.home_tool
 
@@ -199,7 +199,7 @@ class TunerApp(PanelMixin):
     def move_hand(self, world_position) -> None:
         """Put the hand target at ``world_position`` [m] (in lane 1's scene frame); every
         lane gets the same displacement relative to its own home tool point."""
-        self.sim.hand_displacement = np.asarray(world_position, float) - self._home_world()
+        self.sim.hand_displacement = np.asarray(world_position, float) - self.home_world()
 
     def release_hand(self) -> None:
         """Let go of the arm: hand force goes to zero."""

@@ -76,7 +76,6 @@ class ControllerTab:
                     f"the 1-DOF reading]; {gain_range_text(name)}")
             s = gui.add_slider(gain_label(name), min=lo, max=hi, step=step, initial_value=lo,
                                hint=hint)
-            s._unit = unit  # type: ignore[attr-defined]
             app.bind(s, functools.partial(self._on_gain, name))
             self.sliders[name] = s
         self.scale_number = gui.add_number(

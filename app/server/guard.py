@@ -43,6 +43,7 @@ import math
 import threading
 import time
 import traceback
+import weakref
 from typing import Any, Callable
 
 from controllers.errors import PsmcError
@@ -229,6 +230,10 @@ def _safely(fn: Callable, *args, **kwargs) -> Any:
 
 
 # ------------------------------------------------------------------------ messages
+#: The guard installed on each viser server (one gate per server, whoever built it).
+_GUARDS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
 class ClientGuard:
     """The gate in front of viser's handlers of client messages (see the module doc).
 
@@ -248,10 +253,10 @@ class ClientGuard:
         self._uploads: dict[str, list] = {}  # transfer uuid -> [client id, declared, received]
         self._lock = threading.Lock()
         self._stop = threading.Event()
-        previous = getattr(server, "_psmc_guard", None)
+        previous = _GUARDS.get(server)
         if previous is not None:  # a second app on the same server (the bench): one gate
             previous.close()
-        server._psmc_guard = self
+        _GUARDS[server] = self
         ws = server._websock_server
         self._ws = ws
         self._originals: list[tuple[list, Callable, Callable]] = []
@@ -526,8 +531,8 @@ class ClientGuard:
                 if cb is gate:
                     handlers[i] = original
         self._originals = []
-        if getattr(self.server, "_psmc_guard", None) is self:
-            self.server._psmc_guard = None
+        if _GUARDS.get(self.server) is self:
+            del _GUARDS[self.server]
 
 
 __all__ = ["ClientGuard", "Refused", "check_value", "guard_callback", "UPLOAD_CAP",
