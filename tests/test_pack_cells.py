@@ -1,4 +1,4 @@
-"""The map's packed path: cells as rows of one batch (app.run.batch1dof.pack_cells) and their
+"""The map's packed path: cells as rows of one batch (app.run.batch_cells.pack_cells) and their
 metrics over whole arrays (app.map.batch_metrics), each cell equal to the bit to ``run_1dof``
 on the cell's own preset measured one trace at a time (exp1.lane_metrics and
 cells.contact_metrics), over a grid of cells, every variant, and each environment."""
@@ -16,7 +16,7 @@ from app.experiments.exp1 import lane_metrics
 from app.io.presets import build_lanes, hand_motion, load_preset, parse_preset, preset_to_toml
 from app.map import axes, cells
 from app.map.batch_metrics import metrics_rows
-from app.run import batch1dof
+from app.run import batch1dof, batch_cells
 from app.run.loop import Trace
 from controllers import VARIANTS
 
@@ -97,7 +97,7 @@ def test_pack_cells_rows_are_the_rows_pack_makes_of_each_cell():
     for variant in ("psmc2+aff", "spid+aff"):
         (base,) = build_lanes(preset, [variant])
         ks, ms = np.array([2e4, 9e4, 2e5]), np.array([0.5, 1.0, 3.0])
-        batch = batch1dof.pack_cells(base, variant, 0.2, preset.dt,
+        batch = batch_cells.pack_cells(base, variant, 0.2, preset.dt,
                                      hand_motion(preset, base.plant), None,
                                      {"K": ks}, {"m": ms})
         lanes, motions = [], []
@@ -118,7 +118,7 @@ def test_pack_cells_refuses_rows_of_different_lengths():
     preset = load_preset("exp1-rubber")
     (base,) = build_lanes(preset, ["psmc2+aff"])
     with pytest.raises(ValueError, match="one \\(N,\\) row per parameter"):
-        batch1dof.pack_cells(base, "psmc2+aff", 0.1, preset.dt, None, None,
+        batch_cells.pack_cells(base, "psmc2+aff", 0.1, preset.dt, None, None,
                              {"K": [1e4, 2e4]}, {"m": [1.0]})
 
 

@@ -176,13 +176,14 @@ def _cells_1dof(preset, chunk: Chunk) -> list[tuple[str, dict]]:
 
 
 def _cells_packed(preset, chunk: Chunk, base, motion, schedule) -> list | None:
-    """The chunk's cells as rows of one :func:`app.run.batch1dof.pack_cells` batch (axes of
+    """The chunk's cells as rows of one :func:`app.run.batch_cells.pack_cells` batch (axes of
     gains and of m, b only), the metrics over the whole arrays
     (:mod:`app.map.batch_metrics`). None when a value is refused, so that the per-cell
     path names it as before."""
     from app.map.axes import GAIN_AXES
     from app.map.batch_metrics import metrics_rows
     from app.run import batch1dof
+    from app.run.batch_cells import pack_cells
     from controllers import GainError
 
     cols = {chunk.x_name: [c[2] for c in chunk.cells], chunk.y_name: [c[3] for c in chunk.cells]}
@@ -194,7 +195,7 @@ def _cells_packed(preset, chunk: Chunk, base, motion, schedule) -> list | None:
     n = int(round(chunk.duration / dt))
     f_d = [float(schedule(k * dt)) for k in range(n)]
     try:
-        batch = batch1dof.pack_cells(base, chunk.variant, chunk.duration, dt, motion, f_d,
+        batch = pack_cells(base, chunk.variant, chunk.duration, dt, motion, f_d,
                                      gains, vo)
     except (GainError, ValueError):
         return None
