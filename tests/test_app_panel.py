@@ -124,7 +124,7 @@ def test_app_compare_three_arms_one_hand_and_a_diverging_lane_pauses_alone(tuner
         assert joint_values(sl.lane.servo.gains.F, sim.dof).max() == 17.5
     tab = tuner.client()
     d = np.array([0.0, 0.04, 0.0])
-    tab.drag("/hand", [app._home_world() + d], end=False)
+    tab.drag("/hand", [app.home_world() + d], end=False)
     wait_until(lambda: sim.hand_displacement is not None, 20, "the hand target")
     for sl in sim.lanes:
         np.testing.assert_allclose(sl.plant.hand_target - sl.home_tool, d, atol=1e-9)

@@ -89,7 +89,7 @@ def test_drag_the_gizmo_arrow_feel_the_hand_release_and_the_arm_settles(page, se
     wait_until(lambda: len(arrow_pixels(canvas_screenshot(page))) > 20, 120,
                "the gizmo to be drawn")
     assert sim.playing and sim.hand_displacement is None
-    home = app._home_world()
+    home = app.home_world()
     home_tool0 = sim.lanes[0].home_tool.copy()
     np.testing.assert_allclose(app.handle.position, home, atol=1e-3)
     before = readout_text(page)

@@ -59,7 +59,7 @@ def test_task_space_from_the_page_and_a_drag_along_x(page, served):
     for name in ("m_t", "b_t", "m_r", "b_r"):  # the object's sliders are shown
         label_row(page, name).wait_for(state="visible", timeout=30_000)
     sim.reset()
-    home = served._home_world()
+    home = served.home_world()
     x0 = np.array(sim.snapshot()["lanes"][0]["tool"])
     d = np.array([0.1, 0.0, 0.0])
     with FakeViserClient(served.server.get_port()) as tab:

@@ -130,7 +130,7 @@ def test_a_gizmo_update_after_the_drag_ended_does_not_grab_the_arm_again(app):
     tab = FakeViserClient(app.server.get_port())
     try:
         wait_until(lambda: app.server.get_clients(), 20, "the tab to connect")
-        home = app._home_world()
+        home = app.home_world()
         tab.drag("/hand", [home + [0.02, 0.0, 0.0], home + [0.04, 0.0, 0.0]])
         wait_until(lambda: app._drag_client is None and sim.hand_displacement is None, 20,
                    "the drag to end")
