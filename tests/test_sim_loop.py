@@ -241,3 +241,22 @@ def test_missed_samples_count_the_current_run_only(shared_sim):
     sim.missed_steps = 1234
     sim.reset()
     assert sim.missed_steps == 0 and sim.t == 0.0
+
+
+def test_set_virtual_object_of_one_joint_keeps_the_others(sim):
+    """``set_virtual_object(joint=j, ...)`` (the Map and Robust tabs' "load into sliders")
+    changes joint j's m or b only; each lane's admittance runs the new values."""
+    import numpy as np
+
+    before = sim.virtual_object
+    m0 = np.broadcast_to(np.asarray(before.m, float), (sim.dof,)).copy()
+    b0 = np.broadcast_to(np.asarray(before.b, float), (sim.dof,)).copy()
+    sim.set_virtual_object(joint=0, m=2.5)
+    m, b = np.asarray(sim.virtual_object.m, float), np.asarray(sim.virtual_object.b, float)
+    expected = m0.copy()
+    expected[0] = 2.5
+    np.testing.assert_array_equal(np.broadcast_to(m, (sim.dof,)), expected)
+    np.testing.assert_array_equal(np.broadcast_to(b, (sim.dof,)), b0)
+    for sl in sim.lanes:
+        np.testing.assert_array_equal(np.broadcast_to(sl.lane.admittance.m, (sim.dof,)),
+                                      expected)

@@ -271,16 +271,7 @@ class MapTab:
         if gains:
             self.sim.set_gains(joint=joint, **gains)
         if vo:
-            current = self.sim.virtual_object
-            new = {}
-            for key, value in vo.items():
-                arr = np.array(np.asarray(getattr(current, key), float), copy=True)
-                if arr.ndim == 0:
-                    new[key] = value
-                else:
-                    arr[0] = value
-                    new[key] = arr
-            self.sim.set_virtual_object(**new)
+            self.sim.set_virtual_object(joint=0, **vo)
         where = "the base joint"
         if joint is not None:  # the sliders show what was loaded: joint 1's values
             where = f"joint 1 ({self.sim.joint_names[0]})"

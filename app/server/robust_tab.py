@@ -271,17 +271,8 @@ class RobustTab:
             gains[name] = v
         joint = 0 if self.sim.dof > 1 else None
         self.sim.set_gains(joint=joint, **gains)
-        current = self.sim.virtual_object
-        new = {}
-        for key, value in vo.items():
-            arr = np.array(np.asarray(getattr(current, key), float), copy=True)
-            if arr.ndim == 0:
-                new[key] = value
-            else:
-                arr[0] = value
-                new[key] = arr
-        if new:
-            self.sim.set_virtual_object(**new)
+        if vo:
+            self.sim.set_virtual_object(joint=0, **vo)
         self.app.sync_panel()
         self.app.notify("Tuned gains loaded", "into the sliders", auto_close=3.0)
 

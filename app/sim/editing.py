@@ -238,10 +238,14 @@ class LiveEditing:
                 b=None if b is None else self._rescaled("b", vo.b, float(b)),
             )
 
-    def set_virtual_object(self, m=None, b=None) -> None:
-        """Virtual object mass m [kg] (> 0) and damping b [N·s/m] (≥ 0) of (6), live."""
+    def set_virtual_object(self, m=None, b=None, joint: int | None = None) -> None:
+        """Virtual object mass m [kg] (> 0) and damping b [N·s/m] (≥ 0) of (6), live; with
+        ``joint``, that joint's value only (the others kept, per joint)."""
         with self._lock:
             vo = self.virtual_object
+            if joint is not None:
+                m, b = (_joint_value(getattr(vo, k), joint, v)
+                        for k, v in (("m", m), ("b", b)))
             try:
                 new = dataclasses.replace(vo, m=vo.m if m is None else m,
                                           b=vo.b if b is None else b)
@@ -371,3 +375,15 @@ class LiveEditing:
             for sl in self.lanes:
                 sl.lane.f_d = schedule
             self._reset_locked()
+
+
+def _joint_value(current, joint: int, value):
+    """``current`` (one number, or one per joint) with ``joint``'s entry set to ``value``
+    (None: unchanged; one number stays one number)."""
+    if value is None:
+        return None
+    arr = np.array(np.asarray(current, float), copy=True)
+    if arr.ndim == 0:
+        return value
+    arr[joint] = value
+    return arr
