@@ -435,7 +435,6 @@ class Simulation(LiveEditing, ModeSwitching, Snapshots):
         sl.home_tool = np.array(plant.tool_position(), dtype=float).copy()
         sl.lane.f_d = self.scenario.f_d_schedule()
         sl.lane.reset()
-        sl.diverged, sl.reason = False, ""
         sl.history = History(sl.history.capacity, plant.dof)
         sl.logged = 0
         d = (
@@ -444,3 +443,6 @@ class Simulation(LiveEditing, ModeSwitching, Snapshots):
             else self._hand_displacement
         )
         plant.hand_target = None if d is None else sl.home_tool + d
+        # last: a thread that sees the lane live again sees its new history and state (CI
+        # saw a reader take the old history's count after diverged went False)
+        sl.diverged, sl.reason = False, ""
