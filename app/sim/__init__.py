@@ -10,6 +10,7 @@ No viser here (``app/server/`` draws it and serves the panel). By concept:
   environment, ground, scenario).
 - :mod:`app.sim.modes`: mode translation (joint space, base joint, task space).
 - :mod:`app.sim.snapshot`: what the scene and plots read, and ``to_preset``.
+- :mod:`app.sim.state`: :class:`SimulationState`, the state the parts above share, declared.
 - :mod:`app.sim.clock`: the real-time :class:`Clock`, :class:`SimEvent`, :class:`SimInputError`.
 - :mod:`app.sim.history`: the per-lane ring buffer the plots read (:class:`History`).
 

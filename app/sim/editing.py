@@ -1,9 +1,8 @@
 """Live parameter editing of the web app's simulation: gains, scheme, retune, compare, the
 virtual object, hand, environment, ground and scenario, each changed from the next control step.
 
-:class:`LiveEditing` is one part of :class:`app.sim.Simulation` (which sets the state it uses in
-``Simulation.__init__``: ``_lock``, ``lanes``, ``preset``, ``gains``, ``virtual_object``,
-``scenario``, ``events``, ``_profiles``); it holds no state of its own.
+:class:`LiveEditing` is one part of :class:`app.sim.Simulation` (the state it uses is declared in
+:class:`app.sim.state.SimulationState` and set by the simulation); it holds no state of its own.
 """
 
 from __future__ import annotations
@@ -18,6 +17,7 @@ import numpy as np
 from app.io.presets import Preset, PresetError, build_environment, preset_from_dict
 from app.sim.clock import SimEvent, SimInputError
 from app.sim.lanes import lane_target
+from app.sim.state import SimulationState
 from controllers import (
     GAIN_FIELDS,
     LABELS,
@@ -42,7 +42,7 @@ def _per_joint(value, dof: int) -> np.ndarray:
     return np.broadcast_to(np.asarray(value, dtype=float), (dof,)).copy()
 
 
-class LiveEditing:
+class LiveEditing(SimulationState):
     """The setters of :class:`app.sim.Simulation` (a part of it, see the module's docstring)."""
 
     # ------------------------------------------------------------------ controller

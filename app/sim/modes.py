@@ -1,8 +1,9 @@
 """Mode translation of the web app's simulation: joint space (Exp. IV), base joint (Exp. I-III
 on the arm) and task space, with the gains and virtual object carried across.
 
-:class:`ModeSwitching` is one part of :class:`app.sim.Simulation` (which sets the state it uses
-and provides ``apply_preset`` and ``_rebuild``); it holds no state of its own.
+:class:`ModeSwitching` is one part of :class:`app.sim.Simulation` (the state and core methods it
+uses, ``apply_preset`` and ``_rebuild`` among them, are declared in
+:class:`app.sim.state.SimulationState`); it holds no state of its own.
 """
 
 from __future__ import annotations
@@ -15,10 +16,11 @@ import numpy as np
 from app.io.presets import Preset, for_robot, list_presets, load_preset
 from app.sim.clock import SimInputError
 from app.sim.lanes import MODES
+from app.sim.state import SimulationState
 from controllers import GAIN_FIELDS, Gains, GainWarning
 
 
-class ModeSwitching:
+class ModeSwitching(SimulationState):
     """``set_mode`` of :class:`app.sim.Simulation` (a part of it, see the module's docstring)."""
 
     def set_mode(self, mode: str) -> None:

@@ -1,8 +1,9 @@
 """Reading the web app's simulation: the scene's snapshot, the plots' history, the events, and
 the current state as a preset (what Export writes).
 
-:class:`Snapshots` is one part of :class:`app.sim.Simulation` (which sets the state it reads);
-it holds no state of its own. Every reader copies under the simulation's lock.
+:class:`Snapshots` is one part of :class:`app.sim.Simulation` (the state it reads is declared
+in :class:`app.sim.state.SimulationState`); it holds no state of its own. Every reader copies
+under the simulation's lock.
 """
 
 from __future__ import annotations
@@ -16,9 +17,10 @@ import numpy as np
 from app.io.presets import Preset, parse_preset, preset_to_toml
 from app.sim.clock import SimEvent
 from app.sim.lanes import lane_target
+from app.sim.state import SimulationState
 
 
-class Snapshots:
+class Snapshots(SimulationState):
     """The readers of :class:`app.sim.Simulation` (a part of it, see the module's docstring)."""
 
     def to_preset(self) -> Preset:
