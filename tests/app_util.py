@@ -5,11 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import viser
-
-try:
-    from browser_util import FakeViserClient, free_port, wait_until
-except ImportError:  # tests/ imported as a package
-    from tests.browser_util import FakeViserClient, free_port, wait_until
+from browser_util import FakeViserClient, free_port, wait_until
 
 
 def lane_snap(sim, i: int = 0) -> dict:

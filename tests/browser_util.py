@@ -448,3 +448,10 @@ def label_row(page: Any, label: str) -> Any:
 def visible_input(row: Any) -> Any:
     """The typeable input of a panel row (sliders also carry a hidden input)."""
     return row.locator("input:not([type=hidden])").first
+
+
+def type_into(page: Any, label: str, value: str) -> None:
+    """Type ``value`` into the box of the panel row ``label`` and press Enter, as a user does."""
+    box = visible_input(label_row(page, label))
+    box.fill(value)
+    box.press("Enter")

@@ -11,16 +11,20 @@ from __future__ import annotations
 
 import contextlib
 import os
+import sys
+from pathlib import Path
 
 import pytest
 from hypothesis import settings
 
-try:
-    from app_util import Tuner
-    from browser_util import free_port, launch_chromium, served_app
-except ImportError:  # tests/ imported as a package
-    from tests.app_util import Tuner
-    from tests.browser_util import free_port, launch_chromium, served_app
+# The helper modules beside this file (browser_util, app_util, ...) are imported by their own
+# names, ``from browser_util import ...``: pytest's default import mode puts this folder on
+# sys.path; this line does it under ``--import-mode=importlib`` too.
+if str(Path(__file__).resolve().parent) not in sys.path:
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from app_util import Tuner  # noqa: E402
+from browser_util import free_port, launch_chromium, served_app  # noqa: E402
 
 settings.register_profile("ci", derandomize=True, database=None, print_blob=True)
 settings.register_profile("dev", print_blob=True)

@@ -4,16 +4,8 @@ releases it (unless *hold*), and the drawing thread never undoes a drag."""
 from __future__ import annotations
 
 import numpy as np
-
-try:
-    from browser_util import wait_until
-except ImportError:  # tests/ imported as a package
-    from tests.browser_util import wait_until
-
-try:
-    from app_util import lane_snap
-except ImportError:  # tests/ imported as a package
-    from tests.app_util import lane_snap
+from app_util import lane_snap
+from browser_util import wait_until
 
 
 def test_app_dragging_the_handle_moves_the_arm_and_a_dropped_tab_releases_it(tuner):

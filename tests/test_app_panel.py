@@ -8,17 +8,8 @@ import time
 
 import numpy as np
 import pytest
-
-try:
-    from browser_util import wait_until
-except ImportError:  # tests/ imported as a package
-    from tests.browser_util import wait_until
-
-try:
-    from app_util import assert_same_gains, joint_values, lane_snap, uuid
-except ImportError:  # tests/ imported as a package
-    from tests.app_util import assert_same_gains, joint_values, lane_snap, uuid
-
+from app_util import assert_same_gains, joint_values, lane_snap, uuid
+from browser_util import wait_until
 
 PAPER_GAINS = dict(K=6e4, B=1e3, L=9e4, M=10.0, H=0.4, J=0.04, F=20.0)  # Sec. VI, 1-DOF
 TABLE_I_MAX = dict(K=1e5, B=600.0, L=3e4, M=8.0, H=0.2, J=0.04, F=25.0)  # Table I, arm

@@ -4,17 +4,8 @@ restores the state, every export format, a YAML export imported back."""
 from __future__ import annotations
 
 import numpy as np
-
-try:
-    from browser_util import wait_until
-except ImportError:  # tests/ imported as a package
-    from tests.browser_util import wait_until
-
-try:
-    from app_util import joint_values, uuid
-except ImportError:  # tests/ imported as a package
-    from tests.app_util import joint_values, uuid
-
+from app_util import joint_values, uuid
+from browser_util import wait_until
 
 BAD_FILES = {
     "broken.toml": b"[controller\nK = 1.0\n",                         # not TOML

@@ -3,15 +3,8 @@ one line, rerun that cannot start or that stops says why."""
 
 from __future__ import annotations
 
-try:
-    from browser_util import FakeViserClient, free_port, wait_until
-except ImportError:  # tests/ imported as a package
-    from tests.browser_util import FakeViserClient, free_port, wait_until
-
-try:
-    from app_util import Tuner
-except ImportError:  # tests/ imported as a package
-    from tests.app_util import Tuner
+from app_util import Tuner
+from browser_util import REPO, FakeViserClient, ServerProcess, free_port, wait_until
 
 
 def test_cli_serve_answers_and_a_bad_preset_is_one_line():
@@ -20,11 +13,6 @@ def test_cli_serve_answers_and_a_bad_preset_is_one_line():
     import subprocess
     import sys
     import urllib.request
-
-    try:
-        from browser_util import REPO, ServerProcess
-    except ImportError:
-        from tests.browser_util import REPO, ServerProcess
 
     with ServerProcess() as srv:
         html = urllib.request.urlopen(srv.url, timeout=10).read().decode()

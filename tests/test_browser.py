@@ -13,29 +13,16 @@ import time
 import numpy as np
 import pytest
 import viser
-
-try:
-    from browser_util import (
-        VIEWPORT,
-        canvas_screenshot,
-        free_port,
-        label_row,
-        pixel_variance,
-        screenshot_dir,
-        visible_input,
-        wait_until,
-    )
-except ImportError:  # tests/ imported as a package
-    from tests.browser_util import (
-        VIEWPORT,
-        canvas_screenshot,
-        free_port,
-        label_row,
-        pixel_variance,
-        screenshot_dir,
-        visible_input,
-        wait_until,
-    )
+from browser_util import (
+    VIEWPORT,
+    canvas_screenshot,
+    free_port,
+    label_row,
+    pixel_variance,
+    screenshot_dir,
+    visible_input,
+    wait_until,
+)
 
 pytestmark = pytest.mark.browser
 

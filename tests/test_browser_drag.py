@@ -17,21 +17,7 @@ import io
 
 import numpy as np
 import pytest
-
-try:
-    from browser_util import (
-        app_tab,
-        canvas_screenshot,
-        screenshot_dir,
-        wait_until,
-    )
-except ImportError:  # tests/ imported as a package
-    from tests.browser_util import (
-        app_tab,
-        canvas_screenshot,
-        screenshot_dir,
-        wait_until,
-    )
+from browser_util import app_tab, canvas_screenshot, screenshot_dir, wait_until
 
 pytestmark = pytest.mark.browser
 

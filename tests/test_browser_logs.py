@@ -6,11 +6,7 @@ default ``<tmp>/psmc-screenshots/app-logs.png``)."""
 from __future__ import annotations
 
 import pytest
-
-try:
-    from browser_util import app_tab, screenshot_dir, served_app, wait_until
-except ImportError:  # tests/ imported as a package
-    from tests.browser_util import app_tab, screenshot_dir, served_app, wait_until
+from browser_util import app_tab, screenshot_dir, served_app, wait_until
 
 from app.logs.csvlog import write_csv
 from app.logs.record import RecordOptions, record

@@ -7,25 +7,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-try:
-    from browser_util import (
-        app_tab,
-        label_row,
-        screenshot_dir,
-        served_app,
-        visible_input,
-        wait_until,
-    )
-except ImportError:  # tests/ imported as a package
-    from tests.browser_util import (
-        app_tab,
-        label_row,
-        screenshot_dir,
-        served_app,
-        visible_input,
-        wait_until,
-    )
+from browser_util import (
+    app_tab,
+    label_row,
+    screenshot_dir,
+    served_app,
+    type_into,
+    visible_input,
+    wait_until,
+)
 
 pytestmark = pytest.mark.browser
 
@@ -41,23 +31,17 @@ def served():
         yield app
 
 
-def _type(page, label: str, value: str) -> None:
-    box = visible_input(label_row(page, label))
-    box.fill(value)
-    box.press("Enter")
-
-
 def test_map_tab_computes_shows_the_heatmap_and_loads_a_cell(served):
     tab, sim = served.map_tab, served.sim
     with app_tab(served) as page:
         page.get_by_role("tab", name="Map").click()
-        _type(page, "x from", "3000")
-        _type(page, "x to", "3000000")
-        _type(page, "y from", "3000")
-        _type(page, "y to", "3000000")
-        _type(page, "x cells", "12")
-        _type(page, "y cells", "10")
-        _type(page, "seconds per cell", "1.5")
+        type_into(page, "x from", "3000")
+        type_into(page, "x to", "3000000")
+        type_into(page, "y from", "3000")
+        type_into(page, "y to", "3000000")
+        type_into(page, "x cells", "12")
+        type_into(page, "y cells", "10")
+        type_into(page, "seconds per cell", "1.5")
         wait_until(lambda: (tab.low_numbers["x"].value, tab.high_numbers["y"].value,
                             tab.count_numbers["x"].value, tab.count_numbers["y"].value,
                             tab.duration_number.value) == (3000, 3e6, 12, 10, 1.5), 20,

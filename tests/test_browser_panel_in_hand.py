@@ -16,27 +16,15 @@ import time
 
 import numpy as np
 import pytest
-
-try:
-    from browser_util import (
-        VIEWPORT,
-        canvas_screenshot,
-        label_row,
-        screenshot_dir,
-        served_app,
-        visible_input,
-        wait_until,
-    )
-except ImportError:  # tests/ imported as a package
-    from tests.browser_util import (
-        VIEWPORT,
-        canvas_screenshot,
-        label_row,
-        screenshot_dir,
-        served_app,
-        visible_input,
-        wait_until,
-    )
+from browser_util import (
+    VIEWPORT,
+    canvas_screenshot,
+    label_row,
+    screenshot_dir,
+    served_app,
+    visible_input,
+    wait_until,
+)
 
 from app.server.plot_range import MIN_SPAN
 

@@ -7,33 +7,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-try:
-    from browser_util import (
-        app_tab,
-        label_row,
-        screenshot_dir,
-        served_app,
-        visible_input,
-        wait_until,
-    )
-except ImportError:  # tests/ imported as a package
-    from tests.browser_util import (
-        app_tab,
-        label_row,
-        screenshot_dir,
-        served_app,
-        visible_input,
-        wait_until,
-    )
+from browser_util import app_tab, screenshot_dir, served_app, type_into, wait_until
 
 pytestmark = pytest.mark.browser
-
-
-def _type(page, label: str, value: str) -> None:
-    box = visible_input(label_row(page, label))
-    box.fill(value)
-    box.press("Enter")
 
 
 def test_robust_tab_checks_tunes_and_loads(tmp_path):
@@ -41,8 +17,8 @@ def test_robust_tab_checks_tunes_and_loads(tmp_path):
         tab, sim = served.robust_tab, served.sim
         with app_tab(served) as page:
             page.get_by_role("tab", name="Robust").click()
-            _type(page, "samples", "20")
-            _type(page, "tune trials", "3")
+            type_into(page, "samples", "20")
+            type_into(page, "tune trials", "3")
             wait_until(lambda: (tab.samples_number.value, tab.budget_number.value) == (20, 3),
                        20, "the typed values on the server")
             t0 = sim.t

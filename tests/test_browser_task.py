@@ -13,27 +13,15 @@ import time
 
 import numpy as np
 import pytest
-
-try:
-    from browser_util import (
-        FakeViserClient,
-        app_tab,
-        label_row,
-        screenshot_dir,
-        served_app,
-        visible_input,
-        wait_until,
-    )
-except ImportError:  # tests/ imported as a package
-    from tests.browser_util import (
-        FakeViserClient,
-        app_tab,
-        label_row,
-        screenshot_dir,
-        served_app,
-        visible_input,
-        wait_until,
-    )
+from browser_util import (
+    FakeViserClient,
+    app_tab,
+    label_row,
+    screenshot_dir,
+    served_app,
+    visible_input,
+    wait_until,
+)
 
 pytestmark = pytest.mark.browser
 

@@ -4,10 +4,7 @@ the token is typed and *unlock* pressed, the tab may edit, and the field is gone
 
 from __future__ import annotations
 
-try:
-    from browser_util import app_tab, label_row, served_app, visible_input, wait_until
-except ImportError:  # tests/ imported as a package
-    from tests.browser_util import app_tab, label_row, served_app, visible_input, wait_until
+from browser_util import app_tab, label_row, served_app, visible_input, wait_until
 
 
 def test_a_tab_unlocks_with_the_token():

@@ -17,13 +17,8 @@ import time
 
 import numpy as np
 import pytest
-
-try:
-    from browser_util import FakeViserClient, wait_until
-    from hostile_probes import SilentTab, run_probes
-except ImportError:  # tests/ imported as a package
-    from tests.browser_util import FakeViserClient, wait_until
-    from tests.hostile_probes import SilentTab, run_probes
+from browser_util import FakeViserClient, free_port, wait_until
+from hostile_probes import SilentTab, run_probes
 
 
 @pytest.fixture(scope="module")
@@ -400,11 +395,6 @@ def test_a_second_guard_on_a_server_replaces_the_first():
     from viser import _messages as m
 
     from app.server.guard import ClientGuard
-
-    try:
-        from browser_util import free_port
-    except ImportError:
-        from tests.browser_util import free_port
 
     server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
     try:

@@ -21,11 +21,7 @@ import math
 
 import numpy as np
 import pytest
-
-try:
-    from browser_util import FakeViserClient, wait_until
-except ImportError:  # tests/ imported as a package
-    from tests.browser_util import FakeViserClient, wait_until
+from browser_util import FakeViserClient, wait_until
 
 from app.io.presets import load_preset
 from app.server.plot_range import KEEP_SHARE, MIN_SPAN, nice_step, y_range

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from browser_util import FakeViserClient, wait_until
 
 from app.io.presets import load_preset
 
@@ -122,10 +123,6 @@ def test_revert_to_preset_restores_gains_and_virtual_object_live(app):
 def test_a_gizmo_update_after_the_drag_ended_does_not_grab_the_arm_again(app):
     """The page throttles its drag updates; one may arrive after the drag's end. It must
     not put the hand back on the arm after the release."""
-    try:
-        from browser_util import FakeViserClient, wait_until
-    except ImportError:
-        from tests.browser_util import FakeViserClient, wait_until
     sim = app.sim
     tab = FakeViserClient(app.server.get_port())
     try:

@@ -8,6 +8,7 @@ import urllib.request
 
 import numpy as np
 import pytest
+from browser_util import ServerProcess
 
 from app.io.presets import for_robot, list_presets, load_preset
 from app.sim import Simulation
@@ -51,11 +52,6 @@ def test_for_robot_fits_per_joint_values_and_drops_the_robots_own():
 
 
 def test_cli_serve_robot_panda_answers():
-    try:
-        from browser_util import ServerProcess
-    except ImportError:
-        from tests.browser_util import ServerProcess
-
     with ServerProcess("--robot", "panda") as srv:
         html = urllib.request.urlopen(srv.url, timeout=10).read().decode()
         assert "<html" in html.lower(), srv.log_text()

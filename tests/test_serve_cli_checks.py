@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from browser_util import free_port
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -138,11 +139,6 @@ def test_off_loopback_a_token_is_generated_printed_and_required(monkeypatch, cap
     import re
 
     import app.server.bind as bind
-
-    try:
-        from browser_util import free_port
-    except ImportError:
-        from tests.browser_util import free_port
     from app.server.app import serve
 
     monkeypatch.setattr(bind, "is_loopback", lambda host: False)

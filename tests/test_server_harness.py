@@ -6,11 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import viser
-
-try:
-    from browser_util import FakeViserClient, free_port, port_answers, wait_until
-except ImportError:  # tests/ imported as a package
-    from tests.browser_util import FakeViserClient, free_port, port_answers, wait_until
+from browser_util import FakeViserClient, free_port, port_answers, wait_until
 
 
 @pytest.fixture

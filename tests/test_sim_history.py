@@ -13,6 +13,7 @@ from __future__ import annotations
 import threading
 
 import numpy as np
+from browser_util import free_port
 
 from app.run.loop import StepSample
 from app.sim import History, SimConfig, Simulation
@@ -132,11 +133,6 @@ def test_the_page_plots_a_fixed_window_ending_now():
 
     from app.server.app import TunerApp
     from app.server.panel_ranges import PLOT_SIGNALS, PLOT_WINDOW
-
-    try:
-        from browser_util import free_port
-    except ImportError:
-        from tests.browser_util import free_port
 
     server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
     sim = Simulation()

@@ -7,16 +7,8 @@ import time
 
 import numpy as np
 import pytest
-
-try:
-    from browser_util import wait_until
-except ImportError:  # tests/ imported as a package
-    from tests.browser_util import wait_until
-
-try:
-    from app_util import assert_same_gains, joint_values, lane_snap
-except ImportError:  # tests/ imported as a package
-    from tests.app_util import assert_same_gains, joint_values, lane_snap
+from app_util import assert_same_gains, joint_values, lane_snap
+from browser_util import wait_until
 
 
 @pytest.fixture(scope="module")
