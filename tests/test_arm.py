@@ -6,11 +6,10 @@ import numpy as np
 import pinocchio as pin
 import pytest
 import trimesh
-from scipy.optimize import minimize
+from friction_util import box_qp_reference, random_box_qp
+from run_util import kernel_and_plain_lanes, run_dragged
 
 from app.run.arm_lanes import limit_virtual_object, make_arm_lane, run_arm
-from app.run.loop import Lane
-from app.run.loop import run as loop_run
 from controllers import Gains
 from plants.arm import Arm, ArmParamError, ArmParams, solve_friction
 from plants.hand import HandParams, SpringHand
@@ -122,21 +121,14 @@ def test_solve_friction_satisfies_kkt(seed):
     """Random SPD W: the result meets the box-LCP conditions and equals a projected-gradient
     reference solution (scipy) of the dual QP min ½λᵀWλ − λᵀu, |λ| ≤ c."""
     rng = np.random.default_rng(seed)
-    n = 6
-    G = rng.normal(size=(n, n))
-    W = G @ G.T + 0.2 * np.eye(n)
-    u = rng.normal(size=n)
-    c = np.abs(rng.normal(size=n)) * rng.choice([0.1, 1.0, 3.0])
+    W, u, c = random_box_qp(rng)
     v, lam = solve_friction(W, u, c)
     np.testing.assert_allclose(v, u - W @ lam, atol=1e-12)
     assert np.all(np.abs(lam) <= c * (1 + 1e-12))
     moving = v != 0.0
     np.testing.assert_allclose(lam[moving], c[moving] * np.sign(v[moving]), rtol=1e-12)
     # reference: the dual box QP by scipy's bounded quasi-Newton solver
-    res = minimize(lambda x: 0.5 * x @ W @ x - x @ u, np.zeros(n), jac=lambda x: W @ x - u,
-                   bounds=list(zip(-c, c)), method="L-BFGS-B",
-                   options={"ftol": 1e-15, "gtol": 1e-12, "maxiter": 10000})
-    np.testing.assert_allclose(lam, res.x, atol=1e-5)
+    np.testing.assert_allclose(lam, box_qp_reference(W, u, c), atol=1e-5)
 
 
 def finite_difference_jacobian(arm: Arm, q: np.ndarray, eps: float = 1e-6) -> np.ndarray:
@@ -333,23 +325,8 @@ def test_fused_kernel_equals_the_lead_servo_and_admittance(variant):
     gains = Gains(K=np.full(6, 5000.0), B=np.full(6, 50.0), L=np.full(6, 1000.0), M=1.0,
                   H=0.2, J=0.01, F=np.array([5.0, 5.0, 3.0, 2.0, 2.0, 2.0]))
 
-    class Motion:
-        def __init__(self, x0):
-            self.x0 = x0
-
-        def target(self, t):
-            return self.x0 + np.array([0.0, 0.1 * t, 0.05 * t])
-
-    fused = make_arm_lane(variant, gains, (0.5, 0.5))
-    ref = make_arm_lane(variant, gains, (0.5, 0.5))
-    plain = Lane(ref.name, ref.servo, ref.admittance, ref.plant, ref.f_d)
-    motion = Motion(fused.plant.tool_position())
-    a = run_arm([fused], 0.4, hand_motion=motion)[0]
-
-    def before(t, k):
-        plain.plant.hand_target = motion.target(t)
-
-    b = loop_run([plain], 0.4, 1e-3, before_step=before)[0]
+    fused, plain = kernel_and_plain_lanes(variant, gains)
+    a, b = run_dragged(fused, plain, 0.4)  # the tool dragged at (0, 0.1, 0.05) m/s
     for name in ("p", "p_d", "tau", "f", "sigma"):  # rounding: 1e-8 of the signal's range
         x, y = getattr(a, name), getattr(b, name)
         np.testing.assert_allclose(x, y, rtol=0, atol=1e-8 * np.abs(y).max(), err_msg=name)
@@ -361,9 +338,7 @@ def test_fused_kernel_equals_the_lead_servo_and_admittance(variant):
 def test_kernel_picks_up_live_gain_and_virtual_object_changes():
     gains = Gains(K=np.full(6, 5000.0), B=np.full(6, 50.0), L=np.full(6, 1000.0), M=1.0,
                   H=0.2, J=0.01, F=np.full(6, 5.0))
-    fused = make_arm_lane("psmc2+aff", gains, (0.5, 0.5))
-    ref = make_arm_lane("psmc2+aff", gains, (0.5, 0.5))
-    plain = Lane(ref.name, ref.servo, ref.admittance, ref.plant, ref.f_d)
+    fused, plain = kernel_and_plain_lanes("psmc2+aff", gains)
     for lane in (fused, plain):
         lane.reset()
         lane.plant.hand_target = lane.plant.tool_position() + np.array([0.0, 0.05, 0.0])

@@ -6,12 +6,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.optimize import minimize
+from friction_util import box_qp_reference, random_box_qp
+from run_util import Drag, kernel_and_plain_lanes, run_dragged
 
 from app.run import joint_servo_kernel as lane_kernel
 from app.run.arm_lanes import limit_virtual_object, make_arm_lane, run_arm
-from app.run.loop import Lane
-from app.run.loop import run as loop_run
 from controllers import Gains, make_controller
 from plants import arm_physics
 from plants.arm import Arm, ArmParams
@@ -26,16 +25,6 @@ GAINS = Gains(K=np.full(6, 5000.0), B=np.full(6, 50.0), L=np.full(6, 1000.0), M=
               H=0.2, J=0.01, F=np.array([5.0, 5.0, 3.0, 2.0, 2.0, 2.0]))
 SIGNALS = ("p", "p_d", "tau", "f", "sigma")
 EXTRA = ("x", "xdot", "f_sensor")
-
-
-class Drag:
-    """The hand drags the tool point along a line (then the torques saturate)."""
-
-    def __init__(self, x0, velocity=(0.0, 0.1, 0.05)):
-        self.x0, self.vel = np.asarray(x0, float), np.asarray(velocity, float)
-
-    def target(self, t):
-        return self.x0 + self.vel * t
 
 
 def close(a, b, name, rel=1e-9):
@@ -127,16 +116,8 @@ def test_stuck_joints_stay_exactly_still_in_the_kernel():
 def test_kernel_equals_the_modular_servo_and_admittance(backend, variant):
     """ArmLane (numba: one compiled call per sample) gives the traces of app.run.loop.run on a
     plain Lane (controllers' servo.step and Admittance.step on the same kind of arm)."""
-    fused = make_arm_lane(variant, GAINS, (0.5, 0.5), backend=backend)
-    ref = make_arm_lane(variant, GAINS, (0.5, 0.5), backend=backend)
-    plain = Lane(ref.name, ref.servo, ref.admittance, ref.plant, ref.f_d)
-    motion = Drag(fused.plant.tool_position())
-    a = run_arm([fused], 0.4, hand_motion=motion)[0]
-
-    def before(t, k):
-        plain.plant.hand_target = motion.target(t)
-
-    b = loop_run([plain], 0.4, 1e-3, before_step=before)[0]
+    fused, plain = kernel_and_plain_lanes(variant, GAINS, backend=backend)
+    a, b = run_dragged(fused, plain, 0.4)
     for name in SIGNALS:
         close(getattr(a, name), getattr(b, name), name, rel=1e-8)
     assert a.saturated.any() and (~a.saturated).any()
@@ -148,20 +129,12 @@ def test_kernel_virtual_object_limits_equal_the_modular_admittance(backend, vari
     """The limits on the virtual object's state (controllers.admittance) in the compiled
     copy and the numpy path give the modular Admittance.step's traces, through clamping at
     both position limits and at the speed limit."""
-    fused = make_arm_lane(variant, GAINS, (0.5, 0.5), backend=backend)
-    ref = make_arm_lane(variant, GAINS, (0.5, 0.5), backend=backend)
-    plain = Lane(ref.name, ref.servo, ref.admittance, ref.plant, ref.f_d)
+    fused, plain = kernel_and_plain_lanes(variant, GAINS, backend=backend)
     q0 = fused.plant.position()
     lower, upper = q0 - 0.04, q0 + 0.04
     for lane in (fused, plain):
         lane.admittance.set_limits(lower, upper, np.full(6, 0.3))
-    motion = Drag(fused.plant.tool_position(), (0.0, 0.3, 0.15))
-    a = run_arm([fused], 0.6, hand_motion=motion)[0]
-
-    def before(t, k):
-        plain.plant.hand_target = motion.target(t)
-
-    b = loop_run([plain], 0.6, 1e-3, before_step=before)[0]
+    a, b = run_dragged(fused, plain, 0.6, (0.0, 0.3, 0.15))
     for name in SIGNALS:
         close(getattr(a, name), getattr(b, name), name, rel=1e-8)
     assert (a.p_d == upper).any() and (a.p_d == lower).any()  # clamped on both sides
@@ -186,9 +159,7 @@ def test_arm_lanes_give_the_virtual_object_the_urdf_limits():
 def test_live_changes_take_effect_next_step(backend):
     """Gains, virtual object, hand parameters, environment and the servo object itself,
     changed between samples, act from the next sample exactly as on the modular lane."""
-    fused = make_arm_lane("psmc2+aff", GAINS, (0.5, 0.5), backend=backend)
-    ref = make_arm_lane("psmc2+aff", GAINS, (0.5, 0.5), backend=backend)
-    plain = Lane(ref.name, ref.servo, ref.admittance, ref.plant, ref.f_d)
+    fused, plain = kernel_and_plain_lanes("psmc2+aff", GAINS, backend=backend)
     for lane in (fused, plain):
         lane.reset()
         lane.plant.hand_target = lane.plant.tool_position() + np.array([0.0, 0.05, 0.0])
@@ -227,11 +198,8 @@ def test_kernel_friction_solver_matches_numpy_and_the_qp(seed):
     """Random SPD W, cold start: the compiled solver gives the numpy solver's λ, and both
     solve the dual box QP (scipy reference)."""
     rng = np.random.default_rng(100 + seed)
-    n = 6
-    G = rng.normal(size=(n, n))
-    W = G @ G.T + 0.2 * np.eye(n)
-    u = rng.normal(size=n)
-    c = np.abs(rng.normal(size=n)) * rng.choice([0.1, 1.0, 3.0])
+    W, u, c = random_box_qp(rng)
+    n = len(u)
     v_ref, lam_ref = solve_friction_numpy(W, u, c)
     v, lam = np.empty(n), np.empty(n)
     arm_physics.solve_friction(W, np.linalg.inv(W), u, c, np.zeros(n, bool), np.sign(u), False,
@@ -239,10 +207,7 @@ def test_kernel_friction_solver_matches_numpy_and_the_qp(seed):
     np.testing.assert_allclose(lam, lam_ref, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(v, u - W @ lam, atol=1e-12)
     np.testing.assert_array_equal(v == 0.0, v_ref == 0.0)
-    res = minimize(lambda x: 0.5 * x @ W @ x - x @ u, np.zeros(n), jac=lambda x: W @ x - u,
-                   bounds=list(zip(-c, c)), method="L-BFGS-B",
-                   options={"ftol": 1e-15, "gtol": 1e-12, "maxiter": 10000})
-    np.testing.assert_allclose(lam, res.x, atol=1e-5)
+    np.testing.assert_allclose(lam, box_qp_reference(W, u, c), atol=1e-5)
 
 
 def test_state_attributes_are_fresh_each_step_and_faults_are_seen():

@@ -10,12 +10,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from run_util import assert_same_traces, exp1_lanes
 
 from app.experiments.common import (
     PAPER_GAINS,
-    VIRTUAL_OBJECT,
     ConstantSchedule,
-    SquareSchedule,
     contact_position,
     make_environment,
     make_lane,
@@ -24,31 +23,14 @@ from app.experiments.common import (
 from app.run import batch1dof
 from controllers import VARIANTS, Gains
 from plants.contact import NoContact, Wall
-from plants.hand import BackAndForth, SpringHand1D
+from plants.hand import BackAndForth
 from plants.joint1dof import Joint1DOFParams
 from plants.sensor import SensorParams
 
-SIGNALS = ("t", "p", "p_d", "tau", "f", "f_d", "sigma", "saturated")
-
 
 def _same(ref, got):
-    assert [t.name for t in ref] == [t.name for t in got]
-    for a, b in zip(ref, got):
-        for s in SIGNALS:
-            np.testing.assert_array_equal(getattr(a, s), getattr(b, s), err_msg=f"{a.name}.{s}")
-        assert a.extra.get("diverged_at") == b.extra.get("diverged_at")
-
-
-def _lanes(env_kind, hand=False, variants=VARIANTS, sensor=None, gains=PAPER_GAINS, **kw):
-    env = make_environment(env_kind)
-    p0 = contact_position(env, 1.0)
-    vo = VIRTUAL_OBJECT.get(env_kind, (1.0, 1.0))
-    f_d = SquareSchedule() if env_kind != "free" else ConstantSchedule(2.0)
-    return [
-        make_lane(v, gains, env, vo, p0, f_d, hand=SpringHand1D() if hand else None,
-                  sensor=sensor, **kw)
-        for v in variants
-    ]
+    """The batch and run_1dof agree to the bit, and on when each lane diverged."""
+    assert_same_traces(ref, got, diverged_at=True)
 
 
 @pytest.mark.parametrize("parallel", [True, False], ids=["prange", "serial"])
@@ -57,8 +39,9 @@ def _lanes(env_kind, hand=False, variants=VARIANTS, sensor=None, gains=PAPER_GAI
 def test_every_variant_equals_run_1dof(env_kind, hand, parallel):
     env = make_environment(env_kind)
     motion = BackAndForth(center=contact_position(env, 1.0), fade_in=0.1) if hand else None
-    ref = run_1dof(_lanes(env_kind, hand), 1.2, hand_motion=motion, on_diverge="stop")
-    got = batch1dof.run_lanes(_lanes(env_kind, hand), 1.2, hand_motion=motion, parallel=parallel)
+    ref = run_1dof(exp1_lanes(env_kind, hand), 1.2, hand_motion=motion, on_diverge="stop")
+    got = batch1dof.run_lanes(exp1_lanes(env_kind, hand), 1.2, hand_motion=motion,
+                              parallel=parallel)
     _same(ref, got)
     if env_kind != "free":  # the runs did something: contact, switching f_d, saturation
         assert all(np.min(tr.f) < -0.5 for tr in got)
@@ -78,7 +61,7 @@ def test_one_batch_mixes_environments_variants_gains_and_hands():
             env_kind = ("pole", "rubber", "free")[i % 3]
             g = PAPER_GAINS.replace(K=float(rng.uniform(2e4, 2e5)), L=float(rng.uniform(1e4, 3e5)),
                                     F=float(rng.uniform(10, 40)))
-            (lane,) = _lanes(env_kind, hand=i % 2 == 1, variants=(VARIANTS[i % 6],), gains=g,
+            (lane,) = exp1_lanes(env_kind, hand=i % 2 == 1, variants=(VARIANTS[i % 6],), gains=g,
                              plant_params=Joint1DOFParams(mass=float(rng.uniform(6, 14))))
             lanes.append(lane)
             p0 = lane.plant.position_scalar()
@@ -100,46 +83,46 @@ def test_one_batch_mixes_environments_variants_gains_and_hands():
 @pytest.mark.parametrize("order", [1, 2])
 def test_noisy_filtered_sensor_draws_the_same_noise(order):
     sensor = SensorParams(noise_std=0.05, cutoff_hz=100.0, order=order, seed=3)
-    ref = run_1dof(_lanes("rubber", True, sensor=sensor), 0.6, on_diverge="stop")
-    got = batch1dof.run_lanes(_lanes("rubber", True, sensor=sensor), 0.6)
+    ref = run_1dof(exp1_lanes("rubber", True, sensor=sensor), 0.6, on_diverge="stop")
+    got = batch1dof.run_lanes(exp1_lanes("rubber", True, sensor=sensor), 0.6)
     _same(ref, got)
     assert np.std(np.diff(got[0].f[:, 0])) > 1e-3  # the noise is there
     # a filter alone (no noise) and noise alone (no filter)
     for sp in (SensorParams(cutoff_hz=30.0, order=order), SensorParams(noise_std=0.2, seed=1)):
-        _same(run_1dof(_lanes("pole", sensor=sp), 0.6, on_diverge="stop"),
-              batch1dof.run_lanes(_lanes("pole", sensor=sp), 0.6))
+        _same(run_1dof(exp1_lanes("pole", sensor=sp), 0.6, on_diverge="stop"),
+              batch1dof.run_lanes(exp1_lanes("pole", sensor=sp), 0.6))
 
 
 def test_substeps_are_run_as_the_plant_runs_them():
     params = Joint1DOFParams(mass=1.0)  # the stiff pole against 1 kg needs substeps
-    lanes = _lanes("pole", True, plant_params=params)
+    lanes = exp1_lanes("pole", True, plant_params=params)
     assert lanes[0].plant.substeps > 1
     motion = BackAndForth(amplitude=0.01, center=lanes[0].plant.position_scalar(), fade_in=0.1)
-    ref = run_1dof(_lanes("pole", True, plant_params=params), 0.6, hand_motion=motion,
+    ref = run_1dof(exp1_lanes("pole", True, plant_params=params), 0.6, hand_motion=motion,
                    on_diverge="stop")
     _same(ref, batch1dof.run_lanes(lanes, 0.6, hand_motion=motion))
     fixed = Joint1DOFParams(substeps=4)
-    _same(run_1dof(_lanes("rubber", plant_params=fixed), 0.6, on_diverge="stop"),
-          batch1dof.run_lanes(_lanes("rubber", plant_params=fixed), 0.6))
+    _same(run_1dof(exp1_lanes("rubber", plant_params=fixed), 0.6, on_diverge="stop"),
+          batch1dof.run_lanes(exp1_lanes("rubber", plant_params=fixed), 0.6))
 
 
 def test_constant_hand_target_and_hand_without_target():
-    a, b = _lanes("free", True, ("psmc+aff", "spid")), _lanes("free", True, ("psmc+aff", "spid"))
+    a, b = (exp1_lanes("free", True, ("psmc+aff", "spid")) for _ in range(2))
     for lane in a + b:
         lane.plant.hand_target = 0.05
     got = batch1dof.run_lanes(a, 0.5)
     _same(run_1dof(b, 0.5, on_diverge="stop"), got)
     assert got[0].p[-1, 0] > 0.01  # pulled toward the target
     # a hand object with no target is off
-    _same(run_1dof(_lanes("pole", True), 0.3, on_diverge="stop"),
-          batch1dof.run_lanes(_lanes("pole", True), 0.3))
+    _same(run_1dof(exp1_lanes("pole", True), 0.3, on_diverge="stop"),
+          batch1dof.run_lanes(exp1_lanes("pole", True), 0.3))
 
 
 def test_a_diverged_lane_stops_at_the_same_chunk_and_the_others_go_on():
     def build():
         bad = make_lane("psmc", PAPER_GAINS, NoContact(), (1.0, 1.0), 0.0, ConstantSchedule(5.0),
                         plant_params=Joint1DOFParams(coulomb=0.0, speed_limit=0.2))
-        return [bad] + _lanes("pole", variants=("psmc2+aff",))
+        return [bad] + exp1_lanes("pole", variants=("psmc2+aff",))
 
     lanes = build()
     got = batch1dof.run_lanes(lanes, 2.0)
@@ -151,35 +134,35 @@ def test_a_diverged_lane_stops_at_the_same_chunk_and_the_others_go_on():
 
 
 def test_run_batch_records_only_what_is_asked_and_refuses_unknown_signals():
-    lanes = _lanes("pole", variants=("psmc2+aff", "spid+aff"))
+    lanes = exp1_lanes("pole", variants=("psmc2+aff", "spid+aff"))
     batch = batch1dof.pack(lanes, 0.3)
     sig, end = batch1dof.run_batch(batch, ("f", "tau"), parallel=False)
     assert set(sig) == {"f", "tau"} and sig["f"].shape == (2, 300)
     assert end.tolist() == [300, 300]
-    ref = run_1dof(_lanes("pole", variants=("psmc2+aff", "spid+aff")), 0.3)
+    ref = run_1dof(exp1_lanes("pole", variants=("psmc2+aff", "spid+aff")), 0.3)
     np.testing.assert_array_equal(sig["f"], np.stack([tr.f[:, 0] for tr in ref]))
     with pytest.raises(ValueError, match="cannot record.*'x'"):
         batch1dof.run_batch(batch, ("x",))
     # a shared f_d given as samples
-    batch = batch1dof.pack(_lanes("pole", variants=("psmc2",)), 0.3, f_d=[-4.0] * 300)
+    batch = batch1dof.pack(exp1_lanes("pole", variants=("psmc2",)), 0.3, f_d=[-4.0] * 300)
     sig, _ = batch1dof.run_batch(batch, ("f",))
     ref = run_1dof([make_lane("psmc2", PAPER_GAINS, Wall(), (5.0, 5.0), contact_position(Wall(), 1),
                               ConstantSchedule(-4.0))], 0.3)
     np.testing.assert_array_equal(sig["f"][0], ref[0].f[:, 0])
     with pytest.raises(ValueError, match="f_d has 10 samples"):
-        batch1dof.pack(_lanes("pole", variants=("psmc2",)), 0.3, f_d=[-4.0] * 10)
+        batch1dof.pack(exp1_lanes("pole", variants=("psmc2",)), 0.3, f_d=[-4.0] * 10)
 
 
 def test_lanes_the_kernel_does_not_cover_are_refused_with_the_reason():
-    (elastic,) = _lanes("pole", variants=("psmc2",), plant_params=Joint1DOFParams(elastic=True))
+    (elastic,) = exp1_lanes("pole", variants=("psmc2",), plant_params=Joint1DOFParams(elastic=True))
     assert "elastic" in batch1dof.batch_reason(elastic)
     gains = Gains(**{k: np.array([v]) for k, v in PAPER_GAINS.as_dict().items()})
-    (arrays,) = _lanes("pole", variants=("psmc2",), gains=gains)
+    (arrays,) = exp1_lanes("pole", variants=("psmc2",), gains=gains)
     assert "not scalar" in batch1dof.batch_reason(arrays)
-    (limited,) = _lanes("pole", variants=("psmc2",))
+    (limited,) = exp1_lanes("pole", variants=("psmc2",))
     limited.admittance.set_limits(-0.01, 0.01)
     assert "limits" in batch1dof.batch_reason(limited)
-    (ok,) = _lanes("rubber", variants=("spid",))
+    (ok,) = exp1_lanes("rubber", variants=("spid",))
     assert batch1dof.batch_reason(ok) is None
     with pytest.raises(ValueError, match="cannot run batched: elastic"):
         batch1dof.run_lanes([ok, elastic], 0.1)

@@ -13,27 +13,22 @@ import math
 
 import numpy as np
 import pytest
+from run_util import assert_same_traces, exp1_lanes
 
 from app import metrics
 from app.experiments import exp1, exp2, exp3
 from app.experiments.common import (
     PAPER_GAINS,
-    VIRTUAL_OBJECT,
     ConstantSchedule,
-    SquareSchedule,
-    contact_position,
-    make_environment,
     make_lane,
     run_1dof,
 )
 from app.run.loop import Trace, run
-from controllers import LABELS, VARIANTS
+from controllers import LABELS
 from plants.contact import NoContact
 from plants.hand import BackAndForth, SpringHand1D
 from plants.joint1dof import Joint1DOFParams
 from plants.sensor import SensorParams
-
-SIGNALS = ("t", "p", "p_d", "tau", "f", "f_d", "sigma", "saturated")
 
 
 # -- metrics on tiny arrays -----------------------------------------------------------------
@@ -101,28 +96,11 @@ def test_force_metrics_of_a_trace():
 
 
 # -- the fast loop is app.run.loop.run ----------------------------------------------------------
-def _same(a, b):
-    for x, y in zip(a, b):
-        assert x.name == y.name
-        for s in SIGNALS:
-            np.testing.assert_array_equal(getattr(x, s), getattr(y, s), err_msg=f"{x.name}.{s}")
-
-
 def test_run_1dof_equals_loop_run_in_contact_with_sensor_noise_and_filter():
-    env = make_environment("rubber")
     sensor = SensorParams(noise_std=0.05, cutoff_hz=100.0, order=2, seed=3)
-
-    def lanes():
-        p0 = contact_position(env, 1.0)
-        return [
-            make_lane(
-                v, PAPER_GAINS, env, VIRTUAL_OBJECT["rubber"], p0, SquareSchedule(), sensor=sensor
-            )
-            for v in VARIANTS
-        ]
-
-    fast, ref = run_1dof(lanes(), 0.7), run(lanes(), 0.7, 1e-3)
-    _same(fast, ref)
+    fast = run_1dof(exp1_lanes("rubber", sensor=sensor), 0.7)
+    ref = run(exp1_lanes("rubber", sensor=sensor), 0.7, 1e-3)
+    assert_same_traces(fast, ref)
     assert np.any(fast[0].saturated) and np.any(fast[0].f < 0)  # the run did something
 
 
@@ -151,7 +129,7 @@ def test_run_1dof_equals_loop_run_with_a_scripted_hand_and_an_elastic_joint():
         for lane in ref_lanes:
             lane.plant.hand_target = motion.target(t)
 
-    _same(fast, run(ref_lanes, 2.5, 1e-3, before_step=before_step))
+    assert_same_traces(fast, run(ref_lanes, 2.5, 1e-3, before_step=before_step))
     assert np.max(np.abs(fast[0].f)) > 5.0
 
 

@@ -8,11 +8,11 @@ import math
 
 import numpy as np
 import pytest
+from run_util import assert_same_traces, exp1_lanes
 
 import app.experiments.common as common
 from app.experiments.common import (
     PAPER_GAINS,
-    VIRTUAL_OBJECT,
     ConstantSchedule,
     SquareSchedule,
     contact_position,
@@ -27,8 +27,6 @@ from plants.contact import NoContact, Wall
 from plants.hand import BackAndForth, SpringHand1D
 from plants.joint1dof import Joint1DOFParams
 from plants.sensor import SensorParams
-
-SIGNALS = ("t", "p", "p_d", "tau", "f", "f_d", "sigma", "saturated")
 
 
 @pytest.fixture
@@ -45,16 +43,6 @@ def spy(monkeypatch):
     return calls
 
 
-def _same(a, b, extra=()):
-    assert len(a) == len(b)
-    for x, y in zip(a, b):
-        assert x.name == y.name
-        for s in SIGNALS:
-            np.testing.assert_array_equal(getattr(x, s), getattr(y, s), err_msg=f"{x.name}.{s}")
-        for s in extra:
-            np.testing.assert_array_equal(x.extra[s], y.extra[s], err_msg=f"{x.name}.{s}")
-
-
 def _state(lane):
     """Everything the per-call path leaves behind in the lane's objects."""
     s, a, pl = lane.servo, lane.admittance, lane.plant
@@ -69,25 +57,13 @@ def _state(lane):
     )
 
 
-def _lanes(env_kind, hand, variants=VARIANTS, sensor=None, **kw):
-    env = make_environment(env_kind)
-    p0 = contact_position(env, 1.0)
-    vo = VIRTUAL_OBJECT.get(env_kind, (1.0, 1.0))
-    f_d = SquareSchedule() if env_kind != "free" else ConstantSchedule(2.0)
-    return [
-        make_lane(v, PAPER_GAINS, env, vo, p0, f_d, hand=SpringHand1D() if hand else None,
-                  sensor=sensor, **kw)
-        for v in variants
-    ]
-
-
 @pytest.mark.parametrize("hand", [False, True], ids=["no-hand", "hand"])
 @pytest.mark.parametrize("env_kind", ["pole", "rubber", "free"])
 def test_fused_equals_per_call_and_loop_run_for_every_variant(env_kind, hand, spy):
     env = make_environment(env_kind)
     motion = BackAndForth(center=contact_position(env, 1.0), fade_in=0.1) if hand else None
     duration = 0.6  # Exp I's schedule switches at 0.5 s
-    fused_lanes, call_lanes, ref_lanes = (_lanes(env_kind, hand) for _ in range(3))
+    fused_lanes, call_lanes, ref_lanes = (exp1_lanes(env_kind, hand) for _ in range(3))
     for lane in fused_lanes:
         assert fast1dof.fused_reason(lane.servo, lane.admittance, lane.plant) is not None
         lane.reset()  # the admittance's scalar state exists after a reset
@@ -102,8 +78,8 @@ def test_fused_equals_per_call_and_loop_run_for_every_variant(env_kind, hand, sp
             lane.plant.hand_target = motion.target(t)
 
     ref = run(ref_lanes, duration, 1e-3, before_step=before_step if hand else None)
-    _same(fused, calls, extra=("p_link", "f_env", "f_hand"))
-    _same(fused, ref)
+    assert_same_traces(fused, calls, extra=("p_link", "f_env", "f_hand"))
+    assert_same_traces(fused, ref)
     for a, b in zip(fused_lanes, call_lanes):
         assert _state(a) == _state(b), a.name
     # The runs did something: contact and saturation, or motion in free space.
@@ -121,9 +97,9 @@ def test_fused_equals_per_call_and_loop_run_for_every_variant(env_kind, hand, sp
 def test_noisy_filtered_sensor_runs_fused_with_the_same_noise_stream(spy):
     for order in (1, 2):
         sensor = SensorParams(noise_std=0.05, cutoff_hz=100.0, order=order, seed=3)
-        a, b = (_lanes("rubber", False, ("psmc2+aff", "spid"), sensor=sensor) for _ in range(2))
+        a, b = (exp1_lanes("rubber", False, ("psmc2+aff", "spid"), sensor=sensor) for _ in range(2))
         fused, calls = run_1dof(a, 0.6), run_1dof(b, 0.6, fused=False)
-        _same(fused, calls)
+        assert_same_traces(fused, calls)
         assert [_state(x) for x in a] == [_state(y) for y in b]
         assert np.std(np.diff(fused[0].f[:, 0])) > 1e-3  # the noise is there
     assert len(spy) == 4
@@ -131,16 +107,17 @@ def test_noisy_filtered_sensor_runs_fused_with_the_same_noise_stream(spy):
 
 def test_hand_object_without_target_and_a_constant_target(spy):
     # Hand attached but never given a target: off, f_hand = 0 (the plant writes 0.0).
-    a, b = (_lanes("pole", True, ("psmc2+aff",)) for _ in range(2))
-    _same(run_1dof(a, 0.3, record_extra=True), run_1dof(b, 0.3, record_extra=True, fused=False),
-          extra=("f_hand", "f_env"))
+    a, b = (exp1_lanes("pole", True, ("psmc2+aff",)) for _ in range(2))
+    assert_same_traces(run_1dof(a, 0.3, record_extra=True),
+                       run_1dof(b, 0.3, record_extra=True, fused=False), extra=("f_hand", "f_env"))
     assert _state(a[0]) == _state(b[0]) and a[0].plant.hand_target is None
     # A target set once by the caller, no hand_motion: the hand pulls with a fixed target.
-    a, b = (_lanes("free", True, ("psmc+aff", "spid+aff")) for _ in range(2))
+    a, b = (exp1_lanes("free", True, ("psmc+aff", "spid+aff")) for _ in range(2))
     for lane in a + b:
         lane.plant.hand_target = 0.05
     fa = run_1dof(a, 0.5, record_extra=True)
-    _same(fa, run_1dof(b, 0.5, record_extra=True, fused=False), extra=("f_hand", "p_link"))
+    assert_same_traces(fa, run_1dof(b, 0.5, record_extra=True, fused=False),
+                       extra=("f_hand", "p_link"))
     assert fa[0].p[-1, 0] > 0.01  # pulled toward the target
     assert [_state(x) for x in a] == [_state(y) for y in b]
     assert len(spy) == 3
@@ -148,7 +125,7 @@ def test_hand_object_without_target_and_a_constant_target(spy):
 
 def test_a_run_can_be_continued_by_either_path_after_a_retune(spy):
     def fresh():
-        return _lanes("pole", False, ("psmc2+aff", "spid+aff"))
+        return exp1_lanes("pole", False, ("psmc2+aff", "spid+aff"))
 
     def retune(lanes):
         for lane in lanes:
@@ -164,8 +141,8 @@ def test_a_run_can_be_continued_by_either_path_after_a_retune(spy):
         t2 = run_1dof(lanes, 0.4, fused=second, reset=False)
         results.append((t1, t2, [_state(x) for x in lanes]))
     for t1, t2, st in results[1:]:
-        _same(t1, results[0][0])
-        _same(t2, results[0][1])
+        assert_same_traces(t1, results[0][0])
+        assert_same_traces(t2, results[0][1])
         assert st == results[0][2]
     # the continued run starts where the first ended (no reset): p_d carries over
     assert results[0][1][0].p_d[0, 0] != results[0][0][0].p_d[0, 0]
@@ -182,7 +159,7 @@ def test_diverged_lane_stops_or_raises_as_on_the_per_call_path(spy):
     fa, fb = run_1dof([a], 2.0, on_diverge="stop")[0], run_1dof([b], 2.0, on_diverge="stop",
                                                                  fused=False)[0]
     assert a.diverged and b.diverged
-    _same([fa], [fb])
+    assert_same_traces([fa], [fb])
     assert fa.extra["diverged_at"] == fb.extra["diverged_at"] < 2.0
     assert np.isnan(fa.p[-1, 0])
     assert _state(a) == _state(b)
@@ -237,7 +214,7 @@ def test_unsupported_lanes_fall_back_to_the_per_call_path(case, reason, spy):
     fast = run_1dof([build()], 0.6, hand_motion=motion, record_extra=True)
     assert spy == []  # the kernel was not used
     calls = run_1dof([build()], 0.6, hand_motion=motion, record_extra=True, fused=False)
-    _same(fast, calls, extra=("p_link", "f_env", "f_hand"))
+    assert_same_traces(fast, calls, extra=("p_link", "f_env", "f_hand"))
     assert np.min(fast[0].f) < -0.5
     if case == "servo subclass":  # its own step_scalar ran: τ reaches F + 0.5
         assert np.max(np.abs(fast[0].tau)) == PAPER_GAINS.F + 0.5
@@ -247,7 +224,7 @@ def test_unsupported_lanes_fall_back_to_the_per_call_path(case, reason, spy):
         def before_step(t, k):
             ref_lane.plant.hand_target = motion.target(t)
 
-        _same(fast, run([ref_lane], 0.6, 1e-3, before_step=before_step))
+        assert_same_traces(fast, run([ref_lane], 0.6, 1e-3, before_step=before_step))
 
 
 def test_non_scalar_gains_are_not_fused():
@@ -261,7 +238,7 @@ def test_non_scalar_gains_are_not_fused():
 
 def test_run_fused_direct_call_fills_buffers_and_leaves_the_objects_as_step_scalar_does():
     def build():
-        lane = _lanes("rubber", True, ("psmc2",))[0]
+        lane = exp1_lanes("rubber", True, ("psmc2",))[0]
         lane.reset()
         return lane
 
@@ -301,7 +278,7 @@ def test_bench_kernel_rows_measure_the_same_trace():
 
 
 def test_kernel_reads_its_parameters_from_the_objects():
-    lane = _lanes("pole", False, ("psmc+aff",))[0]
+    lane = exp1_lanes("pole", False, ("psmc+aff",))[0]
     lane.reset()
     before = lane.servo._scalar
     lane.servo.gains = dataclasses.replace(PAPER_GAINS, F=5.0)

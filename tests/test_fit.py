@@ -68,19 +68,35 @@ def test_clean_ur5_log_recovers_every_joint_exactly():
     np.testing.assert_allclose(res.estimate["viscous"], TRUE_UR5["viscous"], rtol=1e-5)
 
 
+def _real_logs(tmp_path_factory, preset, true_plant, duration, stribeck, folder):
+    """The prior ``preset`` and a real-looking log (:data:`REAL`, Stribeck friction) of its
+    plant set to ``true_plant``, written as CSV and as MCAP under a fresh ``folder``."""
+    prior = load_preset(preset)
+    truth = _with_plant(prior, true_plant)
+    log = record(truth, RecordOptions(duration=duration, stribeck=stribeck, **REAL))
+    d = tmp_path_factory.mktemp(folder)
+    return prior, {"csv": write_csv(log, d / "log.csv"), "mcap": write_mcap(log, d / "log.mcap")}
+
+
+def _problem(logs, fmt):
+    """The prior of a ``_real_logs`` pair and the fit problem of its log in format ``fmt``."""
+    prior, paths = logs
+    return prior, prepare(read_log(paths[fmt]), prior)
+
+
 @pytest.fixture(scope="module")
 def real_1dof_logs(tmp_path_factory):
-    prior = load_preset("exp1-pole")
-    truth = _with_plant(prior, TRUE_1DOF)
-    log = record(truth, RecordOptions(duration=20.0, stribeck=(1.5, 0.01), **REAL))
-    d = tmp_path_factory.mktemp("logs1")
-    return prior, {"csv": write_csv(log, d / "log.csv"), "mcap": write_mcap(log, d / "log.mcap")}
+    return _real_logs(tmp_path_factory, "exp1-pole", TRUE_1DOF, 20.0, (1.5, 0.01), "logs1")
+
+
+@pytest.fixture(scope="module")
+def real_ur5_logs(tmp_path_factory):
+    return _real_logs(tmp_path_factory, "default", TRUE_UR5, 12.0, (1.5, 0.02), "logs6")
 
 
 @pytest.mark.parametrize("fmt", ["csv", "mcap"])
 def test_1dof_fit_on_a_real_looking_log(real_1dof_logs, fmt, tmp_path):
-    prior, paths = real_1dof_logs
-    prob = prepare(read_log(paths[fmt]), prior)
+    prior, prob = _problem(real_1dof_logs, fmt)
     res = fit(prob, ["mass", "coulomb", "viscous"])
     print(f"\n1-DOF {fmt}: " + ", ".join(
         f"{k} {res.estimate[k][0]:.4g} (true {v:g})" for k, v in TRUE_1DOF.items()))
@@ -113,19 +129,9 @@ def test_1dof_fit_on_a_real_looking_log(real_1dof_logs, fmt, tmp_path):
         assert paths_out["png"].stat().st_size > 10_000
 
 
-@pytest.fixture(scope="module")
-def real_ur5_logs(tmp_path_factory):
-    prior = load_preset("default")
-    truth = _with_plant(prior, TRUE_UR5)
-    log = record(truth, RecordOptions(duration=12.0, stribeck=(1.5, 0.02), **REAL))
-    d = tmp_path_factory.mktemp("logs6")
-    return prior, {"csv": write_csv(log, d / "log.csv"), "mcap": write_mcap(log, d / "log.mcap")}
-
-
 @pytest.mark.parametrize("fmt", ["csv", "mcap"])
 def test_ur5_fit_per_joint_on_a_real_looking_log(real_ur5_logs, fmt, tmp_path):
-    prior, paths = real_ur5_logs
-    prob = prepare(read_log(paths[fmt]), prior)
+    prior, prob = _problem(real_ur5_logs, fmt)
     res = fit(prob, ["rotor_inertia", "coulomb", "viscous"])
     g2 = float(prior.plant.get("gear_ratio", 100.0)) ** 2
     rot = res.estimate["rotor_inertia"] / g2
@@ -150,8 +156,7 @@ def test_window_clustered_sigma_agrees_with_the_bootstrap_and_margin_widens(real
                                                                              tmp_path):
     """Two independent estimates of the same spread: the sandwich over windows and refits
     on resampled windows agree within a factor of 2 (the plain s²(JᵀJ)⁻¹ is ~20x smaller)."""
-    prior, paths = real_1dof_logs
-    prob = prepare(read_log(paths["csv"]), prior)
+    prior, prob = _problem(real_1dof_logs, "csv")
     names = ["mass", "coulomb", "viscous"]
     jac = fit(prob, names, delay=1)
     boot = fit(prob, names, delay=1, bootstrap=16, seed=2)
@@ -171,8 +176,7 @@ def test_the_loop_fit_then_robust_then_tune_then_export(real_1dof_logs, tmp_path
     loads back with the same gains."""
     from app.cli import main as cli
 
-    prior, paths = real_1dof_logs
-    prob = prepare(read_log(paths["csv"]), prior)
+    prior, prob = _problem(real_1dof_logs, "csv")
     res = fit(prob, ["mass", "coulomb", "viscous"])
     fitted_path = write_outputs(prob, res, tmp_path / "fit", figure=False, margin=0.15)["toml"]
     box = load_preset(str(fitted_path)).uncertainty

@@ -42,15 +42,20 @@ def test_controllers_import_only_numpy(path):
 PLANTS_MAY_IMPORT = {"controllers.errors"}
 
 
-def _foreign_modules(path: Path) -> set[str]:
-    """Full names of the modules imported from ``controllers`` or ``app`` anywhere in ``path``."""
+def _imported_modules(path: Path) -> set[str]:
+    """Full names of the modules imported anywhere in ``path`` (also inside functions)."""
     names = set()
     for node in ast.walk(ast.parse(path.read_text(), str(path))):
         if isinstance(node, ast.Import):
             names.update(alias.name for alias in node.names)
         elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
             names.add(node.module)
-    return {n for n in names if n.split(".")[0] in {"controllers", "app"}}
+    return names
+
+
+def _foreign_modules(path: Path) -> set[str]:
+    """Full names of the modules imported from ``controllers`` or ``app`` anywhere in ``path``."""
+    return {n for n in _imported_modules(path) if n.split(".")[0] in {"controllers", "app"}}
 
 
 @pytest.mark.parametrize("path", _modules("plants"), ids=lambda p: p.name)
@@ -86,17 +91,6 @@ def test_the_rules_catch_a_violation(tmp_path):
 
 #: ``app/sim/`` is the headless simulation: the web app draws it, it knows nothing of the web app.
 SIM_MUST_NOT_IMPORT = ("viser", "app.server")
-
-
-def _imported_modules(path: Path) -> set[str]:
-    """Full names of the modules imported anywhere in ``path`` (also inside functions)."""
-    names = set()
-    for node in ast.walk(ast.parse(path.read_text(), str(path))):
-        if isinstance(node, ast.Import):
-            names.update(alias.name for alias in node.names)
-        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-            names.add(node.module)
-    return names
 
 
 def _forbidden_for_sim(path: Path) -> set[str]:

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from run_util import json_without_run_details
 
 from app.experiments.exp4 import lane_metrics
 from app.io.presets import build_lanes, hand_motion, load_preset
@@ -24,14 +25,6 @@ from app.map.compute import compute_map
 from app.run.arm_lanes import run_arm
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def _strip(data: dict) -> str:
-    """map.json without what differs by design between two runs: wall time and executor."""
-    data = dict(data)
-    data.pop("seconds")
-    data.pop("executor")
-    return json.dumps(data, sort_keys=True)
 
 
 def _small_map():
@@ -54,9 +47,9 @@ def test_local_and_a_two_worker_dask_cluster_give_identical_json():
         assert len(cluster.workers) == 2
     a, b = local.to_json(), remote.to_json()
     assert a["executor"] == "local" and b["executor"] == "dask"
-    assert _strip(a) == _strip(b)
+    assert json_without_run_details(a) == json_without_run_details(b)
     serial = compute_map(preset, x, y, ["psmc2+aff", "spid+aff"], 1.0, executor="serial")
-    assert _strip(serial.to_json()) == _strip(a)
+    assert json_without_run_details(serial.to_json()) == json_without_run_details(a)
     labels = set(np.ravel(a["maps"]["spid+aff"]["labels"]))
     assert len(labels) >= 2  # a map with something to compare
 
@@ -73,7 +66,7 @@ def test_cli_dask_without_address_starts_a_local_cluster(tmp_path):
     preset = load_preset("exp1-rubber")
     local = compute_map(preset, parse_axis("K:2e4:1e5:3"), parse_axis("L:2e4:1e5:2"),
                         ["psmc2+aff"], 0.6, executor="serial").to_json()
-    assert _strip(data) == _strip(local)
+    assert json_without_run_details(data) == json_without_run_details(local)
 
 
 def test_unreachable_scheduler_is_one_line_exit_2(tmp_path, monkeypatch):

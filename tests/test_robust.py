@@ -10,6 +10,7 @@ import json
 
 import numpy as np
 import pytest
+from run_util import json_without_run_details
 
 from app.experiments.common import run_1dof
 from app.experiments.exp1 import lane_metrics
@@ -166,13 +167,6 @@ def test_exp4_samples_equal_the_experiment_runner_to_the_bit():
 
 
 # -- executors ---------------------------------------------------------------------------
-def _strip(data: dict) -> str:
-    data = dict(data)
-    data.pop("seconds")
-    data.pop("executor")
-    return json.dumps(data, sort_keys=True)
-
-
 def test_dask_local_cluster_gives_the_same_robust_json_as_local():
     from distributed import LocalCluster
 
@@ -189,7 +183,7 @@ def test_dask_local_cluster_gives_the_same_robust_json_as_local():
     serial = compute_robust(p, box, s, variants, 1.0, executor="serial")
     a, b, c = local.to_json(), remote.to_json(), serial.to_json()
     assert (a["executor"], b["executor"], c["executor"]) == ("local", "dask", "serial")
-    assert _strip(a) == _strip(b) == _strip(c)
+    assert json_without_run_details(a) == json_without_run_details(b) == json_without_run_details(c)
     assert len(set(a["results"]["spid"]["labels"]) | set(a["results"]["psmc2+aff"]["labels"])) >= 2
 
 

@@ -6,14 +6,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from run_util import exp1_lanes
 
 from app.experiments.common import (
-    PAPER_GAINS,
-    VIRTUAL_OBJECT,
-    SquareSchedule,
-    contact_position,
-    make_environment,
-    make_lane,
     run_1dof,
 )
 from app.run import batch1dof
@@ -50,10 +45,7 @@ def test_bad_delay_is_refused_in_one_line(bad):
 
 
 def _lanes(env_kind, sensor, variants=("psmc2+aff", "spid+aff", "psmc+aff")):
-    env = make_environment(env_kind)
-    p0 = contact_position(env, 1.0)
-    return [make_lane(v, PAPER_GAINS, env, VIRTUAL_OBJECT[env_kind], p0, SquareSchedule(),
-                      sensor=sensor) for v in variants]
+    return exp1_lanes(env_kind, sensor=sensor, variants=variants)
 
 
 @pytest.mark.parametrize("parallel", [True, False], ids=["prange", "serial"])

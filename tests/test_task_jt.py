@@ -24,14 +24,21 @@ def _inputs(n=1500):
     return p_d, e
 
 
-@pytest.mark.parametrize("variant", ["psmc2+aff", "psmc+aff", "spid+aff"])
-def test_axis_servos_with_full_force_are_the_controllers_servos(variant):
-    g = task_gains()
-    p_d, e = _inputs()
+def _axes_and_servo(variant, g, p_d, e):
+    """AxisServos around the controllers' servo of ``variant`` and a second such servo alone,
+    both reset at the inputs' first sample."""
     axes = AxisServos(make_controller(variant, g, 1e-3, 6))
     ref = make_controller(variant, g, 1e-3, 6)
     axes.reset(p_d[0], p_d[0] - e[0])
     ref.reset(p_d[0], p_d[0] - e[0])
+    return axes, ref
+
+
+@pytest.mark.parametrize("variant", ["psmc2+aff", "psmc+aff", "spid+aff"])
+def test_axis_servos_with_full_force_are_the_controllers_servos(variant):
+    g = task_gains()
+    p_d, e = _inputs()
+    axes, ref = _axes_and_servo(variant, g, p_d, e)
     for k in range(len(p_d)):
         w = axes.command(p_d[k], e[k])
         axes.commit(w)
@@ -44,10 +51,7 @@ def test_scaled_axes_behave_as_if_bounded_at_the_applied_force(variant):
     s |τ*_i| (a live retune of F, which (36) reads only in (36d))."""
     g = task_gains()
     p_d, e = _inputs()
-    axes = AxisServos(make_controller(variant, g, 1e-3, 6))
-    ref = make_controller(variant, g, 1e-3, 6)
-    axes.reset(p_d[0], p_d[0] - e[0])
-    ref.reset(p_d[0], p_d[0] - e[0])
+    axes, ref = _axes_and_servo(variant, g, p_d, e)
     scaled = 0
     for k in range(len(p_d)):
         w = axes.command(p_d[k], e[k])
