@@ -26,6 +26,7 @@ from __future__ import annotations
 import io
 import os
 import re
+import signal
 import subprocess
 import sys
 import tempfile
@@ -37,6 +38,7 @@ from typing import Any, Callable, Iterator, Optional
 
 import numpy as np
 
+from app.bench.soak import stop_process
 from app.traces import viewer_process
 
 REPO = Path(__file__).resolve().parents[1]
@@ -156,13 +158,8 @@ class ServerProcess:
         return self
 
     def __exit__(self, *exc: object) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(timeout=10)
+        if self.proc is not None:
+            stop_process(self.proc, signal.SIGTERM, timeout=10.0)
         self._log.close()
 
 

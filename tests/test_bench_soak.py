@@ -35,3 +35,31 @@ def test_soak_flag_rejects_bad_values(capsys):
             runner.main(argv)
         assert exc.value.code == 2
     assert "is not a size" in capsys.readouterr().err
+
+
+def _child(ignore_term: bool):
+    """A python child that says 'ready' once its SIGTERM handling is set, then sleeps."""
+    import subprocess
+    import sys
+
+    code = ("import signal, sys, time\n"
+            + ("signal.signal(signal.SIGTERM, signal.SIG_IGN)\n" if ignore_term else "")
+            + "print('ready', flush=True)\ntime.sleep(120)\n")
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "ready"
+    return proc
+
+
+def test_stop_process_signals_then_kills_one_that_ignores_the_signal():
+    import signal
+
+    polite = _child(ignore_term=False)
+    soak.stop_process(polite, signal.SIGTERM, timeout=20.0)
+    assert polite.returncode == -signal.SIGTERM  # it ended by the signal, not killed
+    stubborn = _child(ignore_term=True)
+    soak.stop_process(stubborn, signal.SIGTERM, timeout=0.5)
+    assert stubborn.returncode == -signal.SIGKILL
+    soak.stop_process(stubborn)  # a process that has ended: nothing to do, no error
+    assert stubborn.returncode == -signal.SIGKILL
+    for p in (polite, stubborn):
+        p.stdout.close()

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import signal
 import socket
+import subprocess
 import time
 import urllib.parse
 import urllib.request
@@ -13,6 +15,7 @@ import rerun as rr
 
 from app import traces as R
 from app.bench import traces as bench_traces
+from app.bench.soak import stop_process
 from app.run.loop import Trace
 from app.traces import live
 
@@ -51,9 +54,6 @@ def time_panel_timeline(path) -> list:
 def late_viewer_recording(grpc_url: str, out) -> None:
     """Save what a viewer connecting now to ``grpc_url`` receives: the shipped ``rerun`` binary
     as the late client (on its own local port), stopped once its file has stopped growing."""
-    import signal
-    import subprocess
-
     exe = R.common.rerun_binary()
     assert exe, "the rerun binary of rerun-sdk is missing"
     args = [exe, grpc_url, "--save", str(out), "--bind", "127.0.0.1", "--port", str(R.free_port())]
@@ -68,12 +68,7 @@ def late_viewer_recording(grpc_url: str, out) -> None:
             if still >= 10:
                 break
     finally:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=10)
+        stop_process(proc, signal.SIGINT, timeout=10.0)
 
 
 def listening_addresses(port: int) -> set[str]:
@@ -495,7 +490,6 @@ def test_parse_memory_limit_rejects(text, message):
 
 
 def test_cli_bad_rerun_memory_is_one_line_even_with_rerun_off():
-    import subprocess
     import sys
     from pathlib import Path
 

@@ -153,14 +153,21 @@ def soak(
                     break
                 time.sleep(min(interval, max(0.0, seconds - t)))
         finally:
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGTERM)
-                try:
-                    proc.wait(timeout=20)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    proc.wait(timeout=10)
+            stop_process(proc, signal.SIGTERM, timeout=20.0)
     return SoakResult(samples, status, rerun_memory or "default")
+
+
+def stop_process(proc: subprocess.Popen, sig: int = signal.SIGTERM,
+                 timeout: float = 10.0) -> None:
+    """Send ``sig`` to ``proc`` if it still runs; kill it if it has not exited ``timeout``
+    seconds later."""
+    if proc.poll() is None:
+        proc.send_signal(sig)
+        try:
+            proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=timeout)
 
 
 def _slope_mb_per_min(samples: list[SoakSample]) -> float | None:
