@@ -44,7 +44,9 @@ from typing import Sequence
 import numpy as np
 from numba import njit, prange
 
+import app.run.control_laws_jit
 import plants.joint1dof_laws
+from app.run.control_laws_jit import psmc2_step, spid_step, virtual_object
 from app.run.loop import Lane, Trace
 from controllers import PSMC2, SPID, Admittance
 from plants import _numba_cache
@@ -86,7 +88,6 @@ def _lane(i, C, S, fd, fd_row, hoff, h_row, noise, z_row, DB, OP, OPD, OTAU, OF,
     Cs, C1_, C2_, C3_, D = c[CS], c[C1], c[C2], c[C3], c[DD]
     M_T2, H_T, J_T2, E1_, Bd, F, T_s = c[MT2], c[HT], c[JT2], c[E1], c[BD], c[FF], c[TS]
     B_T, Kp, Li = c[BT], c[KP], c[LI]
-    mF = -F
     ca, cb, T_a = c[CA], c[CB], c[TA]
     M, h, hb, den = c[MASS], c[HH], c[HB], c[DEN]
     nsub = int(c[NSUB])
@@ -116,30 +117,22 @@ def _lane(i, C, S, fd, fd_row, hoff, h_row, noise, z_row, DB, OP, OPD, OTAU, OF,
             if hand:
                 target = center + hoff[hr, k]
             # (40): the virtual object, with f(k) = fm, p(k) = p
-            v_d = ca * v_d - cb * (fm - fd[fr, k])
-            p_d += T_a * v_d
+            p_d, v_d = virtual_object(ca, cb, T_a, p_d, v_d, fm, fd[fr, k])
             e = p_d - p
             if spid:  # (7), clipped
-                integral += T_s * e
-                tau_star = M_T2 * (p_d - 2.0 * pd1 + pd2) + B_T * (e - e1) + Kp * e + Li * integral
-                tau = F if tau_star > F else (mF if tau_star < mF else tau_star)
-                pd2 = pd1
-                pd1 = p_d
-                e1 = e
+                tau, integral, _ = spid_step(M_T2, B_T, Kp, Li, F, T_s, pd1, pd2, e1, integral,
+                                             p_d, e)
                 sigma = e
             else:  # (36a)-(36e)
-                tau_f = M_T2 * (p_d - 2.0 * pd1 + pd2)
-                sigma = e + H_T * (e - e1) + J_T2 * (e - 2.0 * e1 + e2)
-                tau_star = tau_f + Cs * sigma + C1_ * a1 - C2_ * a2 + C3_ * a3
-                tau = F if tau_star > F else (mF if tau_star < mF else tau_star)
-                a = (E1_ * a1 - Bd * a2 + T_s * (tau - tau_f)) / D
+                tau, a, sigma, _ = psmc2_step(Cs, C1_, C2_, C3_, D, M_T2, H_T, J_T2, E1_, Bd, F,
+                                              T_s, a1, a2, a3, pd1, pd2, e1, e2, p_d, e)
                 a3 = a2
                 a2 = a1
                 a1 = a
-                pd2 = pd1
-                pd1 = p_d
                 e2 = e1
-                e1 = e
+            pd2 = pd1
+            pd1 = p_d
+            e1 = e
             if rec_p:
                 OP[i, k] = p
             if rec_pd:
@@ -215,9 +208,11 @@ def _run_parallel(C, S, fd, fd_row, hoff, h_row, noise, z_row, DB, OP, OPD, OTAU
               check_every)
 
 
-# numba's cache checks only this file; the kernels compile plants.joint1dof_laws's helpers in,
-# so a change there must make their cache stale too (plants/_numba_cache.py).
-_numba_cache.depends_on(_numba_cache.kernels_of(sys.modules[__name__]), plants.joint1dof_laws)
+# numba's cache checks only this file; the kernels compile the helpers of
+# app.run.control_laws_jit and plants.joint1dof_laws in, so a change there must make their
+# cache stale too (plants/_numba_cache.py).
+_numba_cache.depends_on(_numba_cache.kernels_of(sys.modules[__name__]), app.run.control_laws_jit,
+                        plants.joint1dof_laws)
 
 
 # -- packing lanes -------------------------------------------------------------------------

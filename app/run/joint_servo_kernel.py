@@ -35,34 +35,27 @@ import time
 
 import numpy as np
 
+import app.run.control_laws_jit
 import app.run.kernel_buffers
 import plants.arm_buffers
 import plants.arm_friction_kernel
 import plants.arm_kinematics
 import plants.arm_physics
+from app.run.control_laws_jit import servo_outputs, shift_history, virtual_object_limited
 from app.run.kernel_buffers import (
-    CP_A,
     CP_C_A,
     CP_C_B,
-    CP_F,
     CP_F_SAT,
-    CP_GAMMA,
-    CP_NEG_F,
     CP_P_MAX,
     CP_P_MIN,
-    CP_SIGMA,
     CP_T,
-    CP_TAU_STAR,
     CP_V_MAX,
-    CS_A,
     CS_E,
     CS_PD,
     CS_V_D,
     N_C,
     N_CP,
     N_CS,
-    N_HIST,
-    N_LAGS,
 )
 from plants import _numba_cache
 from plants.arm_buffers import (
@@ -94,32 +87,6 @@ def arm_layout(nv: int, n: int, nc: int, n_ep: int) -> dict[str, tuple[int, tupl
     return out
 
 
-@njit(inline="always")
-def shift_history(CS, j):
-    """Age joint ``j``'s history one sample: ``H[group, lag] <- H[group, lag - 1]``."""
-    for g in range(3):
-        for lag in range(N_LAGS - 1, 0, -1):
-            CS[g * N_LAGS + lag, j] = CS[g * N_LAGS + lag - 1, j]
-
-
-@njit(inline="always")
-def servo_outputs(CP, CS, j):
-    """(36)/(7) for joint ``j`` once its history holds p_d(k) and e(k): the weighted sums,
-    τ by (36d) and a(k) by (36e) into ``CS[CS_A, j]``. Returns (τ, τ*, σ). Shared by
-    :func:`control_into` and the task-space servo (:mod:`app.run.task_kernel`)."""
-    r0 = 0.0
-    r1 = 0.0
-    r2 = 0.0
-    for i in range(N_HIST):
-        x = CS[i, j]
-        r0 += CP[CP_TAU_STAR + i, j] * x
-        r1 += CP[CP_SIGMA + i, j] * x
-        r2 += CP[CP_A + i, j] * x
-    tau = min(max(r0, CP[CP_NEG_F, j]), CP[CP_F, j])  # (36d)
-    CS[CS_A, j] = CP[CP_GAMMA, j] * tau + r2  # (36e)
-    return tau, r0, r1
-
-
 @njit(cache=True, inline="always")
 def control_into(CP, CS, p, f, f_d, out, sat):
     """(40) then (36)/(7) for every joint; ``out`` rows: p, p_d, τ, f, f_d, σ, τ*; ``sat``
@@ -130,22 +97,9 @@ def control_into(CP, CS, p, f, f_d, out, sat):
     n = p.shape[0]
     for j in range(n):
         shift_history(CS, j)
-        vd = CP[CP_C_A, j] * CS[CS_V_D, j]
-        vd -= CP[CP_C_B, j] * (f[j] - f_d[j])  # (40a)
-        if vd > CP[CP_V_MAX, j]:  # the limits on the virtual object's state (not in the paper)
-            vd = CP[CP_V_MAX, j]
-        elif vd < -CP[CP_V_MAX, j]:
-            vd = -CP[CP_V_MAX, j]
-        pd = CS[CS_PD + 1, j] + CP[CP_T, j] * vd  # (40b): p_d(k)
-        if pd >= CP[CP_P_MAX, j]:  # an inelastic end stop: outward velocity zeroed
-            pd = CP[CP_P_MAX, j]
-            if vd > 0.0:
-                vd = 0.0
-        elif pd <= CP[CP_P_MIN, j]:
-            pd = CP[CP_P_MIN, j]
-            if vd < 0.0:
-                vd = 0.0
-        CS[CS_V_D, j] = vd
+        pd, CS[CS_V_D, j] = virtual_object_limited(  # (40), p_d(k) from p_d(k-1)
+            CP[CP_C_A, j], CP[CP_C_B, j], CP[CP_T, j], CP[CP_V_MAX, j], CP[CP_P_MIN, j],
+            CP[CP_P_MAX, j], CS[CS_PD + 1, j], CS[CS_V_D, j], f[j], f_d[j])
         CS[CS_PD, j] = pd
         CS[CS_E, j] = CS[CS_PD, j] - p[j]  # e(k)
         tau, r0, r1 = servo_outputs(CP, CS, j)
@@ -254,6 +208,7 @@ def lane_sample(C, A, M, nle, target, has_target, out):
 # changes must make their cache stale too (plants/_numba_cache.py); so must the buffers' named
 # indices (plants.arm_buffers, app.run.kernel_buffers), compiled in as constants.
 _numba_cache.depends_on(_numba_cache.kernels_of(sys.modules[__name__]), plants.arm_physics,
+                        app.run.control_laws_jit,
                         plants.arm_friction_kernel, plants.arm_kinematics, plants.arm_buffers,
                         app.run.kernel_buffers)
 

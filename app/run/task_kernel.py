@@ -40,6 +40,7 @@ import time
 
 import numpy as np
 
+import app.run.control_laws_jit
 import app.run.joint_servo_kernel
 import app.run.kernel_buffers
 import plants.arm_buffers
@@ -47,14 +48,8 @@ import plants.arm_friction_kernel
 import plants.arm_kinematics
 import plants.arm_physics
 from app.run import so3_kernel
-from app.run.joint_servo_kernel import (
-    AVAILABLE,
-    N_CP,
-    N_CS,
-    arm_views,
-    servo_outputs,
-    shift_history,
-)
+from app.run.control_laws_jit import servo_outputs, shift_history, virtual_object_velocity
+from app.run.joint_servo_kernel import AVAILABLE, N_CP, N_CS, arm_views
 from app.run.kernel_buffers import (
     CP_F_SAT,
     CP_T,
@@ -328,7 +323,8 @@ def object_step(TP, TS, f, wd):
     u[5] = r0 * f[1] - r1 * f[0]
     T = TP[TP_T]
     for a in range(6):
-        TS[TS_V_D + a] = TP[TP_C_A + a] * TS[TS_V_D + a] - TP[TP_C_B + a] * (u[a] - wd[a])  # (40a)
+        TS[TS_V_D + a] = virtual_object_velocity(TP[TP_C_A + a], TP[TP_C_B + a], TS[TS_V_D + a],
+                                                 u[a], wd[a])  # (40a)
     for a in range(3):
         TS[TS_X_D + a] += T * TS[TS_V_D + a]  # (40b)
     E = np.empty((3, 3))
@@ -499,7 +495,8 @@ def task_lane_sample(C, T, A, M, nle, target, has_target, out):
 # The buffers' named indices (plants.arm_buffers) are compiled in as constants.
 _numba_cache.depends_on(_numba_cache.kernels_of(sys.modules[__name__]), plants.arm_physics,
                         plants.arm_friction_kernel, plants.arm_kinematics, so3_kernel,
-                        app.run.joint_servo_kernel, plants.arm_buffers, app.run.kernel_buffers)
+                        app.run.joint_servo_kernel, app.run.control_laws_jit, plants.arm_buffers,
+                        app.run.kernel_buffers)
 
 
 #: Rough CPU seconds to compile these kernels on a cold cache (app/run/warm.py).
