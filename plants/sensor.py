@@ -139,8 +139,13 @@ class ForceSensor:
 
     @property
     def filter_state(self):
-        """``(y, z1, z2)``: the filter's output and its two delay states."""
+        """``(y, z1, z2)``: the filter's output and its two delay states (settable: a compiled
+        runner of the filter, :mod:`app.run.fast1dof`, writes back where it stopped)."""
         return self._y, self._z1, self._z2
+
+    @filter_state.setter
+    def filter_state(self, value) -> None:
+        self._y, self._z1, self._z2 = value
 
     @property
     def delay_line(self):

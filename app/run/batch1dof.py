@@ -56,9 +56,12 @@ from plants.joint1dof import Joint1DOF
 from plants.joint1dof_laws import contact_force, coulomb_step, hand_force
 
 __all__ = [
+    "EXTRA",
     "Batch",
     "batch_reason",
     "pack",
+    "pack_hand",
+    "pack_lane",
     "run_batch",
     "run_lanes",
     "warm_up",
@@ -79,9 +82,10 @@ NS = 20
 
 
 @njit(inline="always", error_model="numpy")
-def _lane(i, C, S, fd, fd_row, hoff, h_row, noise, z_row, DB, OP, OPD, OTAU, OF, OSIG, END,
+def _lane(i, C, S, fd, fd_row, hoff, h_row, noise, z_row, DB, OP, OPD, OTAU, OF, OSIG, OX, END,
           check_every):
-    """Run lane ``i`` over all samples; record into the O* arrays whose width is > 0."""
+    """Run lane ``i`` over all samples; record into the O* arrays whose width is > 0 (``OX``:
+    p_link, f_env and f_hand before each sample's step, :data:`EXTRA`)."""
     n = fd.shape[1]
     c = C[i]
     spid = c[SPIDF] != 0.0
@@ -107,7 +111,7 @@ def _lane(i, C, S, fd, fd_row, hoff, h_row, noise, z_row, DB, OP, OPD, OTAU, OF,
     dp = int(s[SDP])
     fr, hr, zr = fd_row[i], h_row[i], z_row[i]
     rec_p, rec_pd, rec_tau = OP.shape[1] > 0, OPD.shape[1] > 0, OTAU.shape[1] > 0
-    rec_f, rec_sig = OF.shape[1] > 0, OSIG.shape[1] > 0
+    rec_f, rec_sig, rec_x = OF.shape[1] > 0, OSIG.shape[1] > 0, OX.shape[2] > 0
     target = center
     chunk = max(1, check_every)
     end = n
@@ -116,6 +120,10 @@ def _lane(i, C, S, fd, fd_row, hoff, h_row, noise, z_row, DB, OP, OPD, OTAU, OF,
         for k in range(k0, k1):
             if hand:
                 target = center + hoff[hr, k]
+            if rec_x:  # rigid: the link is where the servo is
+                OX[0, i, k] = p
+                OX[1, i, k] = fe
+                OX[2, i, k] = fh
             # (40): the virtual object, with f(k) = fm, p(k) = p
             p_d, v_d = virtual_object(ca, cb, T_a, p_d, v_d, fm, fd[fr, k])
             e = p_d - p
@@ -194,18 +202,18 @@ def _lane(i, C, S, fd, fd_row, hoff, h_row, noise, z_row, DB, OP, OPD, OTAU, OF,
 
 @njit(cache=True, error_model="numpy")
 def _run_serial(C, S, fd, fd_row, hoff, h_row, noise, z_row, DB, OP, OPD, OTAU, OF, OSIG,
-                END, check_every):
+                OX, END, check_every):
     for i in range(C.shape[0]):
-        _lane(i, C, S, fd, fd_row, hoff, h_row, noise, z_row, DB, OP, OPD, OTAU, OF, OSIG, END,
-              check_every)
+        _lane(i, C, S, fd, fd_row, hoff, h_row, noise, z_row, DB, OP, OPD, OTAU, OF, OSIG, OX,
+              END, check_every)
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def _run_parallel(C, S, fd, fd_row, hoff, h_row, noise, z_row, DB, OP, OPD, OTAU, OF, OSIG,
-                  END, check_every):
+                  OX, END, check_every):
     for i in prange(C.shape[0]):
-        _lane(i, C, S, fd, fd_row, hoff, h_row, noise, z_row, DB, OP, OPD, OTAU, OF, OSIG, END,
-              check_every)
+        _lane(i, C, S, fd, fd_row, hoff, h_row, noise, z_row, DB, OP, OPD, OTAU, OF, OSIG, OX,
+              END, check_every)
 
 
 # numba's cache checks only this file; the kernels compile the helpers of
@@ -328,6 +336,44 @@ def _offsets(motion, times: Sequence[float]):
     return ("obj", id(motion)), 0.0, lambda: [float(motion.target(t)) for t in times]
 
 
+def pack_lane(c: np.ndarray, s: np.ndarray, servo, adm, plant) -> None:
+    """Fill one lane's coefficient row ``c`` (NC,) and state row ``s`` (NS,) from its objects
+    (for which :func:`batch_reason` is None): servo, virtual object, joint, environment and
+    sensor (the delay length; not the delay line's readings, nor the rows of f_d, hand
+    offsets and noise, nor the hand: :func:`pack_hand`)."""
+    c[:16] = _servo_columns(servo)
+    c[CA], c[CB] = adm.scalar_coefficients
+    c[TA] = adm.dt
+    c[MASS], c[HH], c[HB], c[DEN] = plant.scalar_coefficients[:4]
+    c[NSUB] = plant.substeps
+    c[PLIM], c[VLIM] = plant.params.position_limit, plant.params.speed_limit
+    c[KS], c[DS], c[SURF], c[C3E], c[EXP] = _env_columns(plant.environment)
+    sensor = plant.sensor
+    c[IDEAL] = 1.0 if plant.ideal_sensor else 0.0
+    if not plant.ideal_sensor:
+        c[SD] = sensor.params.noise_std
+        coeffs = sensor.filter_coefficients
+        if coeffs is None:
+            c[ORD] = 0.0
+        elif len(coeffs) == 1:
+            c[ORD], c[F0] = 1.0, coeffs[0]
+        else:
+            c[ORD] = 2.0
+            c[F0], c[F1], c[F2], c[FA1], c[FA2] = coeffs
+        s[SY], s[SZ1], s[SZ2] = sensor.filter_state
+        c[DLY] = float(getattr(sensor.params, "delay", 0))
+    s[:11] = _servo_state(servo, adm)
+    s[SP], s[SV] = plant.scalar_state
+    s[SFE], s[SFH], s[SFM] = plant.f_env, plant.f_hand, plant.f_measured
+
+
+def pack_hand(c: np.ndarray, hand, center: float) -> None:
+    """Switch the hand on in the coefficient row ``c``: its spring-damper and cap, and the
+    ``center`` that the lane's row of offsets is added to (the target is their sum)."""
+    hp = hand.params
+    c[HON], c[KH], c[DH], c[CAP], c[CEN] = 1.0, hp.stiffness, hp.damping, hp.max_force, center
+
+
 def pack(
     lanes: Sequence[Lane],
     duration: float,
@@ -378,54 +424,29 @@ def pack(
         servo, adm, plant = lane.servo, lane.admittance, lane.plant
         if abs(servo.dt - dt) > 1e-15 or abs(adm.dt - dt) > 1e-15 or abs(plant.dt - dt) > 1e-15:
             raise ValueError(f"lane {lane.name!r}: servo, admittance and plant dt must be {dt:g}")
-        c = C[i]
-        c[:16] = _servo_columns(servo)
-        c[CA], c[CB] = adm.scalar_coefficients
-        c[TA] = adm.dt
-        c[MASS], c[HH], c[HB], c[DEN] = plant.scalar_coefficients[:4]
-        c[NSUB] = plant.substeps
-        c[PLIM], c[VLIM] = plant.params.position_limit, plant.params.speed_limit
-        c[KS], c[DS], c[SURF], c[C3E], c[EXP] = _env_columns(plant.environment)
+        pack_lane(C[i], S[i], servo, adm, plant)
         F[i] = float(np.asarray(servo.effective_gains.F).reshape(-1)[0])
         hand_obj = plant.hand
         if hand_obj is not None and (motion is not None or plant.hand_target is not None):
-            hp = hand_obj.params
-            c[HON], c[KH], c[DH], c[CAP] = 1.0, hp.stiffness, hp.damping, hp.max_force
             if motion is not None:
-                key, c[CEN], make = _offsets(motion, times)
+                key, center, make = _offsets(motion, times)
                 h_row[i] = h_rows.index(key, make)
             else:
-                c[CEN] = plant.hand_target
+                center = plant.hand_target
                 h_row[i] = h_rows.index(("const",), lambda: np.zeros(n))
+            pack_hand(C[i], hand_obj, center)
         sensor = plant.sensor
-        c[IDEAL] = 1.0 if plant.ideal_sensor else 0.0
-        if not plant.ideal_sensor:
-            sp = sensor.params
-            c[SD] = sp.noise_std
-            coeffs = sensor.filter_coefficients
-            if coeffs is None:
-                c[ORD] = 0.0
-            elif len(coeffs) == 1:
-                c[ORD], c[F0] = 1.0, coeffs[0]
-            else:
-                c[ORD] = 2.0
-                c[F0], c[F1], c[F2], c[FA1], c[FA2] = coeffs
-            S[i, SY], S[i, SZ1], S[i, SZ2] = sensor.filter_state
-            if delays[i]:
-                c[DLY] = float(delays[i])
-                db[i, :delays[i]] = list(sensor.delay_line)
-            if sp.noise_std > 0.0:
-                state = sensor.rng.getstate()
+        if delays[i]:
+            db[i, :delays[i]] = list(sensor.delay_line)
+        if not plant.ideal_sensor and sensor.params.noise_std > 0.0:
+            state = sensor.rng.getstate()
 
-                def draw(state=state):
-                    rng = random.Random()
-                    rng.setstate(state)
-                    return [rng.gauss(0.0, 1.0) for _ in range(n)]
+            def draw(state=state):
+                rng = random.Random()
+                rng.setstate(state)
+                return [rng.gauss(0.0, 1.0) for _ in range(n)]
 
-                z_row[i] = z_rows.index(state, draw)
-        S[i, :11] = _servo_state(servo, adm)
-        S[i, SP], S[i, SV] = plant.scalar_state
-        S[i, SFE], S[i, SFH], S[i, SFM] = plant.f_env, plant.f_hand, plant.f_measured
+            z_row[i] = z_rows.index(state, draw)
         if shared_fd is not None:
             fd_row[i] = fd_rows.index(("shared",), lambda: shared_fd)
         else:
@@ -436,8 +457,8 @@ def pack(
 
 
 SIGNALS = ("p", "p_d", "tau", "f", "sigma")
-#: Rough cold compile time of both kernels in CPU seconds (for ``psmc-tuner warm``).
-WARM_UP_COLD_S = 10.0
+#: What else a run can record, before each sample's step (as ``run_1dof(record_extra=True)``).
+EXTRA = ("p_link", "f_env", "f_hand")
 
 
 def run_batch(
@@ -445,33 +466,41 @@ def run_batch(
     record: Sequence[str] = SIGNALS,
     parallel: bool = True,
     check_every: int = 50,
+    fill_nan: bool = True,
 ) -> tuple[dict[str, np.ndarray], np.ndarray]:
     """Run every lane of ``batch`` to the end (or its divergence); ``batch.S`` is advanced.
 
     Args:
-        record: which of ``p, p_d, tau, f, sigma`` to record, each as an (N, n) array.
+        record: which of ``p, p_d, tau, f, sigma`` (and of :data:`EXTRA`) to record, each as
+            an (N, n) array.
         parallel: ``prange`` over lanes (numba threads); False runs them one after another
             (for worker processes, which are the parallelism themselves).
         check_every: test the plant for divergence every this many samples (as run_1dof).
+        fill_nan: NaN from ``end[i]`` on for a lane that diverged; False keeps what its last
+            chunk recorded (up to ``end[i] + check_every``), the rest is undefined.
 
     Returns:
         ``(signals, end)``: the recorded arrays, NaN from ``end[i]`` on for a lane that
-        diverged, and ``end`` (N,), the sample count each lane ran (n if it did not diverge).
+        diverged, and ``end`` (N,), the first sample of the chunk at whose end a lane had
+        diverged (n if it did not diverge).
     """
-    bad = set(record) - set(SIGNALS)
+    bad = set(record) - set(SIGNALS) - set(EXTRA)
     if bad:
-        raise ValueError(f"cannot record {sorted(bad)}; choose from {', '.join(SIGNALS)}")
+        raise ValueError(f"cannot record {sorted(bad)}; choose from "
+                         f"{', '.join(SIGNALS + EXTRA)}")
     N, n = batch.lanes, batch.samples
     out = {s: np.empty((N, n)) if s in record else np.empty((N, 0)) for s in SIGNALS}
+    ox = np.empty((3, N, n if set(record) & set(EXTRA) else 0))
     end = np.zeros(N, np.int64)
     kernel = _run_parallel if parallel else _run_serial
     if batch.db is None:
         batch.db = np.zeros((N, 1))
     kernel(batch.C, batch.S, batch.fd, batch.fd_row, batch.hoff, batch.h_row, batch.noise,
-           batch.z_row, batch.db, out["p"], out["p_d"], out["tau"], out["f"], out["sigma"], end,
-           int(check_every))
+           batch.z_row, batch.db, out["p"], out["p_d"], out["tau"], out["f"], out["sigma"], ox,
+           end, int(check_every))
+    out.update(zip(EXTRA, ox))
     signals = {s: out[s] for s in record}
-    for i in np.flatnonzero(end < n):
+    for i in np.flatnonzero(end < n) if fill_nan else ():
         for arr in signals.values():
             arr[i, end[i]:] = math.nan
     return signals, end
@@ -533,5 +562,5 @@ def warm_up(parallel: bool = True) -> float:
         out = [np.empty((2, 4)), np.empty((2, 0)), np.empty((2, 4)), np.empty((2, 4)),
                np.empty((2, 0))]
         kernel(C, np.zeros((2, NS)), rows, idx, rows, idx, rows, idx, np.zeros((2, 1)), *out,
-               np.zeros(2, np.int64), 50)
+               np.empty((3, 2, 4)), np.zeros(2, np.int64), 50)
     return time.perf_counter() - t0

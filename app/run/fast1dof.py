@@ -1,10 +1,11 @@
-"""The fused 1-DOF closed loop: one Python loop over samples, every law inlined.
+"""The fused 1-DOF closed loop: one lane in one compiled call, every law inlined.
 
 :func:`app.experiments.common.run_1dof` steps a lane with five calls per sample
 (``plant.position_scalar``, ``plant.measured_force_scalar``, ``admittance.step_scalar``,
 ``servo.step_scalar``, ``plant.step_scalar``); the calls, not the arithmetic, are most of
-the cost. :func:`run_fused` does the same sample with no call at all (one, to the sensor,
-when it is not ideal):
+the cost. :func:`run_fused` runs the same samples as one lane of the compiled batch of
+:mod:`app.run.batch1dof`, whose laws are written once (the servo and the virtual object in
+:mod:`app.run.control_laws_jit`, the joint's in :mod:`plants.joint1dof_laws`):
 
 1. ``p(k)`` and ``f(k)`` are the plant's state after the previous sample;
 2. the virtual object (40): ``v_d = c_a v_d - c_b (f - f_d)``, ``p_d += T v_d``;
@@ -12,30 +13,28 @@ when it is not ideal):
    saturated PID (7) for SPID, in exactly the arithmetic of their ``step_scalar``;
 4. the rigid joint (5) over one sample with friction solved implicitly by relation (4)
    (``v⁺ = (q ∓ h F_c)/(M + h c)`` or 0), then the environment's force at the new state
-   (Wall, RubberSheet or NoContact, inlined as in ``Joint1DOF._step_inline``), the
-   hand's capped spring-damper force (``Joint1DOF._hand_force``) and the sensor reading.
+   (Wall, RubberSheet or NoContact), the hand's capped spring-damper force and the sensor
+   reading (its noise drawn from the sensor's own generator, its filter and delay line).
 
-**One source of parameters.** Nothing is recomputed here: the servo's coefficients are
-its ``_scalar`` tuple (built by ``_update_coefficients`` from its ``effective_gains``), the
-admittance's are its ``_scalar`` ``(m/(m+bT), T/(m+bT))``, the plant's its ``_c`` tuple
-``(M, h, h F_c, M + h c, ...)``, the environment's and the hand's their frozen params.
-The same floating-point operations run in the same order, so the traces equal the
-per-call path's to the last bit (``tests/test_fast1dof.py``).
+**One source of parameters.** Nothing is recomputed here: :func:`app.run.batch1dof.pack_lane`
+reads the servo's ``scalar_coefficients``, the admittance's, the plant's, the environment's,
+the hand's and the sensor's own numbers. The same floating-point operations run in the same
+order, so the traces equal the per-call path's to the last bit (``tests/test_fast1dof.py``).
 
-**State.** The servo (``_s``, ``sigma_scalar``), the admittance (``_s``) and the plant
-(``_p``, ``_v``, ``f_env``, ``f_hand``, ``f_measured``, ``hand_target``) are written back
-at the end of every chunk of ``check_every`` samples, so after a run they hold exactly
-what the per-call path leaves, and a run can be continued by either path. (Like
-``step_scalar`` itself, the kernel does not touch the servo's and the admittance's
-*array* state, ``servo.a1`` ... / ``admittance.p_d``; ``Lane.reset`` re-synchronises
-both.) The sensor keeps its own state (its ``measure_scalar`` is called).
+**State.** The servo (``scalar_state``, ``sigma_scalar``), the admittance (``scalar_state``),
+the plant (``scalar_state``, ``f_env``, ``f_hand``, ``f_measured``, ``hand_target``) and the
+sensor (``filter_state``, ``reading``, ``delay_line``, its generator ``rng`` advanced by the
+samples run) are written back at the end of the run, so they hold exactly what the per-call
+path leaves, and a run can be continued by either path. (Like ``step_scalar`` itself, the
+kernel does not touch the servo's and the admittance's *array* state, ``servo.a1`` ... /
+``admittance.p_d``; ``Lane.reset`` re-synchronises both.)
 
 **Where it applies** (:func:`fused_reason` says why not otherwise; the caller then uses
 the per-call path): a :class:`~plants.joint1dof.Joint1DOF` with a rigid joint and one
 substep per sample, an environment of exactly the types ``Wall``, ``RubberSheet`` or
 ``NoContact``, any sensor and hand; a servo of the PSMC2 or SPID family whose
 ``step_scalar`` is the library's, with scalar gains and ``dof = 1``; an
-:class:`~controllers.Admittance` with ``dof = 1``.
+:class:`~controllers.Admittance` with ``dof = 1`` and no limits on its state.
 
 One documented corner: for a ``RubberSheet`` with ``c3 = 0`` and a hand, the plant
 evaluates ``0·x^n + c1 x`` and the kernel ``c1 x`` (the hand-less plant does the same as
@@ -44,9 +43,40 @@ the kernel); the two differ only if ``x^n`` overflows, i.e. never before diverge
 
 from __future__ import annotations
 
-import math
 from typing import Sequence
 
+import numpy as np
+
+from app.run import batch1dof
+from app.run.batch1dof import (
+    EXTRA,
+    NC,
+    NS,
+    SA1,
+    SA2,
+    SA3,
+    SDP,
+    SE1,
+    SE2,
+    SFE,
+    SFH,
+    SFM,
+    SIGNALS,
+    SINT,
+    SP,
+    SPD,
+    SPD1,
+    SPD2,
+    SSIG,
+    SV,
+    SVD,
+    SY,
+    SZ1,
+    SZ2,
+    Batch,
+    pack_hand,
+    pack_lane,
+)
 from controllers import PSMC2, SPID, Admittance
 from plants.contact import NoContact, RubberSheet, Wall
 from plants.joint1dof import Joint1DOF
@@ -114,144 +144,69 @@ def run_fused(
         out: lists ``(p, p_d, tau, f, sigma)`` of length >= n, written at [0, n).
         extra: lists ``(p_link, f_env, f_hand)`` (before each sample's step) or None.
         check_every: test ``plant.is_finite()`` every this many samples.
-        bar: a tqdm-like object whose ``update(k)`` is called per chunk, or None.
+        bar: a tqdm-like object whose ``update(k)`` is called with the samples run, or None.
 
     Returns:
         n, or the first sample of the chunk at whose end the plant had diverged (that
         chunk's samples are written; the objects hold the state at the chunk's end).
     """
     n = len(f_ds)
-    P, PD, TAU, FF, SIG = out if out is not None else ([0.0] * n for _ in range(5))
-    rec_extra = extra is not None
-    PL, FE, FH = extra if rec_extra else (None, None, None)
-
-    # -- coefficients, from the objects themselves --------------------------------------
-    spid = isinstance(servo, SPID)
-    if spid:
-        M_T2, B_T, Kp, Li, F = servo.scalar_coefficients
-        Cs = C1 = C2 = C3 = D = H_T = J_T2 = E1 = Bd = 0.0
-        T_s = servo.dt
-        pd1, pd2, e1, integral = servo.scalar_state
-        a1 = a2 = a3 = e2 = 0.0
-    else:
-        Cs, C1, C2, C3, D, M_T2, H_T, J_T2, E1, Bd, F = servo.scalar_coefficients
-        B_T = Kp = Li = 0.0
-        T_s = servo.T2  # T² of (36e)
-        a1, a2, a3, pd1, pd2, e1, e2 = servo.scalar_state
-        integral = 0.0
-    mF = -F
-    sigma = getattr(servo, "sigma_scalar", 0.0)
-    ca, cb = admittance.scalar_coefficients
-    T_a = admittance.dt
-    p_d, v_d = admittance.scalar_state
-
-    M, h, hb, den = plant.scalar_coefficients[:4]
-    env = plant.environment
-    if type(env) is Wall:
-        ks, ds, surface, c3, ex = env.stiffness, env.damping, env.surface, 0.0, 1.0
-    elif type(env) is RubberSheet:
-        ks, ds, surface, c3, ex = env.c1, env.damping, env.surface, env.c3, env.exponent
-    else:
-        ks, ds, surface, c3, ex = 0.0, 0.0, -math.inf, 0.0, 1.0
-    sensor = plant.sensor
-    ideal = plant.ideal_sensor
-    measure = sensor.measure_scalar
-    hand_obj = plant.hand
-    target = plant.hand_target
-    has_targets = targets is not None
-    hand = hand_obj is not None and (has_targets or target is not None)
-    if hand_obj is not None:
-        hp = hand_obj.params
-        Kh, Dh, cap = hp.stiffness, hp.damping, hp.max_force
-    else:
-        Kh = Dh = cap = 0.0
-    mcap = -cap
-    # f_hand when the hand is off: the plant writes 0.0 if it has a hand, else leaves it.
-    fh_off = 0.0 if hand_obj is not None else plant.f_hand
-
-    p, v = plant.scalar_state
-    fe, fh, fm = plant.f_env, plant.f_hand, plant.f_measured
-
+    if n == 0:
+        return 0
     chunk = max(1, int(check_every))
-    for k0 in range(0, n, chunk):
-        k1 = min(n, k0 + chunk)
-        for k in range(k0, k1):
-            if has_targets:
-                target = targets[k]
-            if rec_extra:
-                PL[k] = p
-                FE[k] = fe
-                FH[k] = fh
-            # (40): the virtual object, with f(k) = fm, p(k) = p
-            v_d = ca * v_d - cb * (fm - f_ds[k])
-            p_d += T_a * v_d
-            e = p_d - p
-            if spid:  # (7), clipped
-                integral += T_s * e
-                tau_star = M_T2 * (p_d - 2.0 * pd1 + pd2) + B_T * (e - e1) + Kp * e + Li * integral
-                tau = F if tau_star > F else (mF if tau_star < mF else tau_star)
-                pd2 = pd1
-                pd1 = p_d
-                e1 = e
-                sigma = e
-            else:  # (36a)-(36e)
-                tau_f = M_T2 * (p_d - 2.0 * pd1 + pd2)
-                sigma = e + H_T * (e - e1) + J_T2 * (e - 2.0 * e1 + e2)
-                tau_star = tau_f + Cs * sigma + C1 * a1 - C2 * a2 + C3 * a3
-                tau = F if tau_star > F else (mF if tau_star < mF else tau_star)
-                a = (E1 * a1 - Bd * a2 + T_s * (tau - tau_f)) / D
-                a3 = a2
-                a2 = a1
-                a1 = a
-                pd2 = pd1
-                pd1 = p_d
-                e2 = e1
-                e1 = e
-            P[k] = p
-            PD[k] = p_d
-            TAU[k] = tau
-            FF[k] = fm
-            SIG[k] = sigma
-            # (5) over one sample, friction by relation (4)
-            u = tau - fe
-            if hand:
-                hf = Kh * (target - p) - Dh * v
-                u += cap if hf > cap else (mcap if hf < mcap else hf)
-            q = M * v + h * u
-            if q > hb:
-                v = (q - hb) / den
-            elif q < -hb:
-                v = (q + hb) / den
-            else:
-                v = 0.0
-            p = p + h * v
-            x = surface - p
-            if x > 0.0:
-                push = (c3 * x**ex + ks * x if c3 else ks * x) - ds * v
-                fe = -push if push > 0.0 else 0.0
-            else:
-                fe = 0.0
-            if hand:
-                hf = Kh * (target - p) - Dh * v
-                fh = -(cap if hf > cap else (mcap if hf < mcap else hf))
-                f = fe + fh
-            else:
-                fh = fh_off
-                f = fe
-            fm = f if ideal else measure(f)
-        # write the state back (the per-call path's state after sample k1 - 1)
-        if spid:
-            servo.scalar_state = [pd1, pd2, e1, integral]
-        else:
-            servo.scalar_state = [a1, a2, a3, pd1, pd2, e1, e2]
-        servo.sigma_scalar = sigma
-        admittance.scalar_state = [p_d, v_d]
-        plant.scalar_state = p, v
-        plant.f_env, plant.f_hand, plant.f_measured = fe, fh, fm
-        if has_targets:
-            plant.hand_target = target
-        if bar is not None:
-            bar.update(k1 - k0)
-        if not plant.is_finite():
-            return k0
-    return n
+    C, S = np.zeros((1, NC)), np.zeros((1, NS))
+    pack_lane(C[0], S[0], servo, admittance, plant)
+    hand, hoff = plant.hand, np.zeros((1, n))
+    if hand is not None and (targets is not None or plant.hand_target is not None):
+        if targets is not None:  # -0.0 + t is t to the bit, for every t
+            hoff[0], center = targets, -0.0
+        else:  # and so is t + (-0.0)
+            hoff[0], center = -0.0, plant.hand_target
+        pack_hand(C[0], hand, center)
+    sensor = plant.sensor
+    noisy = not plant.ideal_sensor and sensor.params.noise_std > 0.0
+    rng = sensor.rng
+    start = rng.getstate() if noisy else None
+    noise = np.array([[rng.gauss(0.0, 1.0) for _ in range(n)]]) if noisy else np.zeros((1, 1))
+    delay = 0 if plant.ideal_sensor else sensor.params.delay
+    db = np.zeros((1, max(1, delay)))
+    db[0, :delay] = list(sensor.delay_line) if delay else []
+    idx = np.zeros(1, np.int64)
+    batch = Batch(C, S, np.array([f_ds], dtype=float), idx, hoff, idx, noise, idx, ["fused"],
+                  np.zeros(1), db)
+    record = (SIGNALS if out is not None else ()) + (EXTRA if extra is not None else ())
+    sig, end = batch1dof.run_batch(batch, record, parallel=False, check_every=chunk,
+                                   fill_nan=False)
+    end = int(end[0])
+    ran = n if end == n else min(n, end + chunk)
+    for bufs, names in ((out, SIGNALS), (extra, EXTRA)):
+        for buf, name in zip(bufs or (), names):
+            buf[:ran] = sig[name][0, :ran].tolist()
+    # write the state back (the per-call path's state after sample ran - 1)
+    s = S[0].tolist()
+    if isinstance(servo, SPID):
+        servo.scalar_state = [s[SPD1], s[SPD2], s[SE1], s[SINT]]
+    else:
+        servo.scalar_state = [s[x] for x in (SA1, SA2, SA3, SPD1, SPD2, SE1, SE2)]
+    servo.sigma_scalar = s[SSIG]
+    admittance.scalar_state = [s[SPD], s[SVD]]
+    plant.scalar_state = s[SP], s[SV]
+    plant.f_env, plant.f_measured = s[SFE], s[SFM]
+    if hand is not None:
+        plant.f_hand = s[SFH]
+    if targets is not None:
+        plant.hand_target = targets[ran - 1]
+    if not plant.ideal_sensor:
+        sensor.filter_state = s[SY], s[SZ1], s[SZ2]
+        sensor.reading = s[SFM]
+        if delay:
+            ring, at = db[0].tolist(), int(s[SDP])
+            sensor.delay_line.clear()
+            sensor.delay_line.extend(ring[at:] + ring[:at])  # oldest first
+        if noisy and ran < n:  # the generator as if it had drawn only the samples run
+            rng.setstate(start)
+            for _ in range(ran):
+                rng.gauss(0.0, 1.0)
+    if bar is not None:
+        bar.update(ran)
+    return end
