@@ -208,7 +208,7 @@ class Joint1DOF:
             step = self._step_elastic
         else:
             m_servo = self._Ml = pr.mass
-            step = self._step_rigid1 if self.substeps == 1 else self._step_rigid
+            step = self._step_rigid
             if self.substeps == 1 and hand is None:
                 step = self._specialised_step(step)
         self.step_scalar = step  # type: ignore[method-assign]
@@ -238,8 +238,10 @@ class Joint1DOF:
         return self._step_inline
 
     def _step_inline(self, tau: float) -> None:
-        """:meth:`_step_rigid1` with ``f_env = -max(0, k x + c3 x^n - d v)`` for ``x > 0``
-        inlined (Wall: c3 = 0; RubberSheet: k = c1; NoContact: surface = -inf)."""
+        """:meth:`_step_rigid` (one substep, no hand) with the Coulomb step of
+        :func:`coulomb_velocity` and ``f_env = -max(0, k x + c3 x^n - d v)`` for ``x > 0``
+        inlined, as the bench's per-call path (Wall: c3 = 0; RubberSheet: k = c1; NoContact:
+        surface = -inf)."""
         M, h, hb, den, k, d, surface, c3, n, ideal = self._cw
         q = M * self._v + h * (tau - self.f_env)
         if q > hb:
@@ -389,7 +391,7 @@ class Joint1DOF:
     def steps_rigid_once(self) -> bool:
         """True when :meth:`step_scalar` is the rigid one-substep step (the one inlined)."""
         step = getattr(self.step_scalar, "__func__", None)
-        return step in (Joint1DOF._step_inline, Joint1DOF._step_rigid1)
+        return self.substeps == 1 and step in (Joint1DOF._step_inline, Joint1DOF._step_rigid)
 
     def is_finite(self) -> bool:
         """False once the state is non-finite or beyond the position/speed limits."""
@@ -419,35 +421,6 @@ class Joint1DOF:
         cap = hp.max_force
         return cap if h > cap else (-cap if h < -cap else h)
 
-    def _step_rigid1(self, tau: float) -> None:
-        """Rigid joint, one substep (the fast path): (5) with friction by relation (4)."""
-        M, h, hb, den, env, ideal = self._c
-        hand = self.hand_target is not None and self.hand is not None
-        # f_env at the current state was computed at the end of the previous sample.
-        u = tau - self.f_env
-        if hand:
-            u += self._hand_force(self._p, self._v)
-        q = M * self._v + h * u
-        if q > hb:
-            v = (q - hb) / den
-        elif q < -hb:
-            v = (q + hb) / den
-        else:
-            v = 0.0
-        p = self._p + h * v
-        self._p = p
-        self._v = v
-        fe = env(p, v) if env is not None else 0.0
-        if hand:
-            fh = -self._hand_force(p, v)
-            self.f_hand = fh
-            f = fe + fh
-        else:
-            self.f_hand = 0.0
-            f = fe
-        self.f_env = fe
-        self.f_measured = f if ideal else self.sensor.measure_scalar(f)
-
     def _step_rigid(self, tau: float) -> None:
         """Rigid joint with substeps: M_r v̇ = τ - f_env + h + friction (relation (4))."""
         M, h, hb, den, env, ideal = self._c
@@ -460,13 +433,7 @@ class Joint1DOF:
             u = tau - fe
             if hand:
                 u += self._hand_force(p, v)
-            q = M * v + h * u
-            if q > hb:
-                v = (q - hb) / den
-            elif q < -hb:
-                v = (q + hb) / den
-            else:
-                v = 0.0
+            v = coulomb_velocity(M, v, h, u, hb, den)
             p += h * v
         self._p = p
         self._v = v
@@ -484,13 +451,7 @@ class Joint1DOF:
             if i and env is not None:
                 fe = env(pl, vl)
             s = kj * (pm - pl) + dj * (vm - vl)  # spring+damper force from motor on link
-            q = Mm * vm + h * (tau - s)
-            if q > hb:
-                vm = (q - hb) / den
-            elif q < -hb:
-                vm = (q + hb) / den
-            else:
-                vm = 0.0
+            vm = coulomb_velocity(Mm, vm, h, tau - s, hb, den)
             u = s - fe
             if hand:
                 u += self._hand_force(pl, vl)
@@ -503,9 +464,23 @@ class Joint1DOF:
     def _measure(self, pl: float, vl: float, env, hand: bool, ideal: bool) -> None:
         fe = env(pl, vl) if env is not None else 0.0
         fh = -self._hand_force(pl, vl) if hand else 0.0
-        f = fe + fh
+        f = fe + fh if hand else fe
         self.f_env, self.f_hand = fe, fh
         self.f_measured = f if ideal else self.sensor.measure_scalar(f)
 
 
-__all__ = ["Joint1DOF", "Joint1DOFParams", "Joint1DOFState", "PlantError"]
+def coulomb_velocity(M: float, v: float, h: float, u: float, hb: float, den: float) -> float:
+    """(5) over one substep ``h`` with the Coulomb friction of relation (4): the velocity after
+    it, from the momentum ``q = M v + h u`` against the friction impulse bound ``hb = h F_c``
+    (``den = M + h c``: viscous friction implicit); 0 exactly while ``|q| <= hb``. (The compiled
+    twin is :func:`plants.joint1dof_laws.coulomb_step`; :meth:`Joint1DOF._step_inline` inlines
+    this for speed.)"""
+    q = M * v + h * u
+    if q > hb:
+        return (q - hb) / den
+    if q < -hb:
+        return (q + hb) / den
+    return 0.0
+
+
+__all__ = ["Joint1DOF", "Joint1DOFParams", "Joint1DOFState", "PlantError", "coulomb_velocity"]

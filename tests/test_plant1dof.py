@@ -339,7 +339,7 @@ def test_elastic_joint_mode_has_the_analytic_frequency():
 def test_inlined_fast_step_equals_the_generic_step(env, p0):
     fast = Joint1DOF(environment=env)
     generic = Joint1DOF(environment=env)
-    generic.step_scalar = generic._step_rigid1  # the path with the environment's own force()
+    generic.step_scalar = generic._step_rigid  # the path with the environment's own force()
     assert fast.step_scalar.__name__ == "_step_inline"
     for plant in (fast, generic):
         plant.reset(p0)
