@@ -18,7 +18,7 @@ import pinocchio as pin
 
 from app.run import joint_servo_kernel as _kernel
 from app.run.joint_control import JointControl, _as_row  # noqa: F401 - importable from here
-from app.run.loop import DivergedError, Lane, StepSample, Trace
+from app.run.loop import DivergedError, Lane, StepSample, Trace, start
 from controllers import LABELS, Admittance, Gains, make_controller
 from plants.arm import Arm, ArmParams
 from plants.arm_buffers import (
@@ -180,6 +180,11 @@ class ArmLane(Lane):
         status = _kernel.lane_sample(k.C, self.A, M, nle, tgt, has_target, out)
         arm.buffers.status = status
         k.results = out  # p_d, sigma, tau_star: rows of out
+        return self._kernel_sample(out, status)
+
+    def _kernel_sample(self, out: np.ndarray, status: int) -> KernelSample:
+        """The sample of a compiled step's output block ``out`` (kept as the lane's last);
+        the lane diverged when the step's ``status`` has bit 0 clear."""
         sample = _new(KernelSample)
         sample.block = out
         self.last, self._out = sample, out
@@ -323,10 +328,7 @@ def run_arm(lanes: Sequence[Lane], duration: float, dt: float = DT, hand_motion=
     Raises:
         DivergedError: a lane's arm state became non-finite or ran away.
     """
-    n = int(round(duration / dt))
-    if reset:
-        for lane in lanes:
-            lane.reset()
+    n = start(lanes, duration, dt, reset)
     bufs = []
     for lane in lanes:
         d = lane.plant.dof

@@ -120,6 +120,15 @@ class Trace:
     extra: dict = dataclasses.field(default_factory=dict)
 
 
+def start(lanes: Sequence[Lane], duration: float, dt: float, reset: bool) -> int:
+    """The start of a run of ``lanes``: reset every lane if ``reset``; returns the sample
+    count ``round(duration / dt)`` (:func:`run`, :func:`app.run.arm_lanes.run_arm`)."""
+    if reset:
+        for lane in lanes:
+            lane.reset()
+    return int(round(duration / dt))
+
+
 def run(
     lanes: Sequence[Lane],
     duration: float,
@@ -141,10 +150,7 @@ def run(
     Raises:
         DivergedError: when a lane's plant state stops being finite.
     """
-    n = int(round(duration / dt))
-    if reset:
-        for lane in lanes:
-            lane.reset()
+    n = start(lanes, duration, dt, reset)
     bufs = []
     for lane in lanes:
         d = lane.plant.dof

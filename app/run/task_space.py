@@ -39,26 +39,9 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from app.run import kernel_buffers as kb
 from app.run import task_kernel as _tk
-from app.run.arm_lanes import DT, ArmLane, JointControl, KernelSample, _new
-from app.run.kernel_buffers import (
-    TP_C_A,
-    TP_C_B,
-    TP_EPS,
-    TP_GRASP,
-    TP_HOLD_ROTATION,
-    TP_HOLD_TRANSLATION,
-    TP_LAMBDA_MAX,
-    TP_MAX_ROTATION,
-    TP_MAX_TRANSLATION,
-    TP_T,
-    TS_HELD,
-    TS_R_D,
-    TS_RESIDUAL,
-    TS_V_D,
-    TS_W_D,
-    TS_X_D,
-)
+from app.run.arm_lanes import DT, ArmLane, JointControl
 from app.run.loop import Lane, StepSample
 from app.run.task_ik import DifferentialIK, IKParams, hold_pose
 from controllers import (
@@ -201,10 +184,12 @@ class TaskSpaceLane(ArmLane):
     def _load_object(self) -> None:
         """Copy the object's state into ``TS`` and point the object at it (views)."""
         adm, TS = self.admittance, self.TS
-        TS[TS_X_D : TS_X_D + 3], TS[TS_R_D : TS_R_D + 9] = adm.x_d, np.asarray(adm.R_d).reshape(9)
-        TS[TS_V_D : TS_V_D + 3], TS[TS_W_D : TS_W_D + 3] = adm.v_d, adm.w_d
-        adm.x_d, adm.R_d = TS[TS_X_D : TS_X_D + 3], TS[TS_R_D : TS_R_D + 9].reshape(3, 3)
-        adm.v_d, adm.w_d = TS[TS_V_D : TS_V_D + 3], TS[TS_W_D : TS_W_D + 3]
+        TS[kb.TS_X_D : kb.TS_X_D + 3] = adm.x_d
+        TS[kb.TS_R_D : kb.TS_R_D + 9] = np.asarray(adm.R_d).reshape(9)
+        TS[kb.TS_V_D : kb.TS_V_D + 3], TS[kb.TS_W_D : kb.TS_W_D + 3] = adm.v_d, adm.w_d
+        adm.x_d = TS[kb.TS_X_D : kb.TS_X_D + 3]
+        adm.R_d = TS[kb.TS_R_D : kb.TS_R_D + 9].reshape(3, 3)
+        adm.v_d, adm.w_d = TS[kb.TS_V_D : kb.TS_V_D + 3], TS[kb.TS_W_D : kb.TS_W_D + 3]
         self._views = (adm.x_d, adm.R_d, adm.v_d, adm.w_d)
 
     def _object_stale(self) -> bool:
@@ -224,11 +209,12 @@ class TaskSpaceLane(ArmLane):
         key = (ca, cb, ik.params, ik.dt, ik.lower, ik.upper, ik.velocity_limit,
                self.grasp_offset)
         p, TP, JL = ik.params, self.TP, self.JL
-        TP[TP_C_A : TP_C_A + 6], TP[TP_C_B : TP_C_B + 6] = ca, cb
-        TP[TP_T], TP[TP_LAMBDA_MAX], TP[TP_EPS] = self.servo.dt, p.damping, p.singular_threshold
-        TP[TP_HOLD_TRANSLATION], TP[TP_HOLD_ROTATION] = p.hold_translation, p.hold_rotation
-        TP[TP_GRASP : TP_GRASP + 3] = self.grasp_offset
-        TP[TP_MAX_TRANSLATION], TP[TP_MAX_ROTATION] = p.max_translation, p.max_rotation
+        TP[kb.TP_C_A : kb.TP_C_A + 6], TP[kb.TP_C_B : kb.TP_C_B + 6] = ca, cb
+        TP[kb.TP_T], TP[kb.TP_LAMBDA_MAX] = self.servo.dt, p.damping
+        TP[kb.TP_EPS] = p.singular_threshold
+        TP[kb.TP_HOLD_TRANSLATION], TP[kb.TP_HOLD_ROTATION] = p.hold_translation, p.hold_rotation
+        TP[kb.TP_GRASP : kb.TP_GRASP + 3] = self.grasp_offset
+        TP[kb.TP_MAX_TRANSLATION], TP[kb.TP_MAX_ROTATION] = p.max_translation, p.max_rotation
         JL[0], JL[1] = ik.lower, ik.upper
         JL[2] = ik.velocity_limit * p.velocity_scale * ik.dt
         self._tp_key = key
@@ -278,16 +264,11 @@ class TaskSpaceLane(ArmLane):
         k.results = out  # p_d, sigma, tau_star: rows of out (servo.sigma is not written, as in
         # ArmLane.step: the sample and lane.kernel have them)
         self.q_d = self.QD.copy()
-        last = self.TS[TS_HELD : TS_RESIDUAL + 1].tolist()
+        last = self.TS[kb.TS_HELD : kb.TS_RESIDUAL + 1].tolist()
         held, scaled, self.damping, _, _, self.residual = last
         self.held, self.velocity_scaled = held != 0.0, scaled != 0.0
         self.hold_count += held != 0.0
-        sample = _new(KernelSample)
-        sample.block = out
-        self.last, self._out = sample, out
-        if not status & 1:
-            self.diverged = True
-        return sample
+        return self._kernel_sample(out, status)
 
     def _step_reference(self, arm: Arm, wd: np.ndarray) -> StepSample:
         """The same sample with the reference objects (controllers + DifferentialIK)."""
