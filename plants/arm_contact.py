@@ -10,29 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from .arm_buffers import (
-    ENV_GIVEN,
-    ENV_POLE,
-    ENV_WALL,
-    EP_DAMPING,
-    EP_GROUND_DAMPING,
-    EP_GROUND_FIRST_ROW,
-    EP_GROUND_HEIGHT,
-    EP_GROUND_LINK_HEIGHT,
-    EP_GROUND_ON,
-    EP_GROUND_STIFFNESS,
-    EP_HAND_MAX_FORCE,
-    EP_HAND_STIFFNESS,
-    EP_KIND,
-    EP_LAW,
-    EP_POLE_CENTER,
-    EP_POLE_REACH,
-    EP_POLE_Z_MAX,
-    EP_POLE_Z_MIN,
-    EP_STIFFNESS,
-    EP_WALL_NORMAL,
-    EP_WALL_POINT,
-)
+from . import arm_buffers as ab
 
 
 class ArmContact:
@@ -93,25 +71,25 @@ class ArmContact:
         if env is None or cls == "NoContact":
             pass
         elif cls == "PlaneWall" and env.law in ("linear", "rubber"):
-            EP[EP_KIND], EP[EP_LAW] = ENV_WALL, env.law == "rubber"
-            EP[EP_STIFFNESS], EP[EP_DAMPING] = env.stiffness, env.damping
-            EP[EP_WALL_POINT : EP_WALL_POINT + 3] = env.point
-            EP[EP_WALL_NORMAL : EP_WALL_NORMAL + 3] = env.normal
+            EP[ab.EP_KIND], EP[ab.EP_LAW] = ab.ENV_WALL, env.law == "rubber"
+            EP[ab.EP_STIFFNESS], EP[ab.EP_DAMPING] = env.stiffness, env.damping
+            EP[ab.EP_WALL_POINT : ab.EP_WALL_POINT + 3] = env.point
+            EP[ab.EP_WALL_NORMAL : ab.EP_WALL_NORMAL + 3] = env.normal
         elif cls == "Pole" and env.law in ("linear", "rubber"):
-            EP[EP_KIND], EP[EP_LAW] = ENV_POLE, env.law == "rubber"
-            EP[EP_STIFFNESS], EP[EP_DAMPING] = env.stiffness, env.damping
-            EP[EP_POLE_CENTER : EP_POLE_CENTER + 2] = env.center
-            EP[EP_POLE_REACH] = env.radius + env.tool_radius
-            EP[EP_POLE_Z_MIN], EP[EP_POLE_Z_MAX] = env.z_min, env.z_max
+            EP[ab.EP_KIND], EP[ab.EP_LAW] = ab.ENV_POLE, env.law == "rubber"
+            EP[ab.EP_STIFFNESS], EP[ab.EP_DAMPING] = env.stiffness, env.damping
+            EP[ab.EP_POLE_CENTER : ab.EP_POLE_CENTER + 2] = env.center
+            EP[ab.EP_POLE_REACH] = env.radius + env.tool_radius
+            EP[ab.EP_POLE_Z_MIN], EP[ab.EP_POLE_Z_MAX] = env.z_min, env.z_max
         else:
-            EP[EP_KIND] = ENV_GIVEN  # any other environment: its force(x, v) is called from Python
-        EP[EP_HAND_STIFFNESS : EP_HAND_MAX_FORCE + 1] = hp.stiffness, hp.damping, hp.max_force
+            EP[ab.EP_KIND] = ab.ENV_GIVEN  # other environments: force(x, v) called in Python
+        EP[ab.EP_HAND_STIFFNESS : ab.EP_HAND_MAX_FORCE + 1] = hp.stiffness, hp.damping, hp.max_force
         g = self.ground
         if g is not None:
             pr = self.params
-            EP[EP_GROUND_ON], EP[EP_GROUND_HEIGHT] = 1.0, g.point[2]
-            EP[EP_GROUND_STIFFNESS], EP[EP_GROUND_DAMPING] = g.stiffness, g.damping
-            EP[EP_GROUND_FIRST_ROW] = 2.0  # the chain's rows from the third joint on
-            EP[EP_GROUND_LINK_HEIGHT] = g.point[2] + pr.ground_margin
+            EP[ab.EP_GROUND_ON], EP[ab.EP_GROUND_HEIGHT] = 1.0, g.point[2]
+            EP[ab.EP_GROUND_STIFFNESS], EP[ab.EP_GROUND_DAMPING] = g.stiffness, g.damping
+            EP[ab.EP_GROUND_FIRST_ROW] = 2.0  # the chain's rows from the third joint on
+            EP[ab.EP_GROUND_LINK_HEIGHT] = g.point[2] + pr.ground_margin
         self.buffers.EP, self.buffers.ep_key = EP, (env, hp)
         return EP

@@ -21,42 +21,37 @@ sweeps, warm-started from ``v``).
 
 from __future__ import annotations
 
+import sys
 import time
 
 import numpy as np
 from numba import njit
 
+import plants.arm_friction_kernel
+from plants import _numba_cache
+from plants import jit as _plants_jit
+from plants.arm_friction_kernel import chol_solve_into, cholesky_into
+
+if not _plants_jit.AVAILABLE:  # PSMC_TUNER_NUMBA=0: the plants' helpers are plain Python, and
+    cholesky_into = njit(inline="always")(cholesky_into)  # this kernel is always compiled
+    chol_solve_into = njit(inline="always")(chol_solve_into)
+
 
 @njit(cache=True)
-def _sliding_solve(S, r, v, h, Fc, L, x):
+def _sliding_solve(S, r, v, h, Fc, L, x, rhs):
     """The friction problem's solution if every joint keeps sliding the way it moves:
-    ``S x = r − h F_c sgn(v)`` (Cholesky), accepted when no joint is at rest and every
+    ``S x = r − h F_c sgn(v)`` (Cholesky, the plants' :func:`cholesky_into` and
+    :func:`chol_solve_into`; ``rhs`` a scratch row), accepted when no joint is at rest and every
     ``sgn(x_i) = sgn(v_i)`` (then it is the minimum, exactly); False otherwise."""
     n = S.shape[0]
     for a in range(n):
         if v[a] == 0.0:
             return False
+    if not cholesky_into(S, L):
+        return False
     for a in range(n):
-        for b in range(a + 1):
-            acc = S[a, b]
-            for c in range(b):
-                acc -= L[a, c] * L[b, c]
-            if a == b:
-                if acc <= 0.0:
-                    return False
-                L[a, a] = np.sqrt(acc)
-            else:
-                L[a, b] = acc / L[b, b]
-    for a in range(n):
-        acc = r[a] - h * Fc[a] * (1.0 if v[a] > 0.0 else -1.0)
-        for c in range(a):
-            acc -= L[a, c] * x[c]
-        x[a] = acc / L[a, a]
-    for a in range(n - 1, -1, -1):
-        acc = x[a]
-        for c in range(a + 1, n):
-            acc -= L[c, a] * x[c]
-        x[a] = acc / L[a, a]
+        rhs[a] = r[a] - h * Fc[a] * (1.0 if v[a] > 0.0 else -1.0)
+    chol_solve_into(L, rhs, x)
     for a in range(n):
         if (x[a] > 0.0) != (v[a] > 0.0) or x[a] == 0.0:
             return False
@@ -70,6 +65,7 @@ def replay_windows(Mlink, u, q_log, v_log, starts, W, A, D, Fc, h, sweeps, out_q
     r = np.empty(n)
     L = np.empty((n, n))
     x = np.empty(n)
+    rhs = np.empty(n)
     for w in range(starts.shape[0]):
         k0 = starts[w]
         q = q_log[k0].copy()
@@ -87,7 +83,7 @@ def replay_windows(Mlink, u, q_log, v_log, starts, W, A, D, Fc, h, sweeps, out_q
                 r[a] = acc + h * u[k, a]
                 S[a, a] += h * D[a]
             vn = v.copy()
-            if n > 1 and _sliding_solve(S, r, v, h, Fc, L, x):
+            if n > 1 and _sliding_solve(S, r, v, h, Fc, L, x, rhs):
                 for a in range(n):
                     vn[a] = x[a]
                 todo = 0
@@ -116,6 +112,11 @@ def replay_windows(Mlink, u, q_log, v_log, starts, W, A, D, Fc, h, sweeps, out_q
                 v[a] = vn[a]
                 out_q[w, j, a] = q[a]
                 out_v[w, j, a] = v[a]
+
+
+# numba's cache checks only this file; _sliding_solve compiles plants.arm_friction_kernel's
+# Cholesky helpers in, so a change there must make its cache stale too (plants/_numba_cache.py).
+_numba_cache.depends_on(_numba_cache.kernels_of(sys.modules[__name__]), plants.arm_friction_kernel)
 
 
 def warm_up() -> float:
