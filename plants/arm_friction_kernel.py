@@ -80,11 +80,19 @@ def chol_solve_into(L, b, x):
         for k in range(i):
             s -= L[i, k] * x[k]
         x[i] = s / L[i, i]
+    solve_upper_into(L.T, x, x)
+
+
+@njit(inline="always")  # part of its callers' code only: not cached alone
+def solve_upper_into(U, b, x):
+    """``x = U⁻¹ b`` for an upper triangular ``U`` (n, n), by back substitution (``x`` may be
+    ``b``)."""
+    n = U.shape[0]
     for i in range(n - 1, -1, -1):
-        s = x[i]
+        s = b[i]
         for k in range(i + 1, n):
-            s -= L[k, i] * x[k]
-        x[i] = s / L[i, i]
+            s -= U[i, k] * x[k]
+        x[i] = s / U[i, i]
 
 
 @njit(cache=True)
@@ -111,11 +119,7 @@ def _solve_small(A, b, x):
             for k in range(j, n):
                 G[i, k] -= m * G[j, k]
             r[i] -= m * r[j]
-    for i in range(n - 1, -1, -1):
-        s = r[i]
-        for k in range(i + 1, n):
-            s -= G[i, k] * x[k]
-        x[i] = s / G[i, i]
+    solve_upper_into(G, r, x)
 
 
 # ---------------------------------------------------------------------------------------
