@@ -45,6 +45,7 @@ from controllers.errors import PsmcError
 from ._validate import check_number
 from .contact import NoContact, RubberSheet, Wall
 from .hand import SpringHand1D
+from .joint1dof_laws import coulomb_velocity
 from .sensor import ForceSensor
 
 
@@ -469,18 +470,4 @@ class Joint1DOF:
         self.f_measured = f if ideal else self.sensor.measure_scalar(f)
 
 
-def coulomb_velocity(M: float, v: float, h: float, u: float, hb: float, den: float) -> float:
-    """(5) over one substep ``h`` with the Coulomb friction of relation (4): the velocity after
-    it, from the momentum ``q = M v + h u`` against the friction impulse bound ``hb = h F_c``
-    (``den = M + h c``: viscous friction implicit); 0 exactly while ``|q| <= hb``. (The compiled
-    twin is :func:`plants.joint1dof_laws.coulomb_step`; :meth:`Joint1DOF._step_inline` inlines
-    this for speed.)"""
-    q = M * v + h * u
-    if q > hb:
-        return (q - hb) / den
-    if q < -hb:
-        return (q + hb) / den
-    return 0.0
-
-
-__all__ = ["Joint1DOF", "Joint1DOFParams", "Joint1DOFState", "PlantError", "coulomb_velocity"]
+__all__ = ["Joint1DOF", "Joint1DOFParams", "Joint1DOFState", "PlantError"]

@@ -1,17 +1,22 @@
 """The 1-DOF joint's per-substep laws as inline numba helpers, for the compiled runners.
 
-:class:`plants.joint1dof.Joint1DOF` (plain Python, the reference) writes these laws out in
-its own scalar step; the compiled batch of :mod:`app.run.batch1dof` calls them here, so that
-the compiled copy is written once (``tests/test_batch1dof.py`` holds the batch equal to the
-plant, bit for bit). ``inline="always"``: each is part of its caller's code (a caller declares
-this file in ``plants._numba_cache.depends_on``); :func:`warm_up` compiles them alone too.
+:class:`plants.joint1dof.Joint1DOF` (plain Python, the reference) writes the contact and hand
+laws out in its own scalar step; the compiled batch of :mod:`app.run.batch1dof` calls them
+here, so that the compiled copy is written once (``tests/test_batch1dof.py`` holds the batch
+equal to the plant, bit for bit). The Coulomb step is one source for both languages:
+:func:`coulomb_velocity`, plain Python, which the plant calls and :func:`coulomb_step`
+compiles. ``inline="always"``: each is part of its caller's code (a caller declares this file
+in ``plants._numba_cache.depends_on``); :func:`warm_up` compiles them alone too.
 """
 
 from __future__ import annotations
 
 import time
 
-from numba import njit  # always numba, as app.run.batch1dof, its caller (not plants.jit's stand-in)
+try:  # always numba, as app.run.batch1dof, its caller (not plants.jit's stand-in)
+    from numba import njit
+except ImportError:  # pragma: no cover - without numba: the Python plant still imports this
+    from plants.jit import njit
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -33,17 +38,22 @@ def hand_force(Kh, Dh, cap, target, p, v):
     return cap if hf > cap else (-cap if hf < -cap else hf)
 
 
-@njit(cache=True, inline="always", error_model="numpy")
-def coulomb_step(M, v, h, u, hb, den):
-    """(5) over one substep ``h`` with the Coulomb friction of relation (4): the velocity
-    after it, from the momentum ``M v + h u`` against the friction impulse bound ``hb``
-    (``den = M + h b``: viscous friction implicit). A joint within the bound sticks (0)."""
+def coulomb_velocity(M: float, v: float, h: float, u: float, hb: float, den: float) -> float:
+    """(5) over one substep ``h`` with the Coulomb friction of relation (4): the velocity after
+    it, from the momentum ``q = M v + h u`` against the friction impulse bound ``hb = h F_c``
+    (``den = M + h c``: viscous friction implicit); 0 exactly while ``|q| <= hb``. Plain
+    Python: :class:`plants.joint1dof.Joint1DOF` calls it as it stands (its ``_step_inline``
+    inlines it for speed: a call costs ~20 % there), the kernels as :func:`coulomb_step`."""
     q = M * v + h * u
     if q > hb:
         return (q - hb) / den
     if q < -hb:
         return (q + hb) / den
     return 0.0
+
+
+#: :func:`coulomb_velocity` compiled: one source for both languages.
+coulomb_step = njit(cache=True, inline="always", error_model="numpy")(coulomb_velocity)
 
 
 #: Rough CPU seconds to compile these helpers alone on a cold cache (app/run/warm.py).
