@@ -9,7 +9,7 @@ machine inflates the figures less than wall time would; the load average is prin
 - each variant through :func:`controllers.make_controller` with ``dof = 1``: ``step()``
   on arrays and ``step_scalar()`` on floats;
 - the 1-DOF closed loop (sensor → admittance → servo → plant with its environment): the
-  fused kernel :func:`app.run.fast1dof.run_fused` (one loop, all laws inlined, recording p,
+  fused kernel :func:`app.run.fast1dof.run_fused` (one compiled call, all laws inlined, recording p,
   p_d, τ, f, σ as the experiments do; the row with the target), and for comparison the
   plain-float fast paths of ``plants.joint1dof`` (``position_scalar``,
   ``measured_force_scalar``, ``step_scalar``) called per sample, with a per-call breakdown;
