@@ -270,3 +270,26 @@ def test_no_compiled_module_but_the_helpers_writes_a_law_out():
     copies = {p.relative_to(ROOT).as_posix(): _law_sites(p) for p in modules
               if p != ROOT / LAW_MODULE}
     assert {k: v for k, v in copies.items() if v} == {}
+
+
+#: Python functions outside controllers/ that may write (36) out, each with its reason.
+PYTHON_COPIES_ALLOWED = {
+    ("app/bench/core.py", "_floor_loop"): "the bench's floor: (36) with no objects, by design",
+}
+
+
+def test_no_runner_in_python_writes_the_law_out_either():
+    """The runners call controllers/ or the compiled helpers: no module of app/ or plants/
+    (compiled or not) has (36)'s second difference, but the helpers and the bench's floor."""
+    found = {}
+    for path in sorted(p for d in ("app", "plants") for p in (ROOT / d).rglob("*.py")):
+        rel = path.relative_to(ROOT).as_posix()
+        if rel == LAW_MODULE:
+            continue
+        for fn in _functions(ast.parse(path.read_text(encoding="utf-8"))):
+            if _second_differences(fn) and (rel, fn.name) not in PYTHON_COPIES_ALLOWED:
+                found.setdefault(rel, []).append(fn.name)
+    assert found == {}
+    for rel, fn in PYTHON_COPIES_ALLOWED:  # each exception is still there
+        tree = ast.parse((ROOT / rel).read_text(encoding="utf-8"))
+        assert any(f.name == fn and _second_differences(f) for f in _functions(tree)), (rel, fn)
