@@ -54,13 +54,16 @@ def test_the_scan_sees_a_bare_index():
 def test_servo_rows_are_distinct_and_fill_the_buffers():
     from app.run import kernel_buffers as sb
 
-    cp = [v for k, v in vars(sb).items() if k.startswith("CP_") and k not in
-          ("CP_TAU_STAR", "CP_SIGMA", "CP_A")]
-    blocks = [r for o in (sb.CP_TAU_STAR, sb.CP_SIGMA, sb.CP_A) for r in range(o, o + sb.N_HIST)]
-    assert sorted(cp + blocks) == list(range(sb.N_CP))
-    cs = [r for o in (sb.CS_A, sb.CS_PD, sb.CS_E) for r in range(o, o + sb.N_LAGS)] + [sb.CS_V_D]
+    cp = [v for k, v in vars(sb).items() if k.startswith("CP_")]
+    assert sorted(cp) == list(range(sb.N_CP))
+    cs = [v for k, v in vars(sb).items() if k.startswith("CS_") and k != "CS_I"]
     assert sorted(cs) == list(range(sb.N_CS))
+    assert sb.CS_I == sb.CS_A1  # SPID's integral: the row of the proxy state a(k-1)
     assert sb.N_C == sb.N_CP + sb.N_CS + 1
+    # the rows of the servos' coefficient_arrays and scalar_state, each a distinct CP / CS row
+    for rows, size in ((sb.PSMC2_ROWS, 11), (sb.SPID_ROWS, 5), (sb.PSMC2_STATE, 7),
+                       (sb.SPID_STATE, 4)):
+        assert len(rows) == len(set(rows)) == size
 
 
 def test_task_slots_are_distinct_and_inside_the_buffers():

@@ -253,7 +253,7 @@ def _law_sites(path: Path) -> list[tuple[str, int, str]]:
 
 def test_the_detector_finds_the_laws_in_their_module_and_in_an_old_copy():
     own = {name for name, _, _ in _law_sites(ROOT / LAW_MODULE)}
-    assert {"saturate", "psmc2_step", "spid_step", "servo_outputs"} <= own
+    assert {"saturate", "psmc2_command", "spid_step"} <= own
     old_copy = ast.parse(  # app/run/batch1dof.py's _lane before the helpers
         "def _lane():\n"
         "    tau_f = M_T2 * (p_d - 2.0 * pd1 + pd2)\n"

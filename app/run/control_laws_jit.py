@@ -12,11 +12,13 @@ bit, and no other compiled module writes a law out):
 * :func:`virtual_object_velocity`, :func:`virtual_object` and
   :func:`virtual_object_limited` - the admittance's virtual object (40a)-(40b), the last
   with the optional limits on its own state (:class:`controllers.Admittance`);
-* :func:`shift_history` and :func:`servo_outputs` - (36)/(7) in the arm's form: one weighted
-  sum of a joint's history per output, with the coefficients laid out in ``CP`` and the
-  history in ``CS`` (rows named in :mod:`app.run.kernel_buffers`; built by
-  :class:`app.run.joint_control.JointControl`). The sums round differently from (36)'s own
-  order (about 1e-12 relative), so this form is pinned to :mod:`controllers` to a tolerance.
+* :func:`psmc2_command` and :func:`psmc2_proxy` - (36a)-(36d) and (36e), the two halves of
+  :func:`psmc2_step`, for a caller whose applied force is not (36d)'s own (the
+  transpose-Jacobian lanes, :mod:`app.run.task_jt`).
+
+The arm's kernels (:mod:`app.run.joint_servo_kernel`, :mod:`app.run.task_kernel`) call
+:func:`psmc2_step` and :func:`spid_step` per joint on the rows of ``CP`` and ``CS`` named in
+:mod:`app.run.kernel_buffers`, which hold the controllers' own coefficients and state.
 
 The scalar helpers take the coefficients as the controllers' ``scalar_coefficients`` hold
 them, the state as their ``scalar_state`` and ``e = p_d − p``, and return the new values; the
@@ -29,10 +31,6 @@ stale. No ``fastmath``: the operations run in :mod:`controllers`'s order.
 from __future__ import annotations
 
 import time
-
-import numpy as np
-
-from app.run import kernel_buffers as kb
 
 try:  # always numba where it exists (the 1-DOF batch is compiled even with PSMC_TUNER_NUMBA=0)
     from numba import njit
@@ -47,6 +45,21 @@ def saturate(x, F):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
+def psmc2_command(Cs, C1, C2, C3, M_T2, H_T, J_T2, F, a1, a2, a3, pd1, pd2, e1, e2, p_d, e):
+    """(36a)-(36d) for one sample: ``(τ, σ, τ*, τ_f)``; arguments as :func:`psmc2_step`'s."""
+    tau_f = M_T2 * (p_d - 2.0 * pd1 + pd2)  # (36a)
+    sigma = e + H_T * (e - e1) + J_T2 * (e - 2.0 * e1 + e2)  # (36b)
+    tau_star = tau_f + Cs * sigma + C1 * a1 - C2 * a2 + C3 * a3  # (36c)
+    return saturate(tau_star, F), sigma, tau_star, tau_f  # (36d)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def psmc2_proxy(E1, B, T2, D, a1, a2, tau, tau_f):
+    """(36e): the proxy state ``a(k)`` from the force ``τ`` applied and (36a)'s ``τ_f``."""
+    return (E1 * a1 - B * a2 + T2 * (tau - tau_f)) / D
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def psmc2_step(Cs, C1, C2, C3, D, M_T2, H_T, J_T2, E1, B, F, T2,
                a1, a2, a3, pd1, pd2, e1, e2, p_d, e):
     """(36a)-(36e) for one sample: ``(τ, a(k), σ, τ*)``.
@@ -58,12 +71,9 @@ def psmc2_step(Cs, C1, C2, C3, D, M_T2, H_T, J_T2, E1, B, F, T2,
         a1, a2, a3: ``a(k−1..k−3)``; pd1, pd2: ``p_d(k−1..k−2)``; e1, e2: ``e(k−1..k−2)``;
         p_d, e: ``p_d(k)`` and ``e(k) = p_d(k) − p(k)``.
     """
-    tau_f = M_T2 * (p_d - 2.0 * pd1 + pd2)  # (36a)
-    sigma = e + H_T * (e - e1) + J_T2 * (e - 2.0 * e1 + e2)  # (36b)
-    tau_star = tau_f + Cs * sigma + C1 * a1 - C2 * a2 + C3 * a3  # (36c)
-    tau = saturate(tau_star, F)  # (36d)
-    a = (E1 * a1 - B * a2 + T2 * (tau - tau_f)) / D  # (36e)
-    return tau, a, sigma, tau_star
+    tau, sigma, tau_star, tau_f = psmc2_command(Cs, C1, C2, C3, M_T2, H_T, J_T2, F,
+                                                a1, a2, a3, pd1, pd2, e1, e2, p_d, e)
+    return tau, psmc2_proxy(E1, B, T2, D, a1, a2, tau, tau_f), sigma, tau_star
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -111,31 +121,6 @@ def virtual_object_limited(c_a, c_b, T, v_max, p_min, p_max, p_d, v_d, f, f_d):
     return p_d, v_d
 
 
-@njit(cache=True, inline="always", error_model="numpy")
-def shift_history(CS, j):
-    """Age joint ``j``'s history one sample: ``H[group, lag] <- H[group, lag - 1]``."""
-    for g in range(3):
-        for lag in range(kb.N_LAGS - 1, 0, -1):
-            CS[g * kb.N_LAGS + lag, j] = CS[g * kb.N_LAGS + lag - 1, j]
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def servo_outputs(CP, CS, j):
-    """(36)/(7) for joint ``j`` once its history holds p_d(k) and e(k): the weighted sums,
-    τ by (36d) and a(k) by (36e) into ``CS[CS_A, j]``. Returns (τ, τ*, σ)."""
-    r0 = 0.0
-    r1 = 0.0
-    r2 = 0.0
-    for i in range(kb.N_HIST):
-        x = CS[i, j]
-        r0 += CP[kb.CP_TAU_STAR + i, j] * x
-        r1 += CP[kb.CP_SIGMA + i, j] * x
-        r2 += CP[kb.CP_A + i, j] * x
-    tau = min(max(r0, CP[kb.CP_NEG_F, j]), CP[kb.CP_F, j])  # (36d)
-    CS[kb.CS_A, j] = CP[kb.CP_GAMMA, j] * tau + r2  # (36e)
-    return tau, r0, r1
-
-
 #: Rough CPU seconds to compile these helpers alone on a cold cache (app/run/warm.py).
 WARM_UP_COLD_S = 2.0
 
@@ -148,11 +133,10 @@ def warm_up() -> float:
     spid_step(*([1.0] * 12))
     virtual_object(1.0, 1.0, 1e-3, 0.0, 0.0, 1.0, 0.0)
     virtual_object_limited(1.0, 1.0, 1e-3, 1.0, -1.0, 1.0, 0.0, 0.0, 1.0, 0.0)
-    CS = np.zeros((kb.N_CS, 1))
-    shift_history(CS, 0)
-    servo_outputs(np.zeros((kb.N_CP, 1)), CS, 0)
+    psmc2_command(*([1.0] * 17))
+    psmc2_proxy(*([1.0] * 8))
     return time.perf_counter() - t0
 
 
-__all__ = ["psmc2_step", "saturate", "servo_outputs", "shift_history", "spid_step",
+__all__ = ["psmc2_command", "psmc2_proxy", "psmc2_step", "saturate", "spid_step",
            "virtual_object", "virtual_object_limited", "virtual_object_velocity", "warm_up"]

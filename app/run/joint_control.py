@@ -1,6 +1,6 @@
 """The joint-space control of one arm lane: admittance (40) + servo (36)/(7) for all joints,
 as one compiled call or its numpy twin (moved from :mod:`app.run.arm_lanes`, whose lanes
-step it; the task-space lanes use it too)."""
+step it; the task-space lanes of :mod:`app.run.task_space` use it too)."""
 
 from __future__ import annotations
 
@@ -12,23 +12,27 @@ from app.run.kernel_buffers import (
     CP_C_B,
     CP_F,
     CP_F_SAT,
-    CP_GAMMA,
-    CP_NEG_F,
     CP_P_MAX,
     CP_P_MIN,
+    CP_SPID,
     CP_T,
+    CP_T2,
     CP_V_MAX,
+    CS_A1,
+    CS_A2,
+    CS_A3,
+    CS_E1,
+    CS_E2,
+    CS_I,
+    CS_PD1,
+    CS_PD2,
     CS_V_D,
-    G_A,
-    G_E,
-    G_PD,
-    N_HIST,
-    N_LAGS,
-    O_A,
-    O_SIGMA,
-    O_TAU_STAR,
+    PSMC2_ROWS,
+    PSMC2_STATE,
+    SPID_ROWS,
+    SPID_STATE,
 )
-from controllers import SPID, psmc2_coefficients
+from controllers import SPID
 
 _WARMED = False
 
@@ -46,29 +50,28 @@ class JointControl:
     (:func:`app.run.joint_servo_kernel.control_into`, backend ``"numba"``) or a dozen numpy calls
     (:meth:`step_numpy`, backend ``"numpy"``).
 
-    The same laws as :class:`controllers.Admittance` and the lead's servos (same state,
-    same coefficients (31)-(34), rounding differs at the 1e-12 level), arranged for speed:
-    the state is one array ``H[group, lag, joint]`` with groups ``a`` (the proxy state of
-    (36e), or SPID's integral), ``p_d`` and ``e = p_d − p`` at lags 0-3, so that
-    ``τ*``, ``σ`` and the new ``a`` are one multiply-and-sum with a coefficient tensor and
-    the history shift is one slice copy. ``H`` and ``v_d`` are views of ``CS`` (13, dof), and the
-    coefficients are also laid out in ``CP`` (46, dof), the arrays the numba kernels read
-    (rows named in :mod:`app.run.kernel_buffers`); ``CP``, ``CS`` and the desired force
-    row ``fd`` are views of one array ``C``, the control buffer of
-    :func:`app.run.joint_servo_kernel.lane_sample`.
+    The same laws as :class:`controllers.Admittance` and the lead's servos, on their own
+    coefficients and state, laid out for the compiled kernels: the state the servo keeps
+    (``a1, a2, a3, pd1, pd2, e1, e2``, SPID's ``pd1, pd2, e1, integral``) and the virtual
+    object's ``v_d`` are rows of ``CS`` (8, dof), the servo's ``coefficient_arrays`` (and
+    ``T2``) and the admittance's rows of ``CP`` (23, dof) (rows named in
+    :mod:`app.run.kernel_buffers`); ``CP``, ``CS`` and the desired force row ``fd`` are views of
+    one array ``C``, the control buffer of :func:`app.run.joint_servo_kernel.lane_sample`. The
+    kernel calls the compiled laws of :mod:`app.run.control_laws_jit` per joint, so τ, σ and
+    the state equal the servo's own ``step`` to the bit; :meth:`step_numpy` is that ``step``
+    (and ``Admittance.step``) itself.
 
     The servo and the admittance stay the source of truth for gains and parameters: a new
     ``servo.gains`` or ``admittance.set_params`` is picked up at the next step (identity
     check), and after each step ``servo.a1 ... e2`` / ``admittance.p_d, v_d`` are views of
     this state. If someone steps or resets them directly, the kernel reloads from them.
 
-    What the lanes (:mod:`app.run.arm_lanes`, :mod:`app.run.task_space`,
-    :mod:`app.run.task_jt`) read besides ``C``, ``CP``, ``CS``, ``fd`` and ``H``:
-    ``synced_gains`` (the ``effective_gains`` the coefficients were built from), ``stale()``
-    (the servo's or admittance's state arrays were replaced), ``bound_views`` and
-    ``adm_params`` (what :meth:`sync` bound), ``results`` (the last step's rows: p_d 1,
-    σ 5, τ* 6; a lane sets it to its output block), and the (36d) coefficients
-    ``hist_coef``, ``hist``, ``gamma``, ``tau_max``, ``tau_min``, ``tau_sat``.
+    What the lanes (:mod:`app.run.arm_lanes`, :mod:`app.run.task_space`) read besides
+    ``C``, ``CP``, ``CS`` and ``fd``: ``synced_gains`` (the ``effective_gains`` the
+    coefficients were built from), ``stale()`` (the servo's or admittance's state arrays were
+    replaced), ``bound_views`` and ``adm_params`` (what :meth:`sync` bound), ``results`` (the
+    last step's rows: p_d 1, σ 5, τ* 6; a lane sets it to its output block), and
+    ``tau_sat``, the saturation flag's threshold ``F (1 − 1e-12)``.
     """
 
     def __init__(self, servo, admittance, backend: str | None = None) -> None:
@@ -93,8 +96,6 @@ class JointControl:
         self.fd = self.C[_kernel.N_CP + _kernel.N_CS]
         # the lanes' output block (app.run.joint_servo_kernel.lane_sample)
         self.out_shape = (8, self.dof)
-        self.H = self.CS[:N_HIST].reshape(3, N_LAGS, self.dof)  # views of CS
-        self.hist = self.CS[:N_HIST]
         self.vd = self.CS[CS_V_D]
         self.bound_views = None
         self.results = (None,) * 7  # the last step's rows: p_d 1, sigma 5, tau_star 6
@@ -114,83 +115,54 @@ class JointControl:
 
     # -- coefficients ------------------------------------------------------------------
     def _coefficients(self) -> None:
-        g = self.servo.effective_gains
-        T, d = self.dt, self.dof
-        K, B, L, M, H, J, F = (np.broadcast_to(np.asarray(getattr(g, n), float), (d,))
-                               for n in ("K", "B", "L", "M", "H", "J", "F"))
-        C = np.zeros((3, 3, N_LAGS, d))  # [output: tau*, sigma, a_new][group][lag]
-        M_T2 = M / T**2
-        tau_f = np.zeros((3, N_LAGS, d))
-        tau_f[G_PD, 0], tau_f[G_PD, 1], tau_f[G_PD, 2] = M_T2, -2 * M_T2, M_T2  # (36a)
-        if self.spid:
-            B_T = B / T
-            C[O_TAU_STAR] = tau_f
-            C[O_TAU_STAR, G_E, 0] += B_T + K + L * T
-            C[O_TAU_STAR, G_E, 1] -= B_T
-            C[O_TAU_STAR, G_A, 1] += L
-            C[O_SIGMA, G_E, 0] = 1.0
-            C[O_A, G_A, 1], C[O_A, G_E, 0] = 1.0, T  # I(k) = I(k-1) + T e(k)
-            gamma = np.zeros(d)
-        else:
-            Cs, C1, C2, C3, D = psmc2_coefficients(K, B, L, H, J, T)
-            s0, s1, s2 = 1 + H / T + J / T**2, -(H / T + 2 * J / T**2), J / T**2
-            C[O_SIGMA, G_E, 0], C[O_SIGMA, G_E, 1], C[O_SIGMA, G_E, 2] = s0, s1, s2  # (36b)
-            C[O_TAU_STAR] = tau_f + Cs * C[O_SIGMA]  # (36c)
-            C[O_TAU_STAR, G_A, 1], C[O_TAU_STAR, G_A, 2], C[O_TAU_STAR, G_A, 3] = C1, -C2, C3
-            gamma = T * T / D  # (36e)
-            C[O_A] = -gamma * tau_f
-            C[O_A, G_A, 1], C[O_A, G_A, 2] = (2 * B + K * T) / D, -B / D
-        self.hist_coef = C.reshape(3, N_HIST, d).copy()
-        self.gamma = gamma
-        self.tau_max, self.tau_min = F.copy(), -F
-        self.tau_sat = F * (1 - 1e-12)
-        CP = self.CP
-        CP[:CP_GAMMA] = self.hist_coef.reshape(CP_GAMMA, d)
-        CP[CP_GAMMA], CP[CP_F], CP[CP_NEG_F] = gamma, self.tau_max, self.tau_min
+        """The servo's coefficients, as it computed them, into ``CP``'s rows of its law."""
+        s, CP, d = self.servo, self.CP, self.dof
+        rows = SPID_ROWS if self.spid else PSMC2_ROWS
+        for row, value in zip(rows, s.coefficient_arrays):
+            CP[row] = np.broadcast_to(value, (d,))
+        if not self.spid:
+            CP[CP_T2] = s.T2
+        CP[CP_SPID] = 1.0 if self.spid else 0.0
+        self.tau_sat = CP[CP_F] * (1 - 1e-12)
         CP[CP_F_SAT] = self.tau_sat
-        self.synced_gains = g
+        self.synced_gains = s.effective_gains
 
     def _admittance_coefficients(self) -> None:
         adm = self.adm
         m = np.broadcast_to(np.asarray(adm.m, float), (self.dof,))
         b = np.broadcast_to(np.asarray(adm.b, float), (self.dof,))
         den = m + b * self.dt
-        self._ca, self._cb = m / den, self.dt / den
-        self.CP[CP_C_A], self.CP[CP_C_B] = self._ca, self._cb
-        self._lo, self._hi, self._vmax = adm.limits  # the virtual object's own limits
-        self._limited = adm.has_position_limits or adm.has_speed_limit
+        self.CP[CP_C_A], self.CP[CP_C_B] = m / den, self.dt / den
         self.CP[CP_P_MIN], self.CP[CP_P_MAX], self.CP[CP_V_MAX] = adm.limits
         self.adm_params = (adm.m, adm.b, adm.limits)
 
     # -- state -------------------------------------------------------------------------
     def load(self) -> None:
         """Copy the servo's and the admittance's state in (after their reset or step)."""
-        s, adm, H = self.servo, self.adm, self.H
-        H[:] = 0.0
+        s, CS = self.servo, self.CS
+        # copied out first: after the servo's own step its pd2, a2, ... are the old views of
+        # these rows, which the new values would overwrite before they are read
         if self.spid:
-            H[G_A, 0] = s.integral
-            H[G_E, 0] = s.e1
+            CS[list(SPID_STATE)] = np.array([s.pd1, s.pd2, s.e1, s.integral])
         else:
-            H[G_A, 0], H[G_A, 1], H[G_A, 2] = s.a1, s.a2, s.a3
-            H[G_E, 0], H[G_E, 1] = s.e1, s.e2
-        H[G_PD, 0], H[G_PD, 1] = s.pd1, s.pd2
-        self.vd[:] = adm.v_d
+            CS[list(PSMC2_STATE)] = np.array([s.a1, s.a2, s.a3, s.pd1, s.pd2, s.e1, s.e2])
+        self.vd[:] = self.adm.v_d
         self._export()
 
     def _export(self) -> None:
         """Point the servo's and admittance's state at this kernel's arrays (views).
 
-        Between steps lag 0 holds sample k, i.e. the servo's ``a1, pd1, e1`` ("k-1" for
-        the next step); the next step shifts the lags before it writes lag 0.
+        Between steps the rows hold sample k, i.e. the servo's ``a1, pd1, e1`` ("k-1" for
+        the next step); the kernel ages them in place as it steps.
         """
-        s, adm, H = self.servo, self.adm, self.H
+        s, adm, CS = self.servo, self.adm, self.CS
         if self.spid:
-            s.integral, s.e1 = H[G_A, 0], H[G_E, 0]
+            s.integral, s.e1 = CS[CS_I], CS[CS_E1]
         else:
-            s.a1, s.a2, s.a3 = H[G_A, 0], H[G_A, 1], H[G_A, 2]
-            s.e1, s.e2 = H[G_E, 0], H[G_E, 1]
-        s.pd1, s.pd2 = H[G_PD, 0], H[G_PD, 1]
-        adm.p_d, adm.v_d = H[G_PD, 0], self.vd
+            s.a1, s.a2, s.a3 = CS[CS_A1], CS[CS_A2], CS[CS_A3]
+            s.e1, s.e2 = CS[CS_E1], CS[CS_E2]
+        s.pd1, s.pd2 = CS[CS_PD1], CS[CS_PD2]
+        adm.p_d, adm.v_d = CS[CS_PD1], self.vd
         self.bound_views = (s.pd1, adm.v_d)
 
     def _adm_changed(self) -> bool:
@@ -228,29 +200,14 @@ class JointControl:
         return self.step_numpy(p, f, f_d)
 
     def step_numpy(self, p: np.ndarray, f: np.ndarray, f_d=0.0) -> np.ndarray:
-        """:meth:`step` in numpy (the reference path; used when numba is missing)."""
+        """:meth:`step` in numpy (the reference path; used when numba is missing): the
+        admittance's and the servo's own ``step``, then their new state copied in."""
         self.sync()
-        H = self.H
-        H[:, 1:] = H[:, :-1]  # lag shift: k-1 -> k-2 ...
-        vd = self.vd
-        vd *= self._ca
-        vd -= self._cb * (f - f_d)  # (40a)
-        if self._limited:  # the virtual object's own limits (controllers.admittance)
-            np.clip(vd, -self._vmax, self._vmax, out=vd)
-        np.add(H[G_PD, 1], self.dt * vd, out=H[G_PD, 0])  # (40b): p_d(k)
-        if self._limited:
-            pd = H[G_PD, 0]
-            over, under = pd >= self._hi, pd <= self._lo
-            np.clip(pd, self._lo, self._hi, out=pd)
-            vd[(over & (vd > 0.0)) | (under & (vd < 0.0))] = 0.0
-        np.subtract(H[G_PD, 0], p, out=H[G_E, 0])  # e(k)
-        R = (self.hist_coef * self.hist).sum(axis=1)  # τ*, σ, a(k) without its τ term
-        tau = np.minimum(np.maximum(R[0], self.tau_min), self.tau_max)  # (36d)
-        np.multiply(self.gamma, tau, out=H[G_A, 0])
-        H[G_A, 0] += R[2]  # (36e)
-        self.results = (None, H[G_PD, 0].copy(), None, None, None, R[1], R[0])
+        p_d = self.adm.step(f, f_d)  # (40)
+        tau = self.servo.step(p_d, p)  # (36) / (7)
         s = self.servo
-        s.sigma, s.tau_star = R[1], R[0]
+        self.results = (None, p_d.copy(), None, None, None, s.sigma, s.tau_star)
+        self.load()  # the new state into CS, the objects' state views of it again
         return tau
 
 

@@ -1,13 +1,15 @@
 """The compiled closed-loop arm sample: admittance (40) + servo (36)/(7), then the arm's physics.
 
-The control laws live in :mod:`controllers`; this is their compiled copy for the arm's lanes
-(:class:`app.run.arm_lanes.JointControl` builds the coefficient rows from
-``servo.effective_gains`` and the admittance's ``m, b``; tests pin both to :mod:`controllers`).
+The control laws live in :mod:`controllers`; the arm's lanes run their compiled form, the
+helpers of :mod:`app.run.control_laws_jit`, per joint on the servo's own coefficients and state
+(:class:`app.run.joint_control.JointControl` copies them in from ``servo.coefficient_arrays``
+and the admittance's; tests pin τ, σ and the state to :mod:`controllers` to the bit).
 The physics kernels it calls (:func:`plants.arm_physics.dynamics_into`,
 :func:`plants.arm_physics.observe_fk`) stay in :mod:`plants`, which knows no controller.
 
-* :func:`control_into` - the virtual object (40) and the servo (36) (PSMC2 family) or (7)
-  (SPID) for all joints;
+* :func:`servo_joint` - the servo (36) (PSMC2 family) or (7) (SPID) for one joint, its state
+  aged in ``CS`` (also the task-space kernel's servo);
+* :func:`control_into` - the virtual object (40) and :func:`servo_joint` for all joints;
 * :func:`lane_step` - :func:`control_into` then :func:`plants.arm_physics.dynamics_into`;
 * :func:`lane_step_fk` - :func:`lane_step` then :func:`plants.arm_physics.observe_fk`: the whole
   closed-loop sample in one call;
@@ -15,12 +17,12 @@ The physics kernels it calls (:func:`plants.arm_physics.dynamics_into`,
   place (what :class:`app.run.arm_lanes.ArmLane` calls once per sample: few arguments, so the
   call's dispatch stays small next to the physics).
 
-``CP`` (46, n) servo + admittance coefficients, ``CS`` (13, n) their state (rows named in
+``CP`` (23, n) servo + admittance coefficients, ``CS`` (8, n) their state (rows named in
 :mod:`app.run.kernel_buffers`). Other layouts: :mod:`plants.arm_physics`, :mod:`plants.arm_buffers`.
 
 A lane's buffers for :func:`lane_sample`:
 
-* ``C`` (60, n): ``CP``, then ``CS``, then the desired force ``f_d`` (one row);
+* ``C`` (32, n): ``CP``, then ``CS``, then the desired force ``f_d`` (one row);
 * ``A`` (1-D): a header of :data:`N_HEAD` numbers (``nv``, ``n``, the chain's rows ``nc``, the
   length of ``EP``), then the plant's arrays one after the other: ``PP`` (6, max(nv, 8)),
   ``X`` (4, nv), a scratch ``X`` for the new state, ``JF`` (2, nv), ``J`` (3, nv), ``EP``,
@@ -41,17 +43,39 @@ import plants.arm_buffers
 import plants.arm_friction_kernel
 import plants.arm_kinematics
 import plants.arm_physics
-from app.run.control_laws_jit import servo_outputs, shift_history, virtual_object_limited
+from app.run.control_laws_jit import psmc2_step, spid_step, virtual_object_limited
 from app.run.kernel_buffers import (
+    CP_B,
+    CP_B_T,
+    CP_C1,
+    CP_C2,
+    CP_C3,
     CP_C_A,
     CP_C_B,
+    CP_CS,
+    CP_D,
+    CP_E1,
+    CP_F,
     CP_F_SAT,
+    CP_H_T,
+    CP_J_T2,
+    CP_K,
+    CP_L,
+    CP_M_T2,
     CP_P_MAX,
     CP_P_MIN,
+    CP_SPID,
     CP_T,
+    CP_T2,
     CP_V_MAX,
-    CS_E,
-    CS_PD,
+    CS_A1,
+    CS_A2,
+    CS_A3,
+    CS_E1,
+    CS_E2,
+    CS_I,
+    CS_PD1,
+    CS_PD2,
     CS_V_D,
     N_C,
     N_CP,
@@ -87,6 +111,34 @@ def arm_layout(nv: int, n: int, nc: int, n_ep: int) -> dict[str, tuple[int, tupl
     return out
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def servo_joint(CP, CS, j, p_d, e):
+    """The servo of joint ``j`` on ``p_d(k)`` and ``e(k) = p_d(k) − p(k)``: (7) where
+    ``CP[CP_SPID, j]`` is set, else (36), by the helpers of :mod:`app.run.control_laws_jit` on
+    the joint's coefficients and state; the state in ``CS`` is aged one sample, as the
+    controllers' ``step`` does. Returns ``(τ, σ, τ*)`` (SPID: ``σ = e``, as
+    :class:`controllers.SPID` reports)."""
+    if CP[CP_SPID, j] != 0.0:
+        tau, CS[CS_I, j], tau_star = spid_step(
+            CP[CP_M_T2, j], CP[CP_B_T, j], CP[CP_K, j], CP[CP_L, j], CP[CP_F, j], CP[CP_T, j],
+            CS[CS_PD1, j], CS[CS_PD2, j], CS[CS_E1, j], CS[CS_I, j], p_d, e)
+        sigma = e
+    else:
+        tau, a, sigma, tau_star = psmc2_step(
+            CP[CP_CS, j], CP[CP_C1, j], CP[CP_C2, j], CP[CP_C3, j], CP[CP_D, j], CP[CP_M_T2, j],
+            CP[CP_H_T, j], CP[CP_J_T2, j], CP[CP_E1, j], CP[CP_B, j], CP[CP_F, j], CP[CP_T2, j],
+            CS[CS_A1, j], CS[CS_A2, j], CS[CS_A3, j], CS[CS_PD1, j], CS[CS_PD2, j],
+            CS[CS_E1, j], CS[CS_E2, j], p_d, e)
+        CS[CS_A3, j] = CS[CS_A2, j]
+        CS[CS_A2, j] = CS[CS_A1, j]
+        CS[CS_A1, j] = a
+        CS[CS_E2, j] = CS[CS_E1, j]
+    CS[CS_PD2, j] = CS[CS_PD1, j]
+    CS[CS_PD1, j] = p_d
+    CS[CS_E1, j] = e
+    return tau, sigma, tau_star
+
+
 @njit(cache=True, inline="always")
 def control_into(CP, CS, p, f, f_d, out, sat):
     """(40) then (36)/(7) for every joint; ``out`` rows: p, p_d, τ, f, f_d, σ, τ*; ``sat``
@@ -96,20 +148,17 @@ def control_into(CP, CS, p, f, f_d, out, sat):
     """
     n = p.shape[0]
     for j in range(n):
-        shift_history(CS, j)
         pd, CS[CS_V_D, j] = virtual_object_limited(  # (40), p_d(k) from p_d(k-1)
             CP[CP_C_A, j], CP[CP_C_B, j], CP[CP_T, j], CP[CP_V_MAX, j], CP[CP_P_MIN, j],
-            CP[CP_P_MAX, j], CS[CS_PD + 1, j], CS[CS_V_D, j], f[j], f_d[j])
-        CS[CS_PD, j] = pd
-        CS[CS_E, j] = CS[CS_PD, j] - p[j]  # e(k)
-        tau, r0, r1 = servo_outputs(CP, CS, j)
+            CP[CP_P_MAX, j], CS[CS_PD1, j], CS[CS_V_D, j], f[j], f_d[j])
+        tau, sigma, tau_star = servo_joint(CP, CS, j, pd, pd - p[j])
         out[0, j] = p[j]
-        out[1, j] = CS[CS_PD, j]
+        out[1, j] = pd
         out[2, j] = tau
         out[3, j] = f[j]
         out[4, j] = f_d[j]
-        out[5, j] = r1
-        out[6, j] = r0
+        out[5, j] = sigma
+        out[6, j] = tau_star
         sat[j] = abs(tau) >= CP[CP_F_SAT, j]
 
 
@@ -229,6 +278,7 @@ def warm_up() -> float:
     KIN, FP, J = b["KIN"], b["FP"], b["J"]
     CP = np.zeros((N_CP, nv))
     CP[CP_P_MIN], CP[CP_P_MAX], CP[CP_V_MAX] = -np.inf, np.inf, np.inf
+    CP[CP_D] = 1.0  # (36e)'s denominator, > 0 as validated gains make it
     CS = np.zeros((N_CS, nv))
     out = np.empty((8, nv))
     sat = np.empty(nv, np.bool_)  # JointControl.step's flags; the lanes use out[7]
@@ -244,11 +294,11 @@ def warm_up() -> float:
         o, shape = lay[name]
         A[o : o + arr.size] = arr.ravel()
     C = np.zeros((N_C, nv))
-    C[CP_P_MIN], C[CP_P_MAX], C[CP_V_MAX] = -np.inf, np.inf, np.inf
+    C[:N_CP] = CP
     lane_sample(C, A, M, np.zeros(nv), np.zeros(3), False, out)
     return time.perf_counter() - t0
 
 
 __all__ = ["ARM_SECTIONS", "AVAILABLE", "N_C", "N_CP", "N_CS", "N_HEAD", "arm_layout", "arm_views",
            "control_into", "lane_sample", "lane_step", "lane_step_fk", "lane_step_ws",
-           "lane_ws_size", "warm_up"]
+           "lane_ws_size", "servo_joint", "warm_up"]

@@ -3,59 +3,76 @@ and ``CS`` (state), read by :mod:`app.run.joint_servo_kernel` and :mod:`app.run.
 and the slots of the task-space kernel's ``TP`` (parameters) and ``TS`` (state). The plant's
 buffers (``PP``, ``EP``) are named in :mod:`plants.arm_buffers`.
 
-The state of a lane's servo (36)/(7) and virtual object (40), per joint (one column each), is
-the history ``H[group, lag]`` of three groups at lags 0-3, stored in the rows
-``group * N_LAGS + lag`` of ``CS``, then the virtual object's velocity ``v_d``:
+One column per joint. ``CS`` holds the state :mod:`controllers` keeps, row for row (between
+two samples, the values of the last one, i.e. the "k−1" of the next):
 
-* :data:`CS_A`: the proxy state ``a`` of (36e) (SPID: its integral ``I``), lags 0-3;
-* :data:`CS_PD`: the desired position ``p_d``, lags 0-3;
-* :data:`CS_E`: the error ``e = p_d − p``, lags 0-3;
-* :data:`CS_V_D`: ``v_d`` of (40a).
+* the PSMC2 family (36): :data:`PSMC2_STATE`, the rows of ``PSMC2.scalar_state`` in its order:
+  the proxy state ``a(k−1..k−3)`` (:data:`CS_A1`, :data:`CS_A2`, :data:`CS_A3`), ``p_d(k−1..k−2)``
+  (:data:`CS_PD1`, :data:`CS_PD2`), ``e(k−1..k−2)`` (:data:`CS_E1`, :data:`CS_E2`);
+* the saturated PID (7): :data:`SPID_STATE`, ``p_d(k−1..k−2)``, ``e(k−1)`` and the integral
+  ``I(k−1)`` (:data:`CS_I`, the row of ``a(k−1)``);
+* :data:`CS_V_D`: the virtual object's velocity ``v_d`` of (40a) (its ``p_d`` is ``CS_PD1``).
 
-``CP`` holds, for each output ``o`` of the servo, the coefficient of every history entry in
-rows ``o * N_HIST + group * N_LAGS + lag`` (:data:`CP_TAU_STAR`: τ* of (36c), :data:`CP_SIGMA`:
-σ of (36b), :data:`CP_A`: a(k) of (36e) without its τ term), then single rows: :data:`CP_GAMMA`
-(the τ term of (36e)), :data:`CP_F` and :data:`CP_NEG_F` (the bounds of (36d)),
+``CP`` holds the coefficients as the servos compute them (``coefficient_arrays``, copied, not
+recomputed): :data:`PSMC2_ROWS` (Cs, C1, C2, C3 of (31)-(34), ``D = B + KT + LT²``, ``M/T²``,
+``H/T``, ``J/T²``, ``2B + KT``, ``B``, ``F``) and :data:`CP_T2` (``T²`` of (36e)), or
+:data:`SPID_ROWS` (``M/T²``, ``B/T``, ``K``, ``L``, ``F``; the first and last shared with the
+PSMC2 family's), then :data:`CP_SPID` (1.0: the row's joint runs (7), 0.0: (36)),
 :data:`CP_C_A` and :data:`CP_C_B` (the corrected (40a): ``v_d(k) = c_a v_d(k−1) − c_b (f − f_d)``),
 :data:`CP_F_SAT` (``F (1 − 1e-12)``, the saturation flag's threshold), :data:`CP_T` (the sample
 time), and the virtual object's own limits :data:`CP_P_MIN`, :data:`CP_P_MAX`,
-:data:`CP_V_MAX` (``∓inf`` / ``inf`` for none; :mod:`controllers.admittance`).
+:data:`CP_V_MAX` (``∓inf`` / ``inf`` for none; :mod:`controllers.admittance`). The kernels pass
+these to the compiled laws of :mod:`app.run.control_laws_jit` (``psmc2_step``, ``spid_step``),
+so a joint's τ, σ and state equal :mod:`controllers`' to the bit.
 
 numba compiles these module-level integers in as constants: a name costs nothing.
 """
 
 from __future__ import annotations
 
-#: Groups of the history, and its depth.
-G_A, G_PD, G_E = 0, 1, 2
-N_LAGS = 4
-N_HIST = 3 * N_LAGS  # rows of the history in CS, and of each output's block in CP
-
 # -- CS: state rows ---------------------------------------------------------------------------
-CS_A = G_A * N_LAGS
-CS_PD = G_PD * N_LAGS
-CS_E = G_E * N_LAGS
-CS_V_D = N_HIST
-N_CS = N_HIST + 1
-
-#: Outputs of the coefficient tensor (the first index of ``JointControl``'s ``C``).
-O_TAU_STAR, O_SIGMA, O_A = 0, 1, 2
+CS_A1 = 0  # a(k-1), the proxy state of (36e); SPID: the integral I(k-1)
+CS_A2 = 1  # a(k-2)
+CS_A3 = 2  # a(k-3)
+CS_PD1 = 3  # p_d(k-1)
+CS_PD2 = 4  # p_d(k-2)
+CS_E1 = 5  # e(k-1)
+CS_E2 = 6  # e(k-2)
+CS_V_D = 7  # v_d of (40a)
+N_CS = 8
+CS_I = CS_A1  # SPID's integral I(k-1)
+#: The rows of ``PSMC2.scalar_state`` and ``SPID.scalar_state``, in their order.
+PSMC2_STATE = (CS_A1, CS_A2, CS_A3, CS_PD1, CS_PD2, CS_E1, CS_E2)
+SPID_STATE = (CS_PD1, CS_PD2, CS_E1, CS_I)
 
 # -- CP: coefficient rows ---------------------------------------------------------------------
-CP_TAU_STAR = O_TAU_STAR * N_HIST
-CP_SIGMA = O_SIGMA * N_HIST
-CP_A = O_A * N_HIST
-CP_GAMMA = 3 * N_HIST
-CP_F = CP_GAMMA + 1
-CP_NEG_F = CP_GAMMA + 2
-CP_C_A = CP_GAMMA + 3
-CP_C_B = CP_GAMMA + 4
-CP_F_SAT = CP_GAMMA + 5
-CP_T = CP_GAMMA + 6
-CP_P_MIN = CP_GAMMA + 7
-CP_P_MAX = CP_GAMMA + 8
-CP_V_MAX = CP_GAMMA + 9
-N_CP = CP_GAMMA + 10
+CP_CS = 0  # Cs of (31)
+CP_C1 = 1  # C1 of (32)
+CP_C2 = 2  # C2 of (33)
+CP_C3 = 3  # C3 of (34)
+CP_D = 4  # B + KT + LT², the (36e) denominator
+CP_M_T2 = 5  # M/T² (both laws)
+CP_H_T = 6  # H/T
+CP_J_T2 = 7  # J/T²
+CP_E1 = 8  # 2B + KT of (36e)
+CP_B = 9  # B of (36e)
+CP_F = 10  # the bound F (both laws)
+CP_T2 = 11  # T² of (36e)
+CP_B_T = 12  # SPID: B/T
+CP_K = 13  # SPID: K
+CP_L = 14  # SPID: L
+CP_SPID = 15  # 1.0: the saturated PID (7); 0.0: the PSMC2 family (36)
+CP_C_A = 16  # c_a of (40a)
+CP_C_B = 17  # c_b of (40a)
+CP_F_SAT = 18  # F (1 - 1e-12), the saturation flag's threshold
+CP_T = 19  # the sample time T [s]
+CP_P_MIN = 20  # the virtual object's lower position limit
+CP_P_MAX = 21  # its upper position limit
+CP_V_MAX = 22  # its speed limit
+N_CP = 23
+#: The rows of ``PSMC2.coefficient_arrays`` and ``SPID.coefficient_arrays``, in their order.
+PSMC2_ROWS = (CP_CS, CP_C1, CP_C2, CP_C3, CP_D, CP_M_T2, CP_H_T, CP_J_T2, CP_E1, CP_B, CP_F)
+SPID_ROWS = (CP_M_T2, CP_B_T, CP_K, CP_L, CP_F)
 
 #: Rows of a lane's control buffer ``C``: CP, then CS, then the desired force f_d.
 N_C = N_CP + N_CS + 1

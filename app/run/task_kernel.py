@@ -1,7 +1,9 @@
 """The compiled task-space sample: Cartesian virtual object, damped-least-squares IK, servos.
 
-The compiled copy of :class:`controllers.CartesianAdmittance`, of
-:class:`app.run.task_ik.DifferentialIK` and of the per-joint servo (36)/(7), for the
+The compiled copy of :class:`controllers.CartesianAdmittance` and of
+:class:`app.run.task_ik.DifferentialIK`, with the per-joint servo (36)/(7) of the joint-space
+lanes (:func:`app.run.joint_servo_kernel.servo_joint`, the laws of
+:mod:`app.run.control_laws_jit`, bit-equal to :mod:`controllers`), for the
 task-space lanes of :mod:`app.run.task_space` (tests hold both paths equal). After
 pinocchio's ``crba`` + ``nonLinearEffects`` one call does the whole closed-loop sample:
 :func:`task_lane_sample` on the lane's three buffers (what the lanes run: the servo's
@@ -48,13 +50,13 @@ import plants.arm_friction_kernel
 import plants.arm_kinematics
 import plants.arm_physics
 from app.run import so3_kernel
-from app.run.control_laws_jit import servo_outputs, shift_history, virtual_object_velocity
-from app.run.joint_servo_kernel import AVAILABLE, N_CP, N_CS, arm_views
+from app.run.control_laws_jit import virtual_object_velocity
+from app.run.joint_servo_kernel import AVAILABLE, N_CP, N_CS, arm_views, servo_joint
 from app.run.kernel_buffers import (
+    CP_D,
     CP_F_SAT,
     CP_T,
-    CS_E,
-    CS_PD,
+    CS_PD1,
     CS_V_D,
     N_TP,
     N_TS,
@@ -344,16 +346,13 @@ def servo_into(CP, CS, p, p_d, out, sat):
     without its virtual object); ``out`` rows p, p_d, τ, (3, 4 left), σ, τ*."""
     n = p.shape[0]
     for j in range(n):
-        shift_history(CS, j)
-        CS[CS_V_D, j] = (p_d[j] - CS[CS_PD + 1, j]) / CP[CP_T, j]  # q̇_d, for the record
-        CS[CS_PD, j] = p_d[j]
-        CS[CS_E, j] = p_d[j] - p[j]  # e(k)
-        tau, r0, r1 = servo_outputs(CP, CS, j)
+        CS[CS_V_D, j] = (p_d[j] - CS[CS_PD1, j]) / CP[CP_T, j]  # q̇_d, for the record
+        tau, sigma, tau_star = servo_joint(CP, CS, j, p_d[j], p_d[j] - p[j])
         out[0, j] = p[j]
         out[1, j] = p_d[j]
         out[2, j] = tau
-        out[5, j] = r1
-        out[6, j] = r0
+        out[5, j] = sigma
+        out[6, j] = tau_star
         sat[j] = abs(tau) >= CP[CP_F_SAT, j]
 
 
@@ -535,6 +534,7 @@ def warm_up() -> float:
     pose_jacobian(KIN, FP, QD, PQ[:3], PQ[3:].reshape(3, 3), JQ)
     CP = np.zeros((joint_servo_kernel.N_CP, nv))
     CP[CP_T] = 1e-3
+    CP[CP_D] = 1.0  # (36e)'s denominator, > 0 as validated gains make it
     CS = np.zeros((joint_servo_kernel.N_CS, nv))
     out = np.empty((7, nv))
     sat = np.empty(nv, np.bool_)
