@@ -3,7 +3,9 @@ compiled module writes a law out again.
 
 The helpers are called directly (numba dispatch from Python) on seeded random gains and
 inputs that both saturate and do not, next to the controllers' own ``step_scalar`` fed the
-same inputs; every output and every state value must have the same bits.
+same inputs; every output and every state value must have the same bits. The arm's kernels
+(joint space, task space, the transpose-Jacobian axes) call them per joint: their τ, σ, τ*,
+saturation and state over a dragged run equal controllers' 6-DOF servo to the bit too.
 """
 
 from __future__ import annotations
@@ -293,3 +295,133 @@ def test_no_runner_in_python_writes_the_law_out_either():
     for rel, fn in PYTHON_COPIES_ALLOWED:  # each exception is still there
         tree = ast.parse((ROOT / rel).read_text(encoding="utf-8"))
         assert any(f.name == fn and _second_differences(f) for f in _functions(tree)), (rel, fn)
+
+
+# -- the arm's kernels call the helpers: τ, σ, saturation and state equal controllers/ ---------
+
+#: Per-joint gains, each joint its own (F low enough that a brisk drag saturates joints).
+ARM_GAINS = Gains(K=np.array([5000.0, 4200.0, 3100.0, 2600.0, 1900.0, 1500.0]),
+                  B=np.array([50.0, 44.0, 38.0, 31.0, 26.0, 20.0]),
+                  L=np.array([1000.0, 880.0, 760.0, 690.0, 570.0, 480.0]),
+                  M=np.array([1.0, 0.8, 0.6, 0.45, 0.3, 0.2]),
+                  H=np.array([0.2, 0.24, 0.18, 0.21, 0.22, 0.16]),
+                  J=np.array([0.01, 0.012, 0.007, 0.009, 0.011, 0.006]),
+                  F=np.array([5.0, 4.5, 3.0, 2.0, 1.8, 1.5]))
+STATE = {"psmc": ("a1", "a2", "a3", "pd1", "pd2", "e1", "e2"),
+         "spid": ("pd1", "pd2", "e1", "integral")}
+
+
+def _arm_run(lane, steps: int, velocity) -> dict[str, np.ndarray]:
+    """Step ``lane`` (reset) while the hand drags its tool point at ``velocity`` [m/s]; the
+    samples' p, p_d, τ, σ, saturation, and τ* of the kernel, one row a step."""
+    x0 = lane.plant.tool_position()
+    rows = {k: [] for k in ("p", "p_d", "tau", "sigma", "saturated", "tau_star")}
+    for k in range(steps):
+        t = k * DT
+        lane.plant.hand_target = x0 + np.asarray(velocity) * t
+        s = lane.step(t)
+        for name in ("p", "p_d", "tau", "sigma", "saturated"):
+            rows[name].append(np.array(getattr(s, name)))
+        rows["tau_star"].append(np.array(lane.kernel.tau_star))
+    return {k: np.array(v) for k, v in rows.items()}
+
+
+def _controllers_run(variant, p0, run) -> dict[str, np.ndarray]:
+    """controllers' make_controller(variant, ARM_GAINS, DT, dof=6), reset at rest on ``p0``
+    and fed the run's p_d and p: its τ, σ, τ* and saturation flags (the lanes' rule)."""
+    ref = make_controller(variant, ARM_GAINS, DT, dof=6)
+    ref.reset(p0, p0)
+    out = {k: [] for k in ("tau", "sigma", "tau_star")}
+    for p_d, p in zip(run["p_d"], run["p"]):
+        out["tau"].append(ref.step(p_d, p))
+        out["sigma"].append(np.array(ref.sigma))
+        out["tau_star"].append(np.array(ref.tau_star))
+    out = {k: np.array(v) for k, v in out.items()}
+    out["saturated"] = np.abs(out["tau"]) >= ARM_GAINS.F * (1 - 1e-12)
+    out["servo"] = ref
+    return out
+
+
+def _assert_bit_equal(run, ref, servo, variant):
+    for name in ("tau", "sigma", "tau_star", "saturated"):
+        assert np.array_equal(run[name], ref[name]), name
+    for name in STATE[variant[:4]]:  # the kernel's state (the servo's views of CS) too
+        assert np.array_equal(getattr(servo, name), getattr(ref["servo"], name)), name
+    sat = run["saturated"]
+    assert sat.any(axis=0).sum() >= 2 and (~sat).any()  # joints saturated, and not always
+    assert np.all(np.abs(run["tau"]) <= ARM_GAINS.F)
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_arm_kernel_servo_equals_controllers_to_the_bit(variant, backend):
+    """The joint-space lane's compiled sample (joint_servo_kernel.lane_sample: admittance,
+    servo_joint per joint, physics), dragged through saturation: τ, σ, τ*, the saturation
+    flags and the servo's state equal controllers' own 6-DOF servo fed the same p_d and p.
+    The numpy backend (JointControl.step_numpy) too: its state copied in and out each step."""
+    from app.run.arm_lanes import make_arm_lane
+    from plants import arm_physics
+
+    if not arm_physics.AVAILABLE:
+        pytest.skip("numba is not installed")
+    lane = make_arm_lane(variant, ARM_GAINS, (0.5, 0.5), backend=backend)
+    lane.reset()
+    p0 = lane.plant.position()
+    run = _arm_run(lane, 400, (0.0, 0.3, 0.15))
+    assert lane.kernel.backend == backend
+    assert (lane.A is not None) == (backend == "numba")  # numba: the fused sample ran
+    _assert_bit_equal(run, _controllers_run(variant, p0, run), lane.servo, variant)
+
+
+@pytest.mark.parametrize("variant", ["psmc2+aff", "psmc", "spid+aff"])
+def test_task_kernel_servo_equals_controllers_to_the_bit(variant):
+    """The task-space lane's compiled sample (task_kernel: object, IK, then servo_joint on
+    q_d): its servos' τ, σ, τ* and saturation equal controllers' fed q_d and q."""
+    from app.run.task_space import make_task_lane
+    from plants import arm_physics
+
+    if not arm_physics.AVAILABLE:
+        pytest.skip("numba is not installed")
+    lane = make_task_lane(variant, ARM_GAINS, (2.0, 20.0, 0.2, 2.0), backend="numba")
+    lane.reset()
+    p0 = lane.plant.position()
+    run = _arm_run(lane, 300, (0.0, 0.25, 0.1))
+    assert lane.A is not None  # the fused sample ran
+    _assert_bit_equal(run, _controllers_run(variant, p0, run), lane.servo, variant)
+
+
+@pytest.mark.parametrize("variant", ["psmc2+aff", "psmc+aff", "spid"])
+def test_transpose_jacobian_axes_equal_controllers_when_the_force_is_their_own(variant):
+    """task_jt.AxisServos (command, then commit with the wrench command gave) is the
+    servo's own step, bit for bit, through saturation; with a smaller force applied the
+    proxy takes that force (PSMC2: the next τ* differs; SPID: the integral ignores it)."""
+    from app.run.task_jt import AxisServos
+
+    rng = np.random.default_rng(11)
+    servo = make_controller(variant, ARM_GAINS, DT, dof=6)
+    ref = make_controller(variant, ARM_GAINS, DT, dof=6)
+    axes = AxisServos(servo)
+    p_d0 = rng.normal(size=6) * 0.1
+    axes.reset(p_d0, p_d0)
+    ref.reset(p_d0, p_d0)
+    p_d, p, saturated = p_d0.copy(), p_d0.copy(), 0
+    for _ in range(300):
+        p_d = p_d + rng.normal(scale=1e-4, size=6) + (rng.random(6) < 0.02) * 2e-3
+        p = p + 0.2 * (p_d - p)
+        w = axes.command(p_d, p_d - p)
+        axes.commit(w)
+        assert np.array_equal(w, ref.step(p_d, p))
+        assert np.array_equal(axes.sigma, ref.sigma)
+        assert np.array_equal(axes.tau_star, ref.tau_star)
+        saturated += int(np.any(np.abs(ref.tau_star) > ARM_GAINS.F))
+    assert saturated > 5
+    for name in STATE[variant[:4]]:
+        assert np.array_equal(getattr(servo, name), getattr(ref, name)), name
+    axes.command(p_d, p_d - p)
+    axes.commit(np.zeros(6))  # a force applied that is not (36d)'s
+    ref.step(p_d, p)
+    w, w_ref = axes.command(p_d, p_d - p), ref.step(p_d, p)
+    if variant.startswith("spid"):
+        assert np.array_equal(w, w_ref)
+    else:
+        assert not np.array_equal(axes.tau_star, ref.tau_star)

@@ -8,7 +8,9 @@ The physics kernels it calls (:func:`plants.arm_physics.dynamics_into`,
 :func:`plants.arm_physics.observe_fk`) stay in :mod:`plants`, which knows no controller.
 
 * :func:`servo_joint` - the servo (36) (PSMC2 family) or (7) (SPID) for one joint, its state
-  aged in ``CS`` (also the task-space kernel's servo);
+  aged in ``CS`` (also the task-space kernel's servo): :func:`servo_command` ((36a)-(36d)),
+  then :func:`servo_commit` ((36e) and the state's lags), which the transpose-Jacobian lanes
+  call apart, for every joint, as :func:`servo_command_into` and :func:`servo_commit_into`;
 * :func:`control_into` - the virtual object (40) and :func:`servo_joint` for all joints;
 * :func:`lane_step` - :func:`control_into` then :func:`plants.arm_physics.dynamics_into`;
 * :func:`lane_step_fk` - :func:`lane_step` then :func:`plants.arm_physics.observe_fk`: the whole
@@ -43,7 +45,7 @@ import plants.arm_buffers
 import plants.arm_friction_kernel
 import plants.arm_kinematics
 import plants.arm_physics
-from app.run.control_laws_jit import psmc2_step, spid_step, virtual_object_limited
+from app.run.control_laws_jit import psmc2_command, psmc2_proxy, spid_step, virtual_object_limited
 from app.run.kernel_buffers import (
     CP_B,
     CP_B_T,
@@ -112,23 +114,34 @@ def arm_layout(nv: int, n: int, nc: int, n_ep: int) -> dict[str, tuple[int, tupl
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def servo_joint(CP, CS, j, p_d, e):
-    """The servo of joint ``j`` on ``p_d(k)`` and ``e(k) = p_d(k) − p(k)``: (7) where
-    ``CP[CP_SPID, j]`` is set, else (36), by the helpers of :mod:`app.run.control_laws_jit` on
-    the joint's coefficients and state; the state in ``CS`` is aged one sample, as the
-    controllers' ``step`` does. Returns ``(τ, σ, τ*)`` (SPID: ``σ = e``, as
-    :class:`controllers.SPID` reports)."""
+def servo_command(CP, CS, j, p_d, e):
+    """(36a)-(36d) (the PSMC2 family) or (7) (SPID, where ``CP[CP_SPID, j]`` is set) for joint
+    ``j`` on ``p_d(k)`` and ``e(k) = p_d(k) − p(k)``, by the helpers of
+    :mod:`app.run.control_laws_jit` on the joint's coefficients and state, which it leaves as
+    they are. Returns ``(τ, σ, τ*, carry)``: ``carry`` is what :func:`servo_commit` needs,
+    (36a)'s ``τ_f`` (SPID: the new integral ``I(k)``; ``σ = e``, as :class:`controllers.SPID`
+    reports)."""
     if CP[CP_SPID, j] != 0.0:
-        tau, CS[CS_I, j], tau_star = spid_step(
+        tau, integral, tau_star = spid_step(
             CP[CP_M_T2, j], CP[CP_B_T, j], CP[CP_K, j], CP[CP_L, j], CP[CP_F, j], CP[CP_T, j],
             CS[CS_PD1, j], CS[CS_PD2, j], CS[CS_E1, j], CS[CS_I, j], p_d, e)
-        sigma = e
+        return tau, e, tau_star, integral
+    return psmc2_command(
+        CP[CP_CS, j], CP[CP_C1, j], CP[CP_C2, j], CP[CP_C3, j], CP[CP_M_T2, j], CP[CP_H_T, j],
+        CP[CP_J_T2, j], CP[CP_F, j], CS[CS_A1, j], CS[CS_A2, j], CS[CS_A3, j], CS[CS_PD1, j],
+        CS[CS_PD2, j], CS[CS_E1, j], CS[CS_E2, j], p_d, e)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def servo_commit(CP, CS, j, p_d, e, tau, carry):
+    """Joint ``j``'s state one sample on, after :func:`servo_command`, with ``τ`` the force
+    applied: ``a(k)`` by (36e) (SPID: ``I(k)``, the ``carry``; τ plays no part in (7)), then
+    every lag aged, as the controllers' ``step`` does."""
+    if CP[CP_SPID, j] != 0.0:
+        CS[CS_I, j] = carry
     else:
-        tau, a, sigma, tau_star = psmc2_step(
-            CP[CP_CS, j], CP[CP_C1, j], CP[CP_C2, j], CP[CP_C3, j], CP[CP_D, j], CP[CP_M_T2, j],
-            CP[CP_H_T, j], CP[CP_J_T2, j], CP[CP_E1, j], CP[CP_B, j], CP[CP_F, j], CP[CP_T2, j],
-            CS[CS_A1, j], CS[CS_A2, j], CS[CS_A3, j], CS[CS_PD1, j], CS[CS_PD2, j],
-            CS[CS_E1, j], CS[CS_E2, j], p_d, e)
+        a = psmc2_proxy(CP[CP_E1, j], CP[CP_B, j], CP[CP_T2, j], CP[CP_D, j], CS[CS_A1, j],
+                        CS[CS_A2, j], tau, carry)
         CS[CS_A3, j] = CS[CS_A2, j]
         CS[CS_A2, j] = CS[CS_A1, j]
         CS[CS_A1, j] = a
@@ -136,7 +149,31 @@ def servo_joint(CP, CS, j, p_d, e):
     CS[CS_PD2, j] = CS[CS_PD1, j]
     CS[CS_PD1, j] = p_d
     CS[CS_E1, j] = e
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def servo_joint(CP, CS, j, p_d, e):
+    """The servo of joint ``j``, one sample: :func:`servo_command`, then :func:`servo_commit`
+    with its own (36d) τ, i.e. :func:`app.run.control_laws_jit.psmc2_step` or ``spid_step``.
+    Returns ``(τ, σ, τ*)``."""
+    tau, sigma, tau_star, carry = servo_command(CP, CS, j, p_d, e)
+    servo_commit(CP, CS, j, p_d, e, tau, carry)
     return tau, sigma, tau_star
+
+
+@njit(cache=True)
+def servo_command_into(CP, CS, p_d, e, out):
+    """:func:`servo_command` for every joint: ``out`` rows τ, σ, τ*, carry (the state as it
+    was; the transpose-Jacobian lanes, :mod:`app.run.task_jt`)."""
+    for j in range(p_d.shape[0]):
+        out[0, j], out[1, j], out[2, j], out[3, j] = servo_command(CP, CS, j, p_d[j], e[j])
+
+
+@njit(cache=True)
+def servo_commit_into(CP, CS, p_d, e, tau, carry):
+    """:func:`servo_commit` for every joint, ``tau`` the forces applied."""
+    for j in range(p_d.shape[0]):
+        servo_commit(CP, CS, j, p_d[j], e[j], tau[j], carry[j])
 
 
 @njit(cache=True, inline="always")
@@ -284,6 +321,9 @@ def warm_up() -> float:
     sat = np.empty(nv, np.bool_)  # JointControl.step's flags; the lanes use out[7]
     lane_step(CP, CS, np.zeros(nv), out, out[7], PP, act, X, Xn, M, np.zeros(nv), JF)
     control_into(CP, CS, np.zeros(nv), np.zeros(nv), np.zeros(nv), out, sat)
+    four = np.empty((4, nv))
+    servo_command_into(CP, CS, np.zeros(nv), np.zeros(nv), four)
+    servo_commit_into(CP, CS, np.zeros(nv), np.zeros(nv), four[0], four[3])
     lane_step_fk(CP, CS, np.zeros(nv), out, out[7], PP, X, Xn, M, np.zeros(nv), JF, KIN, FP,
                  np.zeros(3), b["EP"], b["OB"], np.empty((2, nv)), J)
     n_ep = N_EP  # at least the plant's EP (its length does not change the compiled types)
@@ -301,4 +341,5 @@ def warm_up() -> float:
 
 __all__ = ["ARM_SECTIONS", "AVAILABLE", "N_C", "N_CP", "N_CS", "N_HEAD", "arm_layout", "arm_views",
            "control_into", "lane_sample", "lane_step", "lane_step_fk", "lane_step_ws",
-           "lane_ws_size", "servo_joint", "warm_up"]
+           "lane_ws_size", "servo_command", "servo_command_into", "servo_commit",
+           "servo_commit_into", "servo_joint", "warm_up"]

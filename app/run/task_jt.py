@@ -24,8 +24,8 @@ For the rotation axes the servo's ``p_d`` is the object's rotation integrated in
 ω_d(k−1)) / T``, and ``p = p_d − e``. No IK, no joint targets: ``p_d`` of the trace is the
 object's 6 coordinates, ``p`` the tool's, ``τ`` the joint torques.
 
-This form is numpy + pinocchio, its servos the compiled laws called axis by axis from Python
-(one lane step ≈ 100 µs; the IK form is compiled whole).
+This form is numpy + pinocchio around two compiled calls for the servos (one lane step ≈ 100 µs;
+the IK form is compiled whole).
 """
 
 from __future__ import annotations
@@ -33,10 +33,10 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from app.run.arm_lanes import DT, ArmLane
-from app.run.control_laws_jit import psmc2_command, psmc2_proxy, spid_step
+from app.run.arm_lanes import DT, ArmLane, JointControl
+from app.run.joint_servo_kernel import servo_command_into, servo_commit_into
 from app.run.loop import StepSample
-from controllers import LABELS, SPID, CartesianAdmittance, Gains, log3, make_controller
+from controllers import LABELS, CartesianAdmittance, Gains, log3, make_controller
 from plants.arm import Arm, ArmParams
 from plants.hand import HandParams, SpringHand
 
@@ -64,68 +64,51 @@ def task_gains(scale: float = 1.0) -> Gains:
 class AxisServos:
     """Six servos (36)/(7) on the Cartesian axes whose proxy takes the applied force.
 
-    The servo's own coefficients (``coefficient_arrays``, ``T2``) and state (``a1 ... e2``;
-    SPID: ``pd1, pd2, e1, integral``), stepped axis by axis by the compiled laws of
-    :mod:`app.run.control_laws_jit`: :meth:`command` gives (36a)-(36d) (``psmc2_command``;
-    SPID: ``spid_step``), each axis within its F; :meth:`commit` the proxy update (36e) with
-    the force applied (``psmc2_proxy``), then ages the servo's state as its ``step`` does. With
-    the force applied equal to :meth:`command`'s, the pair is the servo's ``step``, bit for bit.
+    The servo's own coefficients and state in the joint-space lanes' rows ``CP`` and ``CS``
+    (:class:`app.run.joint_control.JointControl`, from ``servo.coefficient_arrays``; its
+    ``a1 ... e2`` are views of them), stepped by the compiled laws of
+    :mod:`app.run.control_laws_jit`: :meth:`command` gives (36a)-(36d) (SPID: (7)), each axis
+    within its F (:func:`app.run.joint_servo_kernel.servo_command_into`); :meth:`commit` the
+    proxy update (36e) with the force applied, then ages the state
+    (:func:`app.run.joint_servo_kernel.servo_commit_into`). With the force applied equal to
+    :meth:`command`'s, the pair is the servo's own ``step``, bit for bit.
     """
 
     def __init__(self, servo) -> None:
+        from controllers import Admittance
+
         self.servo = servo
-        self.spid = isinstance(servo, SPID)
+        unused = Admittance(1.0, 1.0, servo.dt, 6)  # the kernel's layout has one; not stepped
+        unused.reset(np.zeros(6))
+        self._k = JointControl(servo, unused)
         self._pending = None
 
     def reset(self, p_d0: np.ndarray, p0: np.ndarray) -> None:
         """At rest (docs/errata.md): past p_d equal p_d0, past errors equal p_d0 − p0."""
         self.servo.reset(p_d0, p0)
+        self._k.load()
         self._pending = None
 
     def command(self, p_d: np.ndarray, e: np.ndarray) -> np.ndarray:
         """(36a)-(36d) from ``p_d(k)`` and ``e(k)``: the axes' wrench, each within its F."""
-        s = self.servo
-        n = s.dof
-        p_d = np.array(p_d, dtype=float)
-        e = np.array(e, dtype=float)
-        c = [np.broadcast_to(np.asarray(x, float), (n,)).tolist() for x in s.coefficient_arrays]
-        pd, ee = p_d.tolist(), e.tolist()
-        pd1, pd2, e1 = s.pd1.tolist(), s.pd2.tolist(), s.e1.tolist()
-        if self.spid:
-            M_T2, B_T, K, L, F = c
-            integral = s.integral.tolist()
-            out = [spid_step(M_T2[i], B_T[i], K[i], L[i], F[i], s.dt, pd1[i], pd2[i], e1[i],
-                             integral[i], pd[i], ee[i]) for i in range(n)]
-            w, new, tau_star = (np.array(r) for r in zip(*out))
-            self.sigma = e.copy()
-        else:
-            Cs, C1, C2, C3, _, M_T2, H_T, J_T2, _, _, F = c
-            a1, a2, a3, e2 = s.a1.tolist(), s.a2.tolist(), s.a3.tolist(), s.e2.tolist()
-            out = [psmc2_command(Cs[i], C1[i], C2[i], C3[i], M_T2[i], H_T[i], J_T2[i], F[i],
-                                 a1[i], a2[i], a3[i], pd1[i], pd2[i], e1[i], e2[i], pd[i], ee[i])
-                   for i in range(n)]
-            w, self.sigma, tau_star, new = (np.array(r) for r in zip(*out))  # new: τ_f
-        self.tau_star = tau_star
-        self._pending = (p_d, e, new, c)
-        return w
+        k = self._k
+        k.sync()
+        p_d = np.array(p_d, dtype=np.float64)
+        e = np.array(e, dtype=np.float64)
+        out = np.empty((4, k.dof))  # τ, σ, τ*, carry
+        servo_command_into(k.CP, k.CS, p_d, e, out)
+        self.sigma, self.tau_star = out[1], out[2]
+        self._pending = (p_d, e, out)
+        return out[0].copy()
 
     def commit(self, applied: np.ndarray) -> None:
         """(36e) with the force applied on each axis (``s w``); the state aged one sample."""
-        s = self.servo
-        p_d, e, new, c = self._pending
+        k = self._k
+        p_d, e, out = self._pending
         self._pending = None
-        if self.spid:  # (7)'s integral does not see τ
-            s.integral = new
-        else:
-            _, _, _, _, D, _, _, _, E1, B, _ = c
-            a1, a2, u = s.a1.tolist(), s.a2.tolist(), np.asarray(applied, float).tolist()
-            tau_f = new.tolist()
-            a = np.array([psmc2_proxy(E1[i], B[i], s.T2, D[i], a1[i], a2[i], u[i], tau_f[i])
-                          for i in range(s.dof)])
-            s.a3, s.a2, s.a1 = s.a2, s.a1, a
-            s.e2 = s.e1
-        s.pd2, s.pd1, s.e1 = s.pd1, p_d, e
-        s.sigma, s.tau_star = self.sigma, self.tau_star
+        servo_commit_into(k.CP, k.CS, p_d, e, np.ascontiguousarray(applied, dtype=np.float64),
+                          out[3])
+        self.servo.sigma, self.servo.tau_star = self.sigma, self.tau_star
 
 
 class TransposeJacobianLane(ArmLane):
