@@ -113,7 +113,7 @@ def arm_layout(nv: int, n: int, nc: int, n_ep: int) -> dict[str, tuple[int, tupl
     return out
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(inline="always", error_model="numpy")  # part of its callers' code only
 def servo_command(CP, CS, j, p_d, e):
     """(36a)-(36d) (the PSMC2 family) or (7) (SPID, where ``CP[CP_SPID, j]`` is set) for joint
     ``j`` on ``p_d(k)`` and ``e(k) = p_d(k) − p(k)``, by the helpers of
@@ -132,7 +132,7 @@ def servo_command(CP, CS, j, p_d, e):
         CS[CS_PD2, j], CS[CS_E1, j], CS[CS_E2, j], p_d, e)
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(inline="always", error_model="numpy")  # part of its callers' code only
 def servo_commit(CP, CS, j, p_d, e, tau, carry):
     """Joint ``j``'s state one sample on, after :func:`servo_command`, with ``τ`` the force
     applied: ``a(k)`` by (36e) (SPID: ``I(k)``, the ``carry``; τ plays no part in (7)), then
@@ -151,7 +151,7 @@ def servo_commit(CP, CS, j, p_d, e, tau, carry):
     CS[CS_E1, j] = e
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(inline="always", error_model="numpy")  # part of its callers' code only
 def servo_joint(CP, CS, j, p_d, e):
     """The servo of joint ``j``, one sample: :func:`servo_command`, then :func:`servo_commit`
     with its own (36d) τ, i.e. :func:`app.run.control_laws_jit.psmc2_step` or ``spid_step``.
