@@ -18,14 +18,6 @@ from app.run.kernel_buffers import (
     CP_T,
     CP_T2,
     CP_V_MAX,
-    CS_A1,
-    CS_A2,
-    CS_A3,
-    CS_E1,
-    CS_E2,
-    CS_I,
-    CS_PD1,
-    CS_PD2,
     CS_V_D,
     PSMC2_ROWS,
     PSMC2_STATE,
@@ -157,12 +149,10 @@ class JointControl:
         """
         s, adm, CS = self.servo, self.adm, self.CS
         if self.spid:
-            s.integral, s.e1 = CS[CS_I], CS[CS_E1]
+            s.pd1, s.pd2, s.e1, s.integral = (CS[row] for row in SPID_STATE)
         else:
-            s.a1, s.a2, s.a3 = CS[CS_A1], CS[CS_A2], CS[CS_A3]
-            s.e1, s.e2 = CS[CS_E1], CS[CS_E2]
-        s.pd1, s.pd2 = CS[CS_PD1], CS[CS_PD2]
-        adm.p_d, adm.v_d = CS[CS_PD1], self.vd
+            s.a1, s.a2, s.a3, s.pd1, s.pd2, s.e1, s.e2 = (CS[row] for row in PSMC2_STATE)
+        adm.p_d, adm.v_d = s.pd1, self.vd  # p_d(k-1) of the servo is the object's p_d
         self.bound_views = (s.pd1, adm.v_d)
 
     def _adm_changed(self) -> bool:
