@@ -1,0 +1,210 @@
+"""Imports go at the module's top, except where slow or optional (docs/design.md, *Imports*).
+
+An import inside a function is allowed only if what it imports pulls in (at its top level,
+transitively) a module of ``SLOW`` that the enclosing module does not already pull in at its
+own top level: keeping it lazy then saves that cost for whoever imports the enclosing module
+(``psmc-tuner --help`` loads no numpy, ``preset check`` of a 1-DOF preset no pinocchio, the
+server no matplotlib until a figure is drawn). Every other import inside a function, first
+party, third party or standard library, belongs at the module's top.
+
+"Pulls in" is read statically from the import graph (``ast``, no import is run): the
+module-level imports of a module (also in its class bodies and module-level ``if``/``try``, not
+under ``if TYPE_CHECKING:``), those of the packages above it (importing ``app.run.loop`` runs
+``app/__init__.py`` and ``app/run/__init__.py``), and so on through every first-party module
+reached. ``from pkg import name`` counts as importing ``pkg.name`` too (``from matplotlib import
+pyplot``).
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("controllers", "plants", "app", "psmc_tuner")
+
+#: Third-party modules slow to import or optional. Figures: the cumulative time of
+#: ``python -X importtime -c "import numpy; import X"`` (numpy already loaded, so its own cost
+#: is not counted again), on the 2-core development machine; a module is listed at >= ~100 ms.
+#: An entry also covers its submodules unless they have their own entry.
+SLOW = {
+    "numpy": "230 ms; ``psmc-tuner --help`` and ``preset check`` of a name load none of it",
+    "scipy.linalg": "200 ms",
+    "scipy.optimize": "500 ms",
+    "scipy.stats": "1.5 s",
+    "pinocchio": "80-300 ms, and the robot models it loads",
+    "example_robot_data": "140 ms",
+    "hppfcl": "100 ms (coal's old name; optional, for the robot files' collision meshes)",
+    "coal": "optional: the collision library of pinocchio 3",
+    "trimesh": "690 ms",
+    "numba": "230 ms, plus loading the cached kernels",
+    "viser": "190 ms",
+    "rerun": "340 ms",
+    "rerun_cli": "optional: the viewer binary rerun spawns",
+    "matplotlib": "100 ms",
+    "matplotlib.figure": "310 ms",
+    "matplotlib.pyplot": "460 ms",
+    "matplotlib.backends": "360 ms (backend_agg)",
+    "optuna": "130 ms",
+    "control": "1.5 s (python-control; it loads scipy.signal)",
+    "dask": "optional (the ``cluster`` extra); 130 ms",
+    "distributed": "optional (the ``cluster`` extra); 250 ms",
+    "pink": "optional (the ``test`` extra): the reference IK the task tests compare with; 360 ms",
+    "playwright": "optional (the ``test`` extra): the browser tests",
+}
+
+
+def _module_name(path: Path, root: Path) -> str:
+    parts = path.relative_to(root).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def modules(root: Path = ROOT, packages: tuple[str, ...] = PACKAGES) -> dict[str, Path]:
+    return {_module_name(p, root): p
+            for pkg in packages for p in sorted((root / pkg).rglob("*.py"))}
+
+
+def _targets(node: ast.Import | ast.ImportFrom, module: str, is_package: bool) -> list[str]:
+    """The full module names an import statement may load (``from a import b``: ``a``, ``a.b``)."""
+    if isinstance(node, ast.Import):
+        return [alias.name for alias in node.names]
+    if node.level:
+        base = module.split(".") if is_package else module.split(".")[:-1]
+        base = base[: len(base) - (node.level - 1)]
+        source = ".".join(base + ([node.module] if node.module else []))
+    else:
+        source = node.module or ""
+    return [source] + [f"{source}.{alias.name}" for alias in node.names if alias.name != "*"]
+
+
+def _is_type_checking(node: ast.AST) -> bool:
+    test = getattr(node, "test", None)
+    return isinstance(node, ast.If) and (
+        (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING")
+        or (isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING"))
+
+
+def _imports(tree: ast.AST, module: str, is_package: bool):
+    """``(top_level, in_functions)``: the module-level import names, and the import statements
+    inside functions (each ``(node, targets)``)."""
+    top: list[str] = []
+    inside: list[tuple[ast.AST, list[str]]] = []
+
+    def visit(node: ast.AST, in_function: bool) -> None:
+        for child in ast.iter_child_nodes(node):
+            if _is_type_checking(child):
+                continue
+            if isinstance(child, (ast.Import, ast.ImportFrom)):
+                targets = _targets(child, module, is_package)
+                if in_function:
+                    inside.append((child, targets))
+                else:
+                    top.extend(targets)
+            visit(child, in_function or isinstance(
+                child, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda)))
+
+    visit(tree, False)
+    return top, inside
+
+
+def _slow(name: str) -> set[str]:
+    """The entries of ``SLOW`` that importing the third-party module ``name`` loads."""
+    return {entry for entry in SLOW if name == entry or name.startswith(entry + ".")}
+
+
+class ImportGraph:
+    """What each first-party module pulls in at its top level, transitively."""
+
+    def __init__(self, mods: dict[str, Path]):
+        self.mods = mods
+        self.top: dict[str, list[str]] = {}
+        self.inside: dict[str, list[tuple[ast.AST, list[str]]]] = {}
+        for name, path in mods.items():
+            tree = ast.parse(path.read_text(), str(path))
+            self.top[name], self.inside[name] = _imports(tree, name, path.name == "__init__.py")
+        self._pulls: dict[str, frozenset[str]] = {}
+
+    def _loaded(self, target: str) -> list[str]:
+        """The first-party modules that importing ``target`` runs: the module it names (``from
+        pkg.mod import name``: pkg.mod) and the packages above it; none for a third-party one."""
+        parts = target.split(".")
+        return [m for m in (".".join(parts[: i + 1]) for i in range(len(parts))) if m in self.mods]
+
+    def slow_of(self, targets: list[str]) -> set[str]:
+        """The ``SLOW`` entries that importing ``targets`` pulls in: reach every first-party
+        module their imports run (a package importing its own submodule is a loop back, which
+        the reach stops at), and collect the third-party ones these import at their top."""
+        seen: set[str] = set()
+        todo = [m for t in targets for m in self._loaded(t)]
+        out = {e for t in targets if not self._loaded(t) for e in _slow(t)}
+        while todo:
+            m = todo.pop()
+            if m in seen:
+                continue
+            seen.add(m)
+            for t in self.top[m]:
+                loaded = self._loaded(t)
+                todo.extend(loaded)
+                if not loaded:
+                    out |= _slow(t)
+        return out
+
+    def pulls(self, module: str) -> frozenset[str]:
+        """The ``SLOW`` entries that ``import module`` loads."""
+        if module not in self._pulls:
+            self._pulls[module] = frozenset(self.slow_of([module]))
+        return self._pulls[module]
+
+
+def violations(mods: dict[str, Path], root: Path = ROOT) -> list[str]:
+    """One line per import inside a function that the rule does not allow."""
+    graph = ImportGraph(mods)
+    out = []
+    for name, path in sorted(mods.items()):
+        already = graph.pulls(name)
+        for node, targets in graph.inside[name]:
+            saves = graph.slow_of(targets) - already
+            if not saves:
+                out.append(
+                    f"{path.relative_to(root)}:{node.lineno}: `{ast.unparse(node)}` inside a "
+                    f"function pulls in nothing slow that {name} does not already load: move it "
+                    "to the module's top (or, if it is slow or optional, add it to SLOW in "
+                    "tests/test_imports_at_top.py with its cost)")
+    return out
+
+
+def test_imports_inside_functions_only_where_slow_or_optional():
+    found = violations(modules())
+    assert not found, f"{len(found)} imports belong at the top:\n" + "\n".join(found)
+
+
+def test_the_rule_catches_a_violation(tmp_path):
+    """A lazy import of a light module is caught; a lazy import of a slow one is not, unless the
+    module loads it at its top already; a package's own imports run when a submodule is loaded."""
+    pkg = tmp_path / "pkg"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("from pkg import light\n")
+    (pkg / "light.py").write_text("import json\n\n\ndef f():\n    return json\n")
+    (pkg / "heavy.py").write_text("import numpy as np\n")
+    (pkg / "heavier.py").write_text("from pkg.heavy import np\n")  # numpy, transitively
+    (pkg / "user.py").write_text(
+        "def a():\n    from pkg import light\n"        # line 2: light, nothing slow
+        "def b():\n    from pkg.heavier import np\n"   # line 4: slow: allowed
+        "def c():\n    import json\n"                  # line 6: standard library
+        "def d():\n    from matplotlib import pyplot\n"  # line 8: slow: allowed
+        "class K:\n    def e(self):\n        import viser\n"  # line 11: allowed
+    )
+    (pkg / "user_np.py").write_text(
+        "import numpy\n\n\ndef a():\n    from pkg.heavier import np\n")  # line 5: loaded already
+    (pkg / "cold.py").write_text(
+        "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import numpy\n\n\n"
+        "def a():\n    import numpy\n")  # line 7: TYPE_CHECKING does not load it: allowed
+    mods = modules(tmp_path, ("pkg",))
+    graph = ImportGraph(mods)
+    assert graph.pulls("pkg.heavier") == {"numpy"}
+    assert graph.pulls("pkg.light") == set() and graph.pulls("pkg.user") == set()
+    assert graph.slow_of(["matplotlib.pyplot"]) == {"matplotlib", "matplotlib.pyplot"}
+    found = violations(mods, tmp_path)
+    assert [line.split(":")[:2] for line in found] == [
+        ["pkg/user.py", "2"], ["pkg/user.py", "6"], ["pkg/user_np.py", "5"]], found
+    assert "move it to the module's top" in found[0]
