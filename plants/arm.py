@@ -71,6 +71,8 @@ from plants.arm_buffers import (
     PS_FRICTIONLESS,
     ArmBuffers,
 )
+from plants.hand import HandParams, SpringHand
+from plants.task_env import ground_plane
 
 from .arm_contact import ArmContact
 from .arm_friction import solve_friction  # noqa: F401 - importable from plants.arm, as before
@@ -242,8 +244,6 @@ class Arm(ArmContact, ArmReferencePath):
 
         self.environment = environment
         if hand is None:
-            from plants.hand import SpringHand
-
             hand = SpringHand()
         self.hand = hand
         self.sensor = sensor
@@ -393,8 +393,6 @@ class Arm(ArmContact, ArmReferencePath):
 
     def set_ground(self, on: bool) -> None:
         """Switch the floor contact on or off, live (:attr:`ArmParams.ground`)."""
-        from plants.task_env import ground_plane
-
         pr = self.params
         self.ground = (ground_plane(pr.ground_height, pr.ground_stiffness, pr.ground_damping)
                        if on else None)
@@ -402,8 +400,6 @@ class Arm(ArmContact, ArmReferencePath):
 
     def set_hand(self, stiffness: float, damping: float, max_force: float) -> None:
         """Change the hand's spring-damper live (validated ``HandParams``); next sample on."""
-        from plants.hand import HandParams
-
         self.hand.params = HandParams(stiffness, damping, max_force)
 
     # -- observation -------------------------------------------------------------------------
