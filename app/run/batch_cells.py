@@ -33,7 +33,7 @@ from app.run.batch1dof import (
     pack,
 )
 from app.run.loop import Lane
-from controllers import SPID, Admittance
+from controllers import SPID, Admittance, make_controller
 
 
 def _servo_columns_vec(servo, N: int) -> np.ndarray:
@@ -86,8 +86,6 @@ def pack_cells(
     Raises:
         ValueError: the rows do not all have N values; GainError for a value out of range.
     """
-    from controllers import make_controller
-
     gains, virtual_object = dict(gains or {}), dict(virtual_object or {})
     sizes = {np.size(v) for v in (*gains.values(), *virtual_object.values())}
     if len(sizes) != 1:

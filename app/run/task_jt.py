@@ -29,12 +29,14 @@ This form is numpy + pinocchio only (one lane step ≈ 100 µs; the IK form is c
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pinocchio as pin
 
-from app.run.arm_lanes import DT, ArmLane
+from app.run.arm_lanes import DT, ArmLane, JointControl
 from app.run.loop import StepSample
-from controllers import LABELS, CartesianAdmittance, Gains, log3, make_controller
+from controllers import LABELS, Admittance, CartesianAdmittance, Gains, log3, make_controller
 from plants.arm import Arm, ArmParams
 from plants.hand import HandParams, SpringHand
 
@@ -50,8 +52,6 @@ _RATIO_L = np.array([1250.0] * 3 + [2000.0] * 3)
 
 def task_gains(scale: float = 1.0) -> Gains:
     """The task-space gains of the module's table (``scale`` multiplies K, B, L, M)."""
-    import warnings
-
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # J > H²/4, Table I's own choice
         return Gains(K=scale * _RATIO_K * _LAMBDA, B=scale * _RATIO_B * _LAMBDA,
@@ -69,9 +69,6 @@ class AxisServos:
     """
 
     def __init__(self, servo) -> None:
-        from app.run.arm_lanes import JointControl
-        from controllers import Admittance
-
         self.servo = servo
         unused = Admittance(1.0, 1.0, servo.dt, 6)  # the kernel's layout has one; not stepped
         unused.reset(np.zeros(6))

@@ -46,7 +46,7 @@ import plants.arm_buffers
 import plants.arm_friction_kernel
 import plants.arm_kinematics
 import plants.arm_physics
-from app.run import so3_kernel
+from app.run import joint_servo_kernel, so3_kernel
 from app.run.joint_servo_kernel import (
     AVAILABLE,
     N_CP,
@@ -511,7 +511,6 @@ def warm_up() -> float:
     t0 = time.perf_counter()
     if not AVAILABLE:
         return 0.0
-    from app.run import joint_servo_kernel
     joint_servo_kernel.warm_up()
     nv = 6
     KIN = np.zeros((nv, 18))

@@ -38,6 +38,7 @@ import dataclasses
 from typing import Callable, Sequence
 
 import numpy as np
+import pinocchio as pin
 
 from app.run import task_kernel as _tk
 from app.run.arm_lanes import DT, ArmLane, JointControl, KernelSample, _new
@@ -373,8 +374,6 @@ def _warm_up() -> None:
 
 def orientation_drift(arm_or_model, frame_id: int | None, q: np.ndarray) -> np.ndarray:
     """Angle [rad] between the tool's orientation at each row of ``q`` (n, nv) and at ``q[0]``."""
-    import pinocchio as pin
-
     model = arm_or_model.model if hasattr(arm_or_model, "model") else arm_or_model
     if frame_id is None:
         frame_id = arm_or_model.tool_frame_id
