@@ -15,7 +15,6 @@ from typing import Callable, Sequence
 
 import numpy as np
 import pinocchio as pin
-from tqdm import tqdm
 
 from app.run import joint_servo_kernel as _kernel
 from app.run.joint_control import JointControl, _as_row  # noqa: F401 - importable from here
@@ -337,6 +336,8 @@ def run_arm(lanes: Sequence[Lane], duration: float, dt: float = DT, hand_motion=
     steps = range(n)
     bar = None
     if progress:
+        from tqdm import tqdm
+
         bar = tqdm(total=n, desc=progress if isinstance(progress, str) else "simulating arm",
                    unit="step", unit_scale=True, leave=False, mininterval=0.25)
     times = np.arange(n) * dt

@@ -16,7 +16,6 @@ import dataclasses
 from typing import Callable, Protocol, Sequence, Union
 
 import numpy as np
-from tqdm import tqdm
 
 from controllers import Admittance, Servo
 from controllers.errors import PsmcError
@@ -152,6 +151,8 @@ def run(
         bufs.append({s: np.zeros((n, d), bool if s == "saturated" else float) for s in SIGNALS})
     steps = range(n)
     if progress:
+        from tqdm import tqdm
+
         steps = tqdm(steps, desc=progress if isinstance(progress, str) else "simulating",
                      unit="step", unit_scale=True, leave=False, mininterval=0.25)
     for k in steps:
