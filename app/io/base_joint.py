@@ -25,11 +25,14 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import warnings
 
 import numpy as np
 
+from app.io.preset_build import build_plant, place_at_start
 from app.io.preset_fields import PresetError, VirtualObject
 from app.io.preset_schema import Preset, preset_from_dict
+from app.robust.uncertainty import translate_table
 from controllers import GAIN_FIELDS, Gains
 
 #: Contact distance from the pole's axis: pole radius + tool sphere radius [m].
@@ -77,7 +80,6 @@ def to_arm_preset(preset: Preset, robot: str = "ur5") -> Preset:
     r = math.hypot(x, y)
     g = preset.gains
     scale = {"K": r * r, "B": r * r, "L": r * r, "M": r * r, "H": 1.0, "J": 1.0, "F": r}
-    import warnings
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -142,7 +144,6 @@ def to_arm_preset(preset: Preset, robot: str = "ur5") -> Preset:
             " —"
         ),
     )
-    from app.robust.uncertainty import translate_table
 
     arm = dataclasses.replace(arm, uncertainty=translate_table(preset, arm))
     try:
@@ -168,7 +169,6 @@ def to_1dof_preset(preset: Preset) -> Preset:
     """
     if preset.plant.get("kind") != "arm":
         return preset
-    from app.io.preset_build import build_plant, place_at_start
 
     arm = build_plant(dataclasses.replace(preset, plant={**preset.plant, "mode": "base_joint"}))
     place_at_start(preset, arm)
@@ -183,7 +183,6 @@ def to_1dof_preset(preset: Preset) -> Preset:
         return float(np.ravel(v)[0])
 
     scale = {"K": r * r, "B": r * r, "L": r * r, "M": r * r, "H": 1.0, "J": 1.0, "F": r}
-    import warnings
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -209,7 +208,6 @@ def to_1dof_preset(preset: Preset) -> Preset:
         preset, gains=gains, virtual_object=virtual_object, plant=plant,
         environment=environment, scenario=scenario,
         description=f"{preset.name}'s base joint as the 1-DOF robot (r = {r:.3f} m)")
-    from app.robust.uncertainty import translate_table
 
     one = dataclasses.replace(one, uncertainty=translate_table(preset, one))
     try:

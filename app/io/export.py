@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from app.io.preset_build import build_plant
 from app.io.preset_fields import MAX_PRESET_BYTES, PresetError
 from app.io.preset_schema import Preset, parse_preset, preset_from_dict, preset_to_toml
 from controllers import GAIN_FIELDS, VARIANTS
@@ -60,8 +61,6 @@ def joint_table(preset: Preset) -> dict[str, Any]:
     upper = np.full(n, np.inf)
     vmax = np.full(n, np.inf)
     if preset.plant.get("kind") == "arm":
-        from app.io.preset_build import build_plant
-
         arm = build_plant(preset)
         act = np.asarray(arm.active)
         names = [str(arm.model.names[int(j) + 1]) for j in act]

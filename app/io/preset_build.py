@@ -10,6 +10,12 @@ import numpy as np
 
 from app.io.preset_fields import ENV_KINDS, PLANT_KINDS, PresetError, _instantiate, _load_class
 from app.io.preset_schema import Preset
+from app.run.loop import Lane
+from controllers import LABELS, Admittance, make_controller
+from plants.contact import RubberSheet, Wall
+from plants.hand import BackAndForth, Circle, HandParams, SpringHand, SpringHand1D
+from plants.joint1dof import Joint1DOF
+from plants.sensor import ForceSensor, SensorParams
 
 
 def build_environment(preset: Preset):
@@ -22,9 +28,6 @@ def build_environment(preset: Preset):
 
 def build_plant(preset: Preset):
     """The plant of the preset, with its environment, hand and sensor (not yet reset)."""
-    from plants.hand import HandParams
-    from plants.sensor import ForceSensor, SensorParams
-
     params = dict(preset.plant)
     kind = params.pop("kind")
     cls = _load_class(PLANT_KINDS[kind])
@@ -33,9 +36,6 @@ def build_plant(preset: Preset):
     hand_params = _instantiate(HandParams, preset.hand)
     environment = build_environment(preset)
     if kind == "joint1dof":
-        from plants.hand import SpringHand1D
-        from plants.joint1dof import Joint1DOF
-
         return Joint1DOF(
             plant_params,
             environment=environment,
@@ -44,7 +44,6 @@ def build_plant(preset: Preset):
             dt=preset.dt,
         )
     from plants.arm import Arm
-    from plants.hand import SpringHand
 
     return Arm(
         plant_params,
@@ -60,9 +59,6 @@ def build_lanes(preset: Preset, variants=None, dt: float | None = None):
 
     Every lane gets its own plant, servo and virtual object, all with the preset's values.
     """
-    from app.run.loop import Lane
-    from controllers import LABELS, Admittance, make_controller
-
     if dt is not None and dt != preset.dt:
         preset = preset.replace(dt=dt)
     variants = tuple(variants) if variants is not None else preset.compare
@@ -91,7 +87,6 @@ def _task_lane(preset: Preset, variant: str, servo, plant):
     """A :class:`app.run.task_space.TaskSpaceLane` for ``virtual_object.space = "task"``."""
     from app.run.task_ik import DifferentialIK
     from app.run.task_space import TaskSpaceLane, _warm_up
-    from controllers import LABELS
 
     obj = preset.virtual_object.task_object
     if getattr(plant, "backend", None) == "numba":
@@ -104,8 +99,6 @@ def _task_lane(preset: Preset, variant: str, servo, plant):
 def start_position(preset: Preset, environment) -> float:
     """Where a 1-DOF robot starts [m]: ``start_gap`` off the surface, or at rest pressing
     it with ``start_force`` (0: just touching). Free space: 0."""
-    from plants.contact import RubberSheet, Wall
-
     sc = preset.scenario
     if isinstance(environment, Wall):
         if sc.start_gap > 0:
@@ -132,8 +125,6 @@ def hand_motion(preset: Preset, plant):
     The motion is centred on where the plant's tool starts, so each lane's hand moves
     relative to its own robot.
     """
-    from plants.hand import BackAndForth, Circle
-
     sc = preset.scenario
     if sc.hand_motion == "none":
         return None

@@ -17,8 +17,9 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from controllers import GainError
+from controllers import CartesianAdmittance, GainError
 from controllers.errors import PsmcError
+from controllers.gains import check_value
 
 MAX_PRESET_BYTES = 1 << 20
 
@@ -145,9 +146,6 @@ class VirtualObject:
     v_max: Any = None
 
     def __post_init__(self) -> None:
-        from controllers import CartesianAdmittance
-        from controllers.gains import check_value
-
         object.__setattr__(self, "m", check_value("m", self.m, strict=True))
         object.__setattr__(self, "b", check_value("b", self.b))
         if self.limits not in VO_LIMITS:

@@ -8,6 +8,8 @@ import warnings
 
 import numpy as np
 
+from app.io import robot_gains
+from app.io.base_joint import to_arm_preset
 from app.io.preset_fields import PresetError
 from app.io.preset_schema import Preset, preset_from_dict
 from controllers import GAIN_FIELDS, Gains
@@ -49,8 +51,6 @@ def for_robot(preset: Preset, robot: str | None = None, tool_frame: str | None =
         return preset_from_dict({**fitted.to_dict(), "plant": plant},
                                 source=f"{fitted.name} with tool frame {tool_frame}")
     if preset.plant.get("kind") != "arm":
-        from app.io.base_joint import to_arm_preset
-
         return to_arm_preset(preset, robot or "ur5")
     if robot is None or robot == preset.plant.get("robot", "ur5"):
         return preset
@@ -66,8 +66,6 @@ def for_robot(preset: Preset, robot: str | None = None, tool_frame: str | None =
     plant = {k: v for k, v in preset.plant.items() if k not in ROBOT_SPECIFIC_PLANT_KEYS}
     plant["robot"] = robot
     if is_robot_file(robot):
-        from app.io import robot_gains
-
         plant = {k: v for k, v in plant.items() if k not in robot_gains.PRESET_ROBOT_KEYS}
     for key in ("coulomb", "viscous", "rotor_inertia", "armature"):
         if np.ndim(plant.get(key)) == 1:

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 from typing import Any, Mapping
 
 import numpy as np
@@ -213,8 +214,6 @@ def _preset_from_dict(data: Mapping[str, Any]) -> Preset:
     for key, value in ctrl.items():
         gain_values[key] = _coerce(f"controller.{key}", value, 1.0)
     try:
-        import warnings
-
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             gains = Gains(
