@@ -40,6 +40,7 @@ SLOW = {
     "numba": "230 ms, plus loading the cached kernels",
     "viser": "190 ms",
     "rerun": "340 ms",
+    "pyarrow": "45-70 ms: rerun's arrow library; app.traces loads it only when it logs",
     "rerun_cli": "optional: the viewer binary rerun spawns",
     "matplotlib": "100 ms",
     "matplotlib.figure": "310 ms",
