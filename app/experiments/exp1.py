@@ -12,6 +12,7 @@ reaching -> sliding transition, and force roughness.
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Sequence
 
@@ -124,8 +125,6 @@ def _bar(progress: bool, total: int):
 
 
 def _plant_dict(plant: Joint1DOFParams | None) -> dict:
-    import dataclasses
-
     return dataclasses.asdict(plant if plant is not None else Joint1DOFParams())
 
 

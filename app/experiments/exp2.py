@@ -12,6 +12,7 @@ last second).
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Sequence
 
@@ -112,7 +113,6 @@ def run(
                 f"{sweep} sweep, {duration:g} s", rows, COLUMNS))
     if bar is not None:
         bar.close()
-    import dataclasses
 
     params = {
         "duration": duration,

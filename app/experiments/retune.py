@@ -13,14 +13,14 @@ from typing import Sequence
 
 import numpy as np
 
+from app.io.presets import build_lanes, load_preset
+
 SWITCH_T = 2.25
 
 
 def run(preset_name: str = "exp1-pole", variant: str = "psmc2+aff", switch_t: float = SWITCH_T,
         duration: float = 3.0) -> dict[str, dict[str, np.ndarray]]:
     """τ and f of three runs: ``none`` (no retune), ``paper`` and ``bumpless``."""
-    from app.io.presets import build_lanes, load_preset
-
     pr = load_preset(preset_name)
     n, k_s = int(round(duration / pr.dt)), int(round(switch_t / pr.dt))
     out = {}

@@ -39,6 +39,7 @@ from app.run.loop import Trace
 from app.run.task_ik import IKParams
 from app.run.task_jt import make_jt_lane
 from app.run.task_space import TaskObject, make_task_lanes, orientation_drift
+from plants.arm import Arm
 
 NAME = "task"
 VARIANTS = exp4.VARIANTS
@@ -149,8 +150,6 @@ def plot(result: ExperimentResult, path: Path) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from plants.arm import Arm
 
     circ = result.params["circle"]
     task = result.traces["circle"]
