@@ -43,7 +43,9 @@ from pathlib import Path
 
 import numpy as np
 
+from app.io.presets import build_plant, preset_to_toml
 from app.logs.log import Log, LogError, check_against, resample
+from plants.joint1dof import Joint1DOFParams
 
 #: The largest measurement lag [samples] that ``fit(delay=None)`` tries.
 MAX_DELAY = 3
@@ -94,8 +96,6 @@ def prepare(log: Log, preset) -> Problem:
                        "the fit replays the recorded τ")
     dt = preset.dt
     if not arm:
-        from plants.joint1dof import Joint1DOFParams
-
         params = Joint1DOFParams(**{k: v for k, v in preset.plant.items() if k != "kind"})
         if params.elastic:
             raise LogError("the fit models a rigid joint; the preset's plant is elastic")
@@ -110,8 +110,6 @@ def prepare(log: Log, preset) -> Problem:
         return Problem(preset, lg, False, np.zeros((n, 1, 1)), lg.tau.reshape(n, 1).copy(),
                        rest, prior, 1.0, dt)
     import pinocchio as pin
-
-    from app.io.presets import build_plant
 
     plant = build_plant(preset)
     check_against(log, plant.dof, "rad", f"the preset's plant ({preset.name}: {plant.dof} joints)")
@@ -381,8 +379,6 @@ def _toml_value(v) -> str:
 def write_outputs(prob: Problem, result: FitResult, out: Path, figure: bool = True,
                   margin: float = 0.0) -> dict:
     """fitted.toml (+ [uncertainty]), fit.json, fit.png in ``out``; returns the paths."""
-    from app.io.presets import preset_to_toml
-
     out.mkdir(parents=True, exist_ok=True)
     preset = prob.preset.replace(
         name=f"{prob.preset.name}-fitted",

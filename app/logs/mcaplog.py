@@ -20,6 +20,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from mcap_ros2.writer import Writer
 
 from app.logs.log import Log, LogError
 
@@ -49,9 +53,6 @@ MSGDEFS = {
 
 
 def _topics(path: Path, src: str) -> dict[str, str]:
-    from mcap.exceptions import McapError
-    from mcap.reader import make_reader
-
     try:
         with open(path, "rb") as fh:
             summary = make_reader(fh).get_summary()
@@ -101,9 +102,6 @@ def read_mcap(
     fd_topic: str | None = None,
 ) -> Log:
     """Read a ROS 2 bag into a :class:`Log` (time from the first joint state)."""
-    from mcap.reader import make_reader
-    from mcap_ros2.decoder import DecoderFactory
-
     path = Path(path)
     src = path.name
     topics = _topics(path, src)
@@ -203,8 +201,6 @@ def write_mcap(
     """Write ``log`` as a ROS 2 bag: JointState, WrenchStamped (if f is a Cartesian force or
     the log has one joint; per-joint forces of an arm have no standard message and are left
     out), Float64 (if f_d)."""
-    from mcap_ros2.writer import Writer
-
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     n = log.n_joints

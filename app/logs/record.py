@@ -28,7 +28,9 @@ import dataclasses
 
 import numpy as np
 
+from app.io.presets import build_plant
 from app.logs.log import Log
+from controllers import make_controller
 
 #: Excitation frequencies [Hz] of joint 1; joint i uses these times (1 + 0.13 i).
 BASE_FREQUENCIES = (0.33, 0.71, 1.37, 2.3, 3.1)
@@ -68,9 +70,6 @@ def reference(t: np.ndarray, p0: np.ndarray, amplitude: float) -> np.ndarray:
 
 def record(preset, options: RecordOptions = RecordOptions()) -> Log:
     """Run the excitation on ``preset``'s plant and return the log (module docstring)."""
-    from app.io.presets import build_plant
-    from controllers import make_controller
-
     preset = free_space_preset(preset)
     plant = build_plant(preset)
     plant.reset()

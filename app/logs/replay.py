@@ -21,7 +21,12 @@ from pathlib import Path
 
 import numpy as np
 
+from app.io.presets import build_plant
 from app.logs.log import Log, LogError, check_against, resample
+from app.logs.record import free_space_preset
+from app.run.loop import Trace
+from app.traces.recording import save_traces_rrd
+from controllers import Admittance, make_controller
 
 MODES = ("open", "closed")
 
@@ -55,10 +60,6 @@ def _joint_force(plant, arm: bool, lg: Log, k: int) -> np.ndarray:
 
 def replay(log: Log, preset, mode: str = "open") -> ReplayResult:
     """Replay ``log`` through ``preset`` (module docstring)."""
-    from app.io.presets import build_plant
-    from app.logs.record import free_space_preset
-    from controllers import Admittance, make_controller
-
     if mode not in MODES:
         raise LogError(f"--mode {mode!r}: allowed {', '.join(MODES)}")
     arm = preset.plant.get("kind") == "arm"
@@ -110,8 +111,6 @@ def replay(log: Log, preset, mode: str = "open") -> ReplayResult:
 
 
 def _trace(name, t, p, p_d, tau, f, f_d, dof):
-    from app.run.loop import Trace
-
     n = len(t)
     z = np.zeros((n, dof))
 
@@ -124,8 +123,6 @@ def _trace(name, t, p, p_d, tau, f, f_d, dof):
 
 def write_outputs(res: ReplayResult, out: Path) -> dict:
     """``replay.rrd`` and ``replay.png`` in ``out``."""
-    from app.traces.recording import save_traces_rrd
-
     out.mkdir(parents=True, exist_ok=True)
     lg, dof = res.log, res.sim_q.shape[1]
     f_joint = lg.f if lg.f_kind == "joint" else None

@@ -13,14 +13,13 @@ from pathlib import Path
 import numpy as np
 
 from app.logs.log import Log, LogError
+from app.traces.recording import read_rrd_scalars
 
 _SIGNALS = ("p", "tau", "f", "f_d")
 
 
 def read_rrd(path: str | Path, lane: str | None = None) -> Log:
     """One lane of a psmc-tuner ``.rrd`` as a :class:`Log`."""
-    from app.traces.recording import read_rrd_scalars
-
     path = Path(path)
     src = path.name
     if not path.is_file():
