@@ -30,9 +30,10 @@ import warnings
 
 import numpy as np
 
-from app.io.presets import Preset, PresetError
+from app.io.presets import Preset, PresetError, build_plant
 from controllers import GainError, GainWarning
 from controllers.errors import PsmcError
+from plants.contact import RubberSheet
 
 GAIN_AXES = ("K", "B", "L", "M", "H", "J", "F")
 #: Axis name -> (what, unit on the 1-DOF robot).
@@ -197,8 +198,6 @@ def apply(preset: Preset, values: dict[str, float]) -> Preset:
     cell = dataclasses.replace(preset, gains=gains, virtual_object=virtual_object, plant=plant,
                                environment=env)
     if not arm and (plant != preset.plant or env != preset.environment):
-        from app.io.presets import build_plant
-
         try:
             build_plant(cell)  # Joint1DOFParams / Wall / RubberSheet validate their fields
         except (ValueError, TypeError) as exc:
@@ -211,8 +210,6 @@ def _set_stiffness(env: dict, value: float) -> None:
     if kind == "wall":
         env["stiffness"] = value
     elif kind == "rubber":
-        from plants.contact import RubberSheet
-
         base = RubberSheet(**{k: v for k, v in env.items() if k in ("c1", "c3")})
         env["c1"], env["c3"] = base.c1 * value, base.c3 * value
     else:

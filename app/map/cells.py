@@ -46,7 +46,15 @@ from typing import Sequence
 
 import numpy as np
 
+from app.experiments.common import run_1dof
+from app.experiments.exp1 import lane_metrics
+from app.io.presets import build_lanes, hand_motion, parse_preset
+from app.map.axes import GAIN_AXES, apply
+from app.map.batch_metrics import metrics_rows
 from app.map.rules import LABELS, RULES, T_RMS_FROM  # noqa: F401 - part of this module's API
+from app.run.loop import DivergedError, Lane, Trace
+from controllers import LABELS as SCHEME_LABELS
+from controllers import Admittance, GainError, make_controller
 
 
 @dataclasses.dataclass(frozen=True)
@@ -104,16 +112,12 @@ def label_arm(m: dict, radius: float) -> str:
 
 def cell_preset(preset, x_name: str, y_name: str, xv: float, yv: float):
     """The preset of one cell: ``preset`` with the two axis values set."""
-    from app.map.axes import apply
-
     return apply(preset, {x_name: xv, y_name: yv})
 
 
 def run_chunk(chunk: Chunk) -> dict:
     """Run the chunk's cells; ``{"cells": [(row, col), ...], "labels": [...],
     "metrics": {key: [...]}}`` with one entry per cell, in the chunk's order."""
-    from app.io.presets import parse_preset
-
     preset = parse_preset(chunk.preset_toml, source="<map preset>")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -130,11 +134,7 @@ def run_chunk(chunk: Chunk) -> dict:
 
 
 def _cells_1dof(preset, chunk: Chunk) -> list[tuple[str, dict]]:
-    from app.io.presets import build_lanes, hand_motion
     from app.run import batch1dof
-    from app.run.loop import Lane
-    from controllers import LABELS as SCHEME_LABELS
-    from controllers import Admittance, make_controller
 
     schedule = preset.scenario.f_d_schedule()  # one schedule object: evaluated once
     names = {chunk.x_name, chunk.y_name}
@@ -180,11 +180,8 @@ def _cells_packed(preset, chunk: Chunk, base, motion, schedule) -> list | None:
     gains and of m, b only), the metrics over the whole arrays
     (:mod:`app.map.batch_metrics`). None when a value is refused, so that the per-cell
     path names it as before."""
-    from app.map.axes import GAIN_AXES
-    from app.map.batch_metrics import metrics_rows
     from app.run import batch1dof
     from app.run.batch_cells import pack_cells
-    from controllers import GainError
 
     cols = {chunk.x_name: [c[2] for c in chunk.cells], chunk.y_name: [c[3] for c in chunk.cells]}
     gains = {k: np.array(v, dtype=float) for k, v in cols.items() if k in GAIN_AXES}
@@ -211,10 +208,7 @@ def rows_1dof(lanes, motions, duration: float, dt: float,
     compiled loop over the lanes where ``fast[i]`` (:func:`app.run.batch1dof.batch_reason`
     is None), ``run_1dof`` for the others (same traces to the bit). ``f_d``: the batched
     lanes' common ``f_d(k dt)`` row when the caller has it (else ``pack`` evaluates it)."""
-    from app.experiments.common import run_1dof
-    from app.experiments.exp1 import lane_metrics
     from app.run import batch1dof
-    from app.run.loop import Trace
 
     traces: list = [None] * len(lanes)
     rows: list = [None] * len(lanes)
@@ -226,7 +220,6 @@ def rows_1dof(lanes, motions, duration: float, dt: float,
         n = batch.samples
         t = np.arange(n) * dt
         if batch.fd.shape[0] == 1:  # one f_d row for all: the metrics over the arrays at once
-            from app.map.batch_metrics import metrics_rows
 
             for i, m in zip(idx, metrics_rows(t, sig["f"], batch.fd[0], sig["tau"], batch.F,
                                               end, dt)):
@@ -252,9 +245,7 @@ def rows_1dof(lanes, motions, duration: float, dt: float,
 
 def _arm_cell(preset, chunk: Chunk, cell: Sequence) -> tuple[str, dict]:
     from app.experiments.exp4 import lane_metrics
-    from app.io.presets import build_lanes, hand_motion
     from app.run.arm_lanes import run_arm
-    from app.run.loop import DivergedError
 
     _, _, xv, yv = cell
     cp = cell_preset(preset, chunk.x_name, chunk.y_name, xv, yv)
