@@ -40,10 +40,12 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from app.io.presets import Preset, parse_preset, preset_to_toml
+from app.io.presets import Preset, build_lanes, hand_motion, parse_preset, preset_to_toml
 from app.map.cells import LABELS, RULES, label_arm, rows_1dof
 from app.map.executors import Progress, executor_for
 from app.robust import uncertainty as unc
+from app.robust.linear import linear_samples
+from app.run.loop import DivergedError
 
 CHUNK_1DOF = 64
 SEVERITY = {"stable": 0, "oscillating": 1, "bouncing": 2, "diverged": 3}
@@ -114,7 +116,6 @@ def run_1dof_samples(presets: Sequence[Preset], variant: str,
                      duration: float) -> list[tuple[str, dict]]:
     """Label and metrics of each 1-DOF preset: one batched compiled loop where it applies,
     ``run_1dof`` otherwise (same traces to the bit)."""
-    from app.io.presets import build_lanes, hand_motion
     from app.run import batch1dof
 
     lanes, motions = [], []
@@ -153,9 +154,7 @@ def _fd_row(key: tuple, f_d, duration: float, dt: float) -> np.ndarray:
 def run_arm_sample(preset: Preset, variant: str, duration: float) -> tuple[str, dict]:
     """Label and Exp. IV metrics of one arm run of ``preset`` (a map cell's rules)."""
     from app.experiments.exp4 import lane_metrics
-    from app.io.presets import build_lanes, hand_motion
     from app.run.arm_lanes import run_arm
-    from app.run.loop import DivergedError
 
     (lane,) = build_lanes(preset, [variant])
     motion = hand_motion(preset, lane.plant)
@@ -334,8 +333,6 @@ def compute_robust(preset: Preset, box: dict, samples: unc.Samples, variants: Se
     result = RobustResult(preset, dict(box), samples, tuple(variants), duration, labels,
                           metrics, 0.0, getattr(ex, "name", "custom"))
     if linear:
-        from app.robust.linear import linear_samples
-
         presets = [with_overrides(p, overrides) for p in result.sample_presets()]
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")

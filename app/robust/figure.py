@@ -12,6 +12,8 @@ import numpy as np
 from app.map.cells import LABELS
 from app.map.figure import COLORS
 from app.robust.compute import RobustResult
+from app.robust.linear import bode
+from app.robust.uncertainty import unit
 from controllers import LABELS as VARIANT_LABELS
 
 
@@ -89,8 +91,6 @@ def plot_robust(result: RobustResult, path: str | Path, dpi: int = 110) -> None:
 def _bode_row(sub, result: RobustResult) -> None:
     """Bode plot of the first variant's main linear loop, the nominal thick, the samples
     thin, coloured by the nonlinear label; margins in the title."""
-    from app.robust.linear import bode
-
     v = result.variants[0]
     omega = np.logspace(-1, np.log10(np.pi / result.preset.dt) - 0.01, 300)
     name, mag, ph = bode(result.sample_presets(), v, omega)
@@ -120,6 +120,4 @@ def _bode_row(sub, result: RobustResult) -> None:
 
 
 def _label(result: RobustResult, name: str) -> str:
-    from app.robust.uncertainty import unit
-
     return f"{name} [{unit(result.preset, name)}]"

@@ -31,10 +31,14 @@ the unit circle).
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 
-from app.io.presets import Preset
+from app.io.presets import Preset, build_environment, build_plant
+from controllers import make_controller
+from plants.hand import HandParams
+from plants.joint1dof import Joint1DOFParams
 
 
 def _tf(num, den, dt):
@@ -91,8 +95,6 @@ def env_z(k: float, d: float, dt: float):
 def margins(loop) -> dict:
     """Gain margin [dB], phase margin [deg], their frequencies [rad/s], closed-loop
     stability (unity negative feedback)."""
-    import warnings
-
     import control
 
     with warnings.catch_warnings():  # its fallback to the frequency response is expected
@@ -112,9 +114,6 @@ def _scalar(x, j: int = 0) -> float:
 
 def contact_stiffness(preset: Preset) -> tuple[float, float] | None:
     """``(k, d)`` the sensor sees, linearised (None: no contact, no hand)."""
-    from app.io.presets import build_environment
-    from plants.hand import HandParams
-
     k = d = 0.0
     seen = False
     sc = preset.scenario
@@ -141,14 +140,10 @@ def contact_stiffness(preset: Preset) -> tuple[float, float] | None:
 def loops(preset: Preset, variant: str) -> dict:
     """The named loops (python-control transfer functions) of ``preset`` with ``variant``'s
     effective gains: ``servo`` (a list per joint on an arm) and maybe ``contact``."""
-    from controllers import make_controller
-
     servo = make_controller(variant, preset.gains, preset.dt, preset.dof)
     g = servo.effective_gains
     dt = preset.dt
     if preset.plant.get("kind") == "arm":
-        from app.io.presets import build_plant
-
         arm = build_plant(preset)
         arm.reset()
         inertia = np.diag(arm.mass_matrix())
@@ -157,7 +152,6 @@ def loops(preset: Preset, variant: str) -> dict:
             P = plant_z(float(inertia[j]), float(arm.viscous[j]), dt)
             out.append(pid_z(_scalar(g.K, j), _scalar(g.B, j), _scalar(g.L, j), dt) * P)
         return {"servo": out}
-    from plants.joint1dof import Joint1DOFParams
 
     mass = float(preset.plant.get("mass", Joint1DOFParams.mass))
     visc = float(preset.plant.get("viscous", Joint1DOFParams.viscous))
@@ -222,8 +216,6 @@ def flat(view: dict) -> dict[str, float]:
 
 def effective_key(preset: Preset, variant: str) -> tuple:
     """Variants with equal effective K, B, L, M have the same linear loops."""
-    from controllers import make_controller
-
     g = make_controller(variant, preset.gains, preset.dt, preset.dof).effective_gains
     return tuple(tuple(np.ravel(getattr(g, k)).tolist()) for k in ("K", "B", "L", "M"))
 

@@ -17,6 +17,7 @@ of len(x); per variant under ``maps`` with several variants) and
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import time
 from pathlib import Path
@@ -24,15 +25,18 @@ from pathlib import Path
 import numpy as np
 
 from app.io.presets import Preset, parse_preset, preset_to_toml
-from app.map.axes import Axis
-from app.map.compute import MapResult
+from app.map import axes as axes_mod
+from app.map.axes import Axis, apply
+from app.map.compute import DEFAULT_DURATION_1DOF, DEFAULT_DURATION_ARM, MapResult
 from app.map.executors import Progress, executor_for
+from app.map.figure import border_segments, cell_edges
 from app.robust import uncertainty as unc
 from app.robust.compute import (
     SEVERITY,
     _sample_preset,
     run_presets,
 )
+from controllers import LABELS as VARIANT_LABELS
 
 #: An axis name and the [uncertainty] name it collides with.
 SAME = {"mass": "mass", "friction": "coulomb", "stiffness": "stiffness"}
@@ -60,8 +64,6 @@ def check_axes(x: Axis, y: Axis, box: dict) -> None:
 
 def run_cells(chunk: RobustMapChunk) -> dict:
     """``{"cells": [(row, col)], "labels": [[per sample]], "metrics0": {key: [...]}}``."""
-    from app.map.axes import apply
-
     base = parse_preset(chunk.preset_toml, source="<robust map preset>")
     presets = []
     for _, _, xv, yv in chunk.cells:
@@ -112,9 +114,6 @@ class RobustMap:
 def compute_robust_map(preset: Preset, x: Axis, y: Axis, variants, duration, box: dict,
                        samples: unc.Samples, executor="local", scheduler=None, workers=None,
                        progress=False) -> RobustMap:
-    from app.map import axes as axes_mod
-    from app.map.compute import DEFAULT_DURATION_1DOF, DEFAULT_DURATION_ARM
-
     check_axes(x, y, box)
     arm = axes_mod.is_arm(preset)
     if duration is None:
@@ -168,9 +167,6 @@ def plot_robust_map(rmap: RobustMap, path: str | Path, dpi: int = 110) -> None:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.collections import LineCollection
     from matplotlib.figure import Figure
-
-    from app.map.figure import border_segments, cell_edges
-    from controllers import LABELS as VARIANT_LABELS
 
     res = rmap.result
     variants = res.variants
@@ -226,8 +222,6 @@ def plot_robust_map(rmap: RobustMap, path: str | Path, dpi: int = 110) -> None:
 def main_robust_map(args, preset: Preset, x: Axis, y: Axis, variants, out: Path) -> int:
     """``psmc-tuner map --vary ...`` (called by :func:`app.map.cli.main` inside its
     bad-input handling: a ValueError here is one line and exit status 2)."""
-    import json
-
     box = unc.make_box(preset, args.vary)
     samples = unc.make_samples(preset, box, args.samples, args.seed)
     rmap = compute_robust_map(preset, x, y, variants, args.duration, box, samples,

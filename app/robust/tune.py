@@ -40,9 +40,11 @@ from typing import Sequence
 
 import numpy as np
 
-from app.io.presets import Preset, PresetError, preset_to_toml
+from app.io.presets import Preset, PresetError, load_preset, preset_to_toml
+from app.map.executors import ExecutorError, make_executor
 from app.robust import uncertainty as unc
-from app.robust.compute import compute_robust, with_overrides
+from app.robust.compute import compute_robust, default_executor, with_overrides
+from controllers import VARIANTS, GainError
 from controllers.errors import PsmcError
 
 TUNABLE = ("K", "B", "L", "M", "H", "J", "F", "m", "b")
@@ -157,8 +159,6 @@ def run_tune(setup: TuneSetup, out: Path, resume: bool = False, executor="auto",
     tuned.toml, convergence.png and the held-out check. Returns tune.json's data."""
     import optuna
 
-    from controllers import GainError
-
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     out.mkdir(parents=True, exist_ok=True)
     journal = out / "tune.journal"
@@ -179,9 +179,6 @@ def run_tune(setup: TuneSetup, out: Path, resume: bool = False, executor="auto",
     t0 = time.perf_counter()
     own = executor == "auto"
     if own:
-        from app.map.executors import make_executor
-        from app.robust.compute import default_executor
-
         # the whole study's lane-seconds decide: a worker pool's start pays off over trials
         executor = make_executor(default_executor(setup.preset,
                                                   len(setup.samples) * max(1, todo), 1,
@@ -368,9 +365,6 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = parser().parse_args(list(argv) if argv is not None else None)
-    from app.io.presets import load_preset
-    from app.map.executors import ExecutorError, make_executor
-    from controllers import VARIANTS
 
     try:
         if not 1 <= args.budget <= 100_000:

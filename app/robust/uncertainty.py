@@ -26,10 +26,14 @@ import math
 
 import numpy as np
 
+from app.io.preset_build import build_plant
 from app.io.preset_fields import PresetError
 from app.io.preset_schema import Preset
 from app.io.preset_uncertainty import check_uncertainty, uncertainty_names
 from controllers.errors import PsmcError
+from plants.contact import RubberSheet, Wall
+from plants.joint1dof import Joint1DOFParams
+from plants.sensor import SensorParams
 
 MAX_SAMPLES = 4096
 MAX_CORNER_DIMS = 10
@@ -90,16 +94,12 @@ def nominal(preset: Preset, name: str) -> float:
     if preset.plant.get("kind") == "arm" or name in ("rubber_factor", "hand_period",
                                                        "hand_amplitude"):
         return 1.0
-    from plants.joint1dof import Joint1DOFParams
-    from plants.sensor import SensorParams
 
     if name in ("mass", "coulomb", "viscous"):
         return float(preset.plant.get(name, getattr(Joint1DOFParams, name)))
     if name == "noise_std":
         return float(preset.sensor.get("noise_std", SensorParams.noise_std))
     if name == "stiffness":
-        from plants.contact import Wall
-
         return float(preset.environment.get("stiffness", Wall.stiffness))
     raise UncertaintyError(f"no nominal value for {name!r}")
 
@@ -209,8 +209,6 @@ def apply(preset: Preset, values: dict[str, float]) -> Preset:
         elif name == "stiffness":
             env["stiffness"] = value
         elif name == "rubber_factor":
-            from plants.contact import RubberSheet
-
             base = RubberSheet(**{k: v for k, v in env.items() if k in ("c1", "c3")})
             env["c1"], env["c3"] = base.c1 * value, base.c3 * value
         elif name == "noise_std":
@@ -226,8 +224,6 @@ def apply(preset: Preset, values: dict[str, float]) -> Preset:
 
 def _arm_values(preset: Preset) -> dict:
     """The arm's resolved per-joint coulomb, viscous and rotor inertia (defaults filled)."""
-    from app.io.preset_build import build_plant
-
     arm = build_plant(preset)
     ratio = float(preset.plant.get("gear_ratio", 100.0))
     return {"coulomb": arm.coulomb.copy(), "viscous": arm.viscous.copy(),
