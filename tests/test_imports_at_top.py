@@ -52,6 +52,7 @@ SLOW = {
     "distributed": "optional (the ``cluster`` extra); 250 ms",
     "pink": "optional (the ``test`` extra): the reference IK the task tests compare with; 360 ms",
     "playwright": "optional (the ``test`` extra): the browser tests",
+    "resource": "optional: standard library on Unix only (the bench's CPU seconds)",
     # below 100 ms, kept lazy because a command that never needs them would load them: each
     # made ``psmc-tuner preset check exp1-pole`` (0.12 s) measurably slower when moved up
     "tqdm": "40 ms (with the importlib.metadata it reads): app.run.loop's progress bar",

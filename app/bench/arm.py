@@ -33,6 +33,7 @@ import warnings
 import numpy as np
 
 from app.bench.runner import BenchContext, Row, register
+from app.run.loop import Lane
 
 ABA_RATIO_MAX = 3.0  # issue 11 (was 8x in issue 3)
 REALTIME_MIN = 10.0
@@ -99,7 +100,6 @@ def arm_section(ctx: BenchContext) -> list[Row]:
 
     from app.run import joint_servo_kernel
     from app.run.arm_lanes import run_arm
-    from app.run.loop import Lane
 
     setup, (lane, generic) = _exp4_lanes(("psmc2+aff", "psmc2+aff"))
     _, (lane_np,) = _exp4_lanes(("psmc2+aff",), backend="numpy")

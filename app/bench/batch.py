@@ -17,20 +17,20 @@ import time
 import numpy as np
 
 from app.bench.runner import BenchContext, Row, register
+from app.experiments.common import (
+    PAPER_GAINS,
+    VIRTUAL_OBJECT,
+    SquareSchedule,
+    contact_position,
+    make_environment,
+    make_lane,
+)
 
 LANES = 4096
 MIN_LANE_STEPS = 2e7
 
 
 def _batch(env_kind: str, lanes: int, duration: float):
-    from app.experiments.common import (
-        PAPER_GAINS,
-        VIRTUAL_OBJECT,
-        SquareSchedule,
-        contact_position,
-        make_environment,
-        make_lane,
-    )
     from app.run import batch1dof
 
     env = make_environment(env_kind)

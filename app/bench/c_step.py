@@ -17,11 +17,14 @@ figures only.
 from __future__ import annotations
 
 import tempfile
+import warnings
 
 import numpy as np
 
+from app import c_reference as cref
 from app.bench.core import DT, _inputs
 from app.bench.runner import BenchContext, Row, _na, register
+from controllers import Admittance, Gains, make_controller
 
 SECTION = "C reference (controllers/c/psmc2.h)"
 TABLE_I = dict(K=[30000.0, 100000.0, 21000.0, 6000.0, 6000.0, 3000.0],
@@ -34,11 +37,6 @@ TABLE_I = dict(K=[30000.0, 100000.0, 21000.0, 6000.0, 6000.0, 3000.0],
 @register
 def c_reference_section(ctx: BenchContext) -> list[Row]:
     """ns per joint-sample: C, numpy, numba (6 joints) and C vs plain floats (1 joint)."""
-    import warnings
-
-    from app import c_reference as cref
-    from controllers import Admittance, Gains, make_controller
-
     try:
         tmp = tempfile.TemporaryDirectory(prefix="psmc2-bench-")
         lib = cref.load_library(cref.compile_library(tmp.name))

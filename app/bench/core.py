@@ -29,6 +29,13 @@ from typing import Callable, Sequence
 import numpy as np
 
 from app.bench.runner import BenchContext, Row, _na, register
+from app.experiments.common import run_1dof
+from app.run.fast1dof import fused_reason, run_fused
+from app.run.loop import Lane, run
+from controllers import VARIANTS, Admittance, Gains, make_controller
+from plants.contact import RubberSheet, Wall
+from plants.joint1dof import Joint1DOF, Joint1DOFParams
+from plants.sensor import ForceSensor, SensorParams
 
 #: Targets of issue 2 §7.
 CLOSED_LOOP_MAX_FLOOR_RATIO = 3.0
@@ -92,8 +99,6 @@ def _floor_loop(seq: Sequence[tuple[float, float]], K, B, L, M, H, J, F, T) -> f
 @register
 def controller_section(ctx: BenchContext) -> list[Row]:
     """Floor, then every variant with dof = 1 through make_controller."""
-    from controllers import VARIANTS, Gains, make_controller
-
     sec = "servo, 1 lane (dof = 1)"
     n = ctx.steps(60_000)
     n_arr = ctx.steps(4_000)
@@ -152,10 +157,6 @@ def controller_section(ctx: BenchContext) -> list[Row]:
 
 def _make_1dof(env_kind: str, sensor_kind: str):
     """Build (plant, f_d, m, b) for the pole or the rubber (Exp. I's virtual objects)."""
-    from plants.contact import RubberSheet, Wall
-    from plants.joint1dof import Joint1DOF, Joint1DOFParams
-    from plants.sensor import ForceSensor, SensorParams
-
     if sensor_kind == "ideal":
         sensor = ForceSensor(SensorParams(), DT)
     else:
@@ -175,8 +176,6 @@ def _make_1dof(env_kind: str, sensor_kind: str):
 def _make_lane(variant: str, env_kind: str, sensor_kind: str):
     """``(plant, f_d, servo, admittance)`` of :func:`_make_1dof`, with the paper's gains,
     the servo and the admittance reset at the plant's position."""
-    from controllers import Admittance, Gains, make_controller
-
     plant, f_d, m, b = _make_1dof(env_kind, sensor_kind)
     servo = make_controller(variant, Gains(**PAPER_GAINS), DT, 1)
     adm = Admittance(m, b, DT, 1)
@@ -208,8 +207,6 @@ def _closed_loop(variant: str, env_kind: str, sensor_kind: str):
 def _fused_loop(variant: str, env_kind: str, sensor_kind: str):
     """Return ``(loop, plant)``: ``loop(n)`` runs n samples of :func:`app.run.fast1dof.run_fused`
     into fresh lists p, p_d, τ, f, σ (what the experiments record), f_d given per sample."""
-    from app.run.fast1dof import fused_reason, run_fused
-
     plant, f_d, servo, adm = _make_lane(variant, env_kind, sensor_kind)
     reason = fused_reason(servo, adm, plant)
     if reason is not None:
@@ -224,10 +221,6 @@ def _fused_loop(variant: str, env_kind: str, sensor_kind: str):
 
 def _fused_mismatch(variant: str, env_kind: str, sensor_kind: str, n: int = 2000) -> float:
     """Largest |difference| of p, p_d, τ, f, σ between run_1dof's fused and per-call paths."""
-    from app.experiments.common import run_1dof
-    from app.run.loop import Lane
-    from controllers import Admittance, Gains, make_controller
-
     traces = []
     for fused in (True, False):
         plant, f_d, m, b = _make_1dof(env_kind, sensor_kind)
@@ -298,8 +291,6 @@ def closed_loop_section(ctx: BenchContext) -> list[Row]:
 
 def _breakdown(ctx: BenchContext, sec: str, floor: float | None) -> list[Row]:
     """Each fast-path call alone (same state as in the loop), to see where the time goes."""
-    from controllers import Admittance, Gains, make_controller
-
     plant, f_d, m, b = _make_1dof("pole", "ideal")
     servo = make_controller("psmc2+aff", Gains(**PAPER_GAINS), DT, 1)
     adm = Admittance(m, b, DT, 1)
@@ -328,11 +319,6 @@ def _breakdown(ctx: BenchContext, sec: str, floor: float | None) -> list[Row]:
 def _runner_rows(ctx: BenchContext, sec: str, floor: float) -> list[Row]:
     """The experiments' runner and app.run.loop.run, one lane, for reference (no target)."""
     rows = []
-    try:
-        from app.run.loop import Lane, run
-        from controllers import Admittance, Gains, make_controller
-    except ImportError as exc:
-        return [_na(sec, "app.run.loop.run", str(exc))]
     duration = ctx.steps(2000) * DT
 
     def lane():
@@ -350,8 +336,6 @@ def _runner_rows(ctx: BenchContext, sec: str, floor: float) -> list[Row]:
         return best / round(duration / DT)
 
     try:
-        from app.experiments.common import run_1dof
-
         s = timed(lambda lanes: run_1dof(lanes, duration, DT))
         rows.append(Row(sec, "app.experiments.common.run_1dof (fused; records traces)",
                         s * 1e6, "µs/step", s / floor))
@@ -375,8 +359,6 @@ def _runner_rows(ctx: BenchContext, sec: str, floor: float) -> list[Row]:
 
 
 def _batch_gains(n: int):
-    from controllers import Gains
-
     rng = np.random.default_rng(0)
     g = {k: np.full((n, 1), v) for k, v in PAPER_GAINS.items()}
     g["K"] = g["K"] * rng.uniform(0.5, 1.5, (n, 1))  # a sweep: every row its own gains
@@ -387,8 +369,6 @@ def _batch_gains(n: int):
 @register
 def batch_section(ctx: BenchContext) -> list[Row]:
     """Every variant with 10⁴ parameter sets of shape (10000, 1), one call per sample."""
-    from controllers import VARIANTS, make_controller
-
     sec = f"batched servo, {BATCH_LANES} lanes (gains (N, 1))"
     lanes = BATCH_LANES
     gains = _batch_gains(lanes)

@@ -16,8 +16,11 @@ from __future__ import annotations
 
 import contextlib
 import io
+import json
 import math
 import os
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -26,7 +29,11 @@ from typing import NamedTuple
 import numpy as np
 
 from app.bench.runner import BenchContext, Row, register
+from app.server.panel_ranges import PLOT_SIGNALS
+from app.sim import Simulation
+from app.traces import LiveStream
 from app.traces.viewer_process import free_port
+from controllers import LABELS
 
 TARGET_REALTIME = 5.0
 
@@ -58,10 +65,6 @@ def bench_rows(seconds: float = 3.0, realtime_seconds: float = 2.0) -> list[Benc
     import viser
 
     from app.server.app import READOUT_HZ, SCENE_HZ, TunerApp
-    from app.server.panel_ranges import PLOT_SIGNALS
-    from app.sim import Simulation
-    from app.traces import LiveStream
-    from controllers import LABELS
 
     tmp = Path(tempfile.mkdtemp(prefix="psmc-bench-"))
     live = LiveStream(f"save:{tmp / 'bench.rrd'}", lanes=[LABELS["psmc2+aff"]], dof=1)
@@ -268,10 +271,6 @@ def serve_cpu(rerun: str, compare: bool, seconds: float, warm: float = 3.0) -> d
     ``missed`` (samples dropped), ``children`` (CPU of child processes: rerun's web
     viewer), ``lanes``, ``rerun`` (the stream came up) and ``clients`` (0: no tab open).
     """
-    import json
-    import subprocess
-    import sys
-
     root = Path(__file__).resolve().parents[2]
     args = [sys.executable, "-c", _SERVE_PROBE, str(warm), str(seconds), rerun,
             "1" if compare else "0", str(free_port())]

@@ -21,7 +21,10 @@ import time
 from pathlib import Path
 from typing import Callable, NamedTuple
 
+import numpy as np
+
 from app.bench.rows import Row
+from app.traces import DEFAULT_SERVER_MEMORY, parse_memory_limit
 from app.traces.viewer_process import free_port
 
 MB = 1e6
@@ -168,7 +171,6 @@ def _slope_mb_per_min(samples: list[SoakSample]) -> float | None:
     tail = samples[len(samples) * 2 // 3:]
     if len(tail) < 3 or tail[-1].t - tail[0].t <= 0:
         return None
-    import numpy as np
 
     t = np.array([s.t for s in tail])
     r = np.array([s.rss for s in tail], dtype=float)
@@ -211,8 +213,6 @@ def soak_rows(result: SoakResult, limit_bytes: float | None) -> list[Row]:
 
 def limit_in_bytes(memory: str | None) -> float | None:
     """``--rerun-memory`` in bytes (None for a share of RAM, which has no fixed size here)."""
-    from app.traces import DEFAULT_SERVER_MEMORY, parse_memory_limit
-
     text = parse_memory_limit(memory or DEFAULT_SERVER_MEMORY)
     units = {"B": 1, "kB": 1e3, "MB": 1e6, "GB": 1e9, "TB": 1e12,
              "KiB": 2**10, "MiB": 2**20, "GiB": 2**30, "TiB": 2**40}
