@@ -23,12 +23,17 @@ from typing import Any
 
 import numpy as np
 
+# modules, not names: the tests patch warm.warm_all, bind.is_loopback and traces.LiveStream
+from app import traces
 from app.io.presets import Preset, for_robot, load_preset
+from app.run import warm
+from app.server import bind
 from app.server.guard import MAX_MESSAGE_BYTES, ClientGuard
 from app.server.panel import PanelMixin
 from app.server.panel_ranges import PLOT_SIGNALS, PLOT_WINDOW
 from app.server.scene import ArmsView, LaneView, MarksView, add_environment
 from app.sim import Simulation, default_preset
+from app.traces.common import parse_rerun_mode
 from controllers import LABELS
 from plants.robots import is_robot_file, robot_info, set_package_paths
 
@@ -365,7 +370,6 @@ def make_live(rerun: str, preset, host: str = "127.0.0.1", memory: str | None = 
     """
     if rerun in (None, "off"):
         return None, None
-    from app.traces import LiveStream  # lazy: rerun is slow to import, --rerun off needs none
 
     kwargs = {} if memory is None else {"server_memory_limit": memory}
     if host not in ("127.0.0.1", "localhost", "::1"):
@@ -373,7 +377,7 @@ def make_live(rerun: str, preset, host: str = "127.0.0.1", memory: str | None = 
             host=host, public_host=socket.gethostname() if host in ("0.0.0.0", "::", "") else host
         )
     try:
-        return LiveStream(rerun, lanes=[LABELS[preset.variant]], dof=1, **kwargs), None
+        return traces.LiveStream(rerun, lanes=[LABELS[preset.variant]], dof=1, **kwargs), None
     except ValueError:
         raise
     except Exception as exc:  # noqa: BLE001 - the app is useful without rerun
@@ -439,37 +443,30 @@ def serve(
     exist, more rerun memory than RAM) raise a one-line ``ValueError`` before anything
     starts.
     """
-    # lazy: rerun (app.traces) is slow to import, the kernels load only when served, and
-    # app.server.bind is looked up at each call (a test patches bind.is_loopback)
-    from app.run.warm import APP_KERNELS, warm_all
-    from app.server.bind import check_bind, check_memory, is_loopback, start_viser
-    from app.traces import parse_memory_limit
-    from app.traces.common import parse_rerun_mode
-
-    check_bind(host, port)  # before the slow start: one line, no other port tried
+    bind.check_bind(host, port)  # before the slow start: one line, no other port tried
     if rerun not in (None, "off"):
         mode = parse_rerun_mode(rerun)
         if mode.path is not None and not mode.path.parent.is_dir():  # none is created
             raise ValueError(f"--rerun: save path {str(mode.path)!r}: folder "
                              f"{str(mode.path.parent)!r} does not exist")
     if rerun_memory is not None:  # a bad value is refused before the slow start, rerun off or not
-        rerun_memory = parse_memory_limit(rerun_memory)
-        check_memory(rerun_memory)
+        rerun_memory = traces.parse_memory_limit(rerun_memory)
+        bind.check_memory(rerun_memory)
     if token is not None and not (8 <= len(token) <= 256 and token.isprintable()):
         raise ValueError("--token must be 8 to 256 printable characters")
-    if token is None and not is_loopback(host):
+    if token is None and not bind.is_loopback(host):
         token = secrets.token_urlsafe(16)
     p = load_preset_arg(preset)
     announce_robot(robot or p.plant.get("robot", "ur5"), package_paths)  # before the slow start
     print(f"psmc-tuner: loading {p.name!r}...", flush=True)
-    warm_all(APP_KERNELS, quiet=True)  # from numba's cache; if cold, says what it compiles
+    warm.warm_all(warm.APP_KERNELS, quiet=True)  # numba's cache; cold: says what it compiles
     live, live_error = make_live(rerun, p, host, rerun_memory)
     sim = Simulation(p, live=live, robot=robot, tool_frame=tool_frame)
     sim.live_error = live_error
     if compare:
         sim.set_compare(True)
     try:
-        server = start_viser(host, port, MAX_MESSAGE_BYTES)
+        server = bind.start_viser(host, port, MAX_MESSAGE_BYTES)
     except ValueError:
         if live is not None:
             live.close()

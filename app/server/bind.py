@@ -18,6 +18,8 @@ import os
 import re
 import socket
 
+import websockets.asyncio.server as wss
+
 _UNITS = {"b": 1, "kb": 10**3, "mb": 10**6, "gb": 10**9, "tb": 10**12,
           "kib": 2**10, "mib": 2**20, "gib": 2**30, "tib": 2**40}
 
@@ -65,8 +67,6 @@ def websocket_limits(max_size: int):
     """While viser starts its websocket server: ``max_size`` per client message (viser
     asks for 50 MiB). viser's move to the next port is caught after the start
     (:func:`start_viser`), not here: an exception in its thread would leave it waiting."""
-    import websockets.asyncio.server as wss
-
     original = wss.serve
 
     class serve(original):  # type: ignore[misc, valid-type]

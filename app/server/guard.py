@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import functools
 import hmac
+import inspect
 import logging
 import math
 import threading
@@ -285,8 +286,6 @@ class ClientGuard:
     # -------------------------------------------------------------- plumbing
     @staticmethod
     def _wrapped(check: Callable, original: Callable) -> Callable:
-        import inspect
-
         is_async = inspect.iscoroutinefunction(original)
 
         async def gate(client_id, message):
