@@ -18,6 +18,9 @@ pyplot``).
 from __future__ import annotations
 
 import ast
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -162,11 +165,22 @@ class ImportGraph:
         return self._pulls[module]
 
 
-def violations(mods: dict[str, Path], root: Path = ROOT) -> list[str]:
+#: First-party modules that import each of their commands' modules inside the function that
+#: runs it, whatever these load: the command line's front, whose own start is the cost to keep.
+DISPATCHERS = {
+    # ``psmc-tuner --help`` loads argparse only, 40 ms: app.bench at the top (dataclasses, json,
+    # platform, inspect) would add 30 ms to every command
+    "app.cli": "each subcommand's module is imported when that subcommand runs",
+}
+
+
+def violations(mods: dict[str, Path], root: Path = ROOT, dispatchers=DISPATCHERS) -> list[str]:
     """One line per import inside a function that the rule does not allow."""
     graph = ImportGraph(mods)
     out = []
     for name, path in sorted(mods.items()):
+        if name in dispatchers:
+            continue
         already = graph.pulls(name)
         for node, targets in graph.inside[name]:
             saves = graph.slow_of(targets) - already
@@ -205,12 +219,32 @@ def test_the_rule_catches_a_violation(tmp_path):
     (pkg / "cold.py").write_text(
         "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import numpy\n\n\n"
         "def a():\n    import numpy\n")  # line 7: TYPE_CHECKING does not load it: allowed
+    (pkg / "cli.py").write_text("def main():\n    from pkg import light\n")  # not checked
     mods = modules(tmp_path, ("pkg",))
     graph = ImportGraph(mods)
     assert graph.pulls("pkg.heavier") == {"numpy"}
     assert graph.pulls("pkg.light") == set() and graph.pulls("pkg.user") == set()
     assert graph.slow_of(["matplotlib.pyplot"]) == {"matplotlib", "matplotlib.pyplot"}
-    found = violations(mods, tmp_path)
+    found = violations(mods, tmp_path, dispatchers={"pkg.cli"})
     assert [line.split(":")[:2] for line in found] == [
         ["pkg/user.py", "2"], ["pkg/user.py", "6"], ["pkg/user_np.py", "5"]], found
     assert "move it to the module's top" in found[0]
+    assert ["pkg/cli.py", "2"] in [line.split(":")[:2] for line in violations(mods, tmp_path, {})]
+
+
+def _loaded_by(*argv: str) -> set[str]:
+    """The ``SLOW`` entries loaded by ``python -m app ARGV`` (run to its end, in a subprocess)."""
+    code = ("import runpy, sys\nsys.argv = ['psmc-tuner', *sys.argv[1:]]\ntry:\n"
+            "    runpy.run_module('app', run_name='__main__')\nexcept SystemExit:\n    pass\n"
+            "sys.stdout = sys.__stdout__\nprint('\\n' + ' '.join(sorted(sys.modules)))")
+    out = subprocess.run([sys.executable, "-c", code, *argv], capture_output=True, text=True,
+                         cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=120)
+    assert out.returncode == 0, out.stderr
+    return {e for name in out.stdout.splitlines()[-1].split() for e in _slow(name)}
+
+
+def test_the_quick_commands_stay_light():
+    """What the lazy imports are for: the help loads nothing of SLOW, and checking a 1-DOF preset
+    loads numpy (the gains' arrays) but no robot model, compiler, viewer or plot."""
+    assert _loaded_by("--help") == set()
+    assert _loaded_by("preset", "check", "exp1-pole") == {"numpy"}
