@@ -171,6 +171,15 @@ DISPATCHERS = {
     # ``psmc-tuner --help`` loads argparse only, 40 ms: app.bench at the top (dataclasses, json,
     # platform, inspect) would add 30 ms to every command
     "app.cli": "each subcommand's module is imported when that subcommand runs",
+    # the subcommands' own fronts parse their options first: with their imports at the top,
+    # ``map --help`` took 0.18 s instead of 0.14, ``robust --help`` 0.20 instead of 0.13, ``log
+    # --help`` 0.22 instead of 0.16
+    "app.map.cli": "psmc-tuner map",
+    "app.robust.cli": "psmc-tuner robust",
+    "app.logs.cli": "psmc-tuner log and fit",
+    # ``read_log`` reads one format of three: the MCAP reader (mcap, mcap_ros2) and the .rrd
+    # one (app.traces) cost 50 ms that a CSV log, and ``log --help``, need not pay
+    "app.logs": "each log reader is imported when its format is read",
 }
 
 

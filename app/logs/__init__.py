@@ -5,10 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from app.logs.csvlog import read_csv
 from app.logs.log import Log, LogError, check_log, resample
-from app.logs.mcaplog import read_mcap
-from app.logs.rrdlog import read_rrd
 
 FORMATS = ("csv", "mcap", "rrd")
 
@@ -25,10 +22,16 @@ def read_log(path: str | Path, fmt: str | None = None, **topics) -> Log:
     if not path.is_file():
         raise LogError(f"{path}: no such file")
     if kind == "csv":
+        from app.logs.csvlog import read_csv
+
         log = read_csv(path)
     elif kind == "mcap":
+        from app.logs.mcaplog import read_mcap
+
         log = read_mcap(path, **{k: v for k, v in topics.items() if k != "lane"})
     else:
+        from app.logs.rrdlog import read_rrd
+
         log = read_rrd(path, topics.get("lane"))
     return check_log(log)
 

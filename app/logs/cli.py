@@ -6,17 +6,6 @@ import argparse
 import sys
 from pathlib import Path
 
-from app.io.presets import load_preset
-from app.logs import read_log
-from app.logs.csvlog import write_csv
-from app.logs.fit import MAX_DELAY, fit, parse_params, prepare
-from app.logs.fit import write_outputs as write_fit_outputs
-from app.logs.log import check_against
-from app.logs.mcaplog import write_mcap
-from app.logs.record import RecordOptions, record
-from app.logs.replay import replay
-from app.logs.replay import write_outputs as write_replay_outputs
-
 
 def _topic_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--format", choices=("csv", "mcap", "rrd"), default=None,
@@ -29,11 +18,15 @@ def _topic_args(p: argparse.ArgumentParser) -> None:
 
 
 def _read(args):
+    from app.logs import read_log
+
     return read_log(args.file, args.format, joint_topic=args.joint_topic,
                     wrench_topic=args.wrench_topic, fd_topic=args.fd_topic, lane=args.lane)
 
 
 def _preset(name):
+    from app.io.presets import load_preset
+
     return load_preset(name)
 
 
@@ -108,6 +101,10 @@ class _Exit(Exception):
 
 
 def _record(args) -> int:
+    from app.logs.csvlog import write_csv
+    from app.logs.mcaplog import write_mcap
+    from app.logs.record import RecordOptions, record
+
     stribeck = None
     if args.stribeck:
         try:
@@ -165,14 +162,17 @@ def log_main(argv) -> int:
     log = _read(args)
     if args.cmd == "show":
         if args.preset:
+            from app.logs.log import check_against
+
             preset = _preset(args.preset)
             unit = "rad" if preset.plant.get("kind") == "arm" else "m"
             check_against(log, preset.dof, unit, f"{preset.name}'s plant")
         print(log.summary())
         return 0
+    from app.logs.replay import replay, write_outputs
 
     res = replay(log, _preset(args.preset), args.mode)
-    paths = write_replay_outputs(res, Path(args.out))
+    paths = write_outputs(res, Path(args.out))
     print(res.table())
     for path in paths.values():
         print(f"wrote {path}")
@@ -180,6 +180,8 @@ def log_main(argv) -> int:
 
 
 def fit_main(argv) -> int:
+    from app.logs.fit import MAX_DELAY, fit, parse_params, prepare, write_outputs
+
     args = _parse(_fit_parser(), argv)
     if not (args.window > 0):
         raise ValueError(f"--window {args.window!r}: must be > 0 s")
@@ -202,7 +204,7 @@ def fit_main(argv) -> int:
     prob = prepare(log, preset)
     result = fit(prob, names, window=args.window, bootstrap=args.bootstrap, delay=delay)
     print(result.table())
-    paths = write_fit_outputs(prob, result, Path(args.out), figure=not args.no_figure,
+    paths = write_outputs(prob, result, Path(args.out), figure=not args.no_figure,
                           margin=args.margin / 100.0)
     for path in paths.values():
         print(f"wrote {path}")

@@ -18,12 +18,6 @@ import threading
 from pathlib import Path
 from typing import Sequence
 
-from app.io.presets import PresetError, load_preset
-from app.map.axes import AXES_1DOF, AXES_ARM, parse_axis
-from app.map.compute import compute_map
-from app.map.executors import ExecutorError
-from app.map.figure import plot_map
-from app.robust.maps import main_robust_map
 from controllers import VARIANTS
 
 DEFAULT_X = "K:1e4:3e5:32"
@@ -31,6 +25,8 @@ DEFAULT_Y = "L:1e4:3e5:32"
 
 
 def parser() -> argparse.ArgumentParser:
+    from app.map.axes import AXES_1DOF, AXES_ARM
+
     ap = argparse.ArgumentParser(
         prog="psmc-tuner map",
         description="Stability map: run the preset's scenario for every cell of a grid over "
@@ -88,6 +84,10 @@ def _import_matplotlib() -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     """Parse, compute, write; returns the exit status (2 on bad input)."""
     args = parser().parse_args(list(argv) if argv is not None else None)
+    from app.io.presets import PresetError, load_preset
+    from app.map.axes import parse_axis
+    from app.map.compute import compute_map
+    from app.map.executors import ExecutorError
 
     try:
         preset = load_preset(args.preset)
@@ -106,12 +106,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         # matplotlib loads while the worker processes start (they take longer)
         threading.Thread(target=_import_matplotlib, daemon=True).start()
         if args.vary:
+            from app.robust.maps import main_robust_map
+
             return main_robust_map(args, preset, x, y, variants, out)
         result = compute_map(preset, x, y, variants, args.duration, args.executor,
                              args.scheduler, args.workers, progress=not args.no_progress)
     except (ValueError, PresetError, ExecutorError, OSError) as exc:
         print(f"psmc-tuner map: error: {exc}", file=sys.stderr)
         return 2
+    from app.map.figure import plot_map
 
     json_path, png_path = out / "map.json", out / "map.png"
     json_path.write_text(json.dumps(result.to_json(), indent=1) + "\n")

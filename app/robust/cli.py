@@ -20,18 +20,14 @@ from typing import Sequence
 
 import numpy as np
 
-from app.io.presets import UNCERTAINTY_1DOF, UNCERTAINTY_ARM, PresetError, load_preset
-from app.map.cli import _variants
-from app.map.executors import ExecutorError
-from app.robust.compute import compute_robust
-from app.robust.figure import plot_robust
-from app.robust.uncertainty import MAX_SAMPLES, make_box, make_samples
 from controllers import VARIANTS
 
 EXECUTORS = ("auto", "serial", "local", "dask")
 
 
 def parser() -> argparse.ArgumentParser:
+    from app.io.presets import UNCERTAINTY_1DOF, UNCERTAINTY_ARM
+
     ap = argparse.ArgumentParser(
         prog="psmc-tuner robust",
         description="Robustness of one gain set: run the preset's scenario on samples of "
@@ -73,11 +69,16 @@ def parser() -> argparse.ArgumentParser:
 
 
 def variants_arg(arg: str | None, preset) -> tuple[str, ...]:
+    from app.map.cli import _variants
+
     return _variants(arg, preset)
 
 
 def prepare(args) -> tuple:
     """Preset, box, samples and variants from the parsed arguments (ValueError: bad input)."""
+    from app.io.presets import load_preset
+    from app.robust.uncertainty import MAX_SAMPLES, make_box, make_samples
+
     if not 1 <= args.samples <= MAX_SAMPLES:
         raise ValueError(f"--samples {args.samples} is out of range; allowed 1..{MAX_SAMPLES}")
     preset = load_preset(args.preset)
@@ -120,6 +121,9 @@ def summary(result) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = parser().parse_args(list(argv) if argv is not None else None)
+    from app.io.presets import PresetError
+    from app.map.executors import ExecutorError
+    from app.robust.compute import compute_robust
 
     try:
         preset, box, samples, variants = prepare(args)
@@ -131,6 +135,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ValueError, PresetError, ExecutorError, OSError) as exc:
         print(f"psmc-tuner robust: error: {exc}", file=sys.stderr)
         return 2
+    from app.robust.figure import plot_robust
 
     json_path, png_path = out / "robust.json", out / "robust.png"
     json_path.write_text(json.dumps(result.to_json(), indent=1) + "\n")
