@@ -60,6 +60,8 @@ SLOW = {
     # made ``psmc-tuner preset check exp1-pole`` (0.12 s) measurably slower when moved up
     "tqdm": "40 ms (with the importlib.metadata it reads): app.run.loop's progress bar",
     "yaml": "10 ms: only the YAML and JSON exports (app.io.export) need it",
+    "urllib.request": "20 ms (standard library): app.traces' viewer probe; at the top of "
+                      "app.experiments.common it made ``map --help`` 28 ms slower",
 }
 
 

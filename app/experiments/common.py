@@ -21,7 +21,6 @@ import numpy as np
 
 from app.run.fast1dof import fused_reason, run_fused
 from app.run.loop import DivergedError, Lane, Trace
-from app.traces import save_traces_rrd
 from controllers import LABELS, Admittance, Gains, make_controller
 from plants.contact import NoContact, RubberSheet, Wall
 from plants.hand import SpringHand1D
@@ -375,6 +374,8 @@ def write_json(result: ExperimentResult, path: Path) -> None:
 
 def write_rrd(result: ExperimentResult, path: Path) -> None:
     """Save all traces (lanes prefixed by their group) via :mod:`app.traces`."""
+    from app.traces import save_traces_rrd
+
     traces = []
     for group, lanes in result.traces.items():
         for tr in lanes:
