@@ -28,6 +28,16 @@ def modules() -> dict[str, Path]:
     return {_module_name(p): p for pkg in PACKAGES for p in sorted((ROOT / pkg).rglob("*.py"))}
 
 
+def import_source(node: ast.ImportFrom, module: str, is_package: bool) -> str:
+    """The module ``from ... import`` reads from, relative imports resolved against ``module``
+    (a package's ``__init__`` is its own base)."""
+    if not node.level:
+        return node.module or ""
+    base = module.split(".") if is_package else module.split(".")[:-1]
+    base = base[: len(base) - (node.level - 1)]
+    return ".".join(base + ([node.module] if node.module else []))
+
+
 def import_graph(mods: dict[str, Path]) -> dict[str, set[str]]:
     """``module -> first-party modules it imports``."""
     graph: dict[str, set[str]] = {}
@@ -39,12 +49,7 @@ def import_graph(mods: dict[str, Path]) -> dict[str, set[str]]:
             if isinstance(node, ast.Import):
                 targets = [alias.name for alias in node.names]
             elif isinstance(node, ast.ImportFrom):
-                if node.level:
-                    base = name.split(".") if is_package else name.split(".")[:-1]
-                    base = base[: len(base) - (node.level - 1)]
-                    module = ".".join(base + ([node.module] if node.module else []))
-                else:
-                    module = node.module or ""
+                module = import_source(node, name, is_package)
                 targets = [f"{module}.{a.name}" if f"{module}.{a.name}" in mods else module
                            for a in node.names]
             for target in targets:

@@ -23,6 +23,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from test_import_cycles import import_source
+
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("controllers", "plants", "app", "psmc_tuner")
 
@@ -79,12 +81,7 @@ def _targets(node: ast.Import | ast.ImportFrom, module: str, is_package: bool) -
     """The full module names an import statement may load (``from a import b``: ``a``, ``a.b``)."""
     if isinstance(node, ast.Import):
         return [alias.name for alias in node.names]
-    if node.level:
-        base = module.split(".") if is_package else module.split(".")[:-1]
-        base = base[: len(base) - (node.level - 1)]
-        source = ".".join(base + ([node.module] if node.module else []))
-    else:
-        source = node.module or ""
+    source = import_source(node, module, is_package)
     return [source] + [f"{source}.{alias.name}" for alias in node.names if alias.name != "*"]
 
 

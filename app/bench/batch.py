@@ -17,14 +17,7 @@ import time
 import numpy as np
 
 from app.bench.runner import BenchContext, Row, register
-from app.experiments.common import (
-    PAPER_GAINS,
-    VIRTUAL_OBJECT,
-    SquareSchedule,
-    contact_position,
-    make_environment,
-    make_lane,
-)
+from app.experiments import common
 
 LANES = 4096
 MIN_LANE_STEPS = 2e7
@@ -33,12 +26,14 @@ MIN_LANE_STEPS = 2e7
 def _batch(env_kind: str, lanes: int, duration: float):
     from app.run import batch1dof
 
-    env = make_environment(env_kind)
-    p0 = contact_position(env, 1.0)
-    schedule = SquareSchedule()
+    env = common.make_environment(env_kind)
+    p0 = common.contact_position(env, 1.0)
+    schedule = common.SquareSchedule()
     distinct = 64  # distinct parameter sets, tiled to `lanes` rows (packing is not timed)
-    built = [make_lane("psmc2+aff", PAPER_GAINS.replace(K=3e4 + 1e3 * i), env,
-                       VIRTUAL_OBJECT[env_kind], p0, schedule) for i in range(distinct)]
+    gains = common.PAPER_GAINS
+    built = [common.make_lane("psmc2+aff", gains.replace(K=3e4 + 1e3 * i), env,
+                              common.VIRTUAL_OBJECT[env_kind], p0, schedule)
+             for i in range(distinct)]
     b = batch1dof.pack(built, duration)
     reps = math.ceil(lanes / distinct)
     return batch1dof.Batch(
