@@ -28,12 +28,13 @@ from test_import_cycles import import_source
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("controllers", "plants", "app", "psmc_tuner")
 
-#: Third-party modules slow to import or optional. Figures: the cumulative time of
-#: ``python -X importtime -c "import numpy; import X"`` (numpy already loaded, so its own cost
-#: is not counted again), on the 2-core development machine; a module is listed at >= ~100 ms.
-#: An entry also covers its submodules unless they have their own entry.
+#: Modules not ours (third-party, and two of the standard library) that are slow to import or
+#: optional. Figures: the cumulative time of ``python -X importtime -c "import numpy; import X"``
+#: (numpy already loaded, so its own cost is not counted again), on the 2-core development
+#: machine; a module is listed at >= ~100 ms, or below where moving it up slowed a quick command
+#: (the last three). An entry also covers its submodules unless they have their own entry.
 SLOW = {
-    "numpy": "230 ms; ``psmc-tuner --help`` and ``preset check`` of a name load none of it",
+    "numpy": "230 ms; ``psmc-tuner --help`` loads none of it",
     "scipy.linalg": "200 ms",
     "scipy.optimize": "500 ms",
     "scipy.stats": "1.5 s",
@@ -58,8 +59,9 @@ SLOW = {
     "pink": "optional (the ``test`` extra): the reference IK the task tests compare with; 360 ms",
     "playwright": "optional (the ``test`` extra): the browser tests",
     "resource": "optional: standard library on Unix only (the bench's CPU seconds)",
-    # below 100 ms, kept lazy because a command that never needs them would load them: each
-    # made ``psmc-tuner preset check exp1-pole`` (0.12 s) measurably slower when moved up
+    # below 100 ms, kept lazy because a quick command would load them for nothing: at the top
+    # of app.run.loop and app.io.preset_files, the two made ``psmc-tuner preset check
+    # exp1-pole`` take 0.21 s instead of 0.14
     "tqdm": "40 ms (with the importlib.metadata it reads): app.run.loop's progress bar",
     "yaml": "10 ms: only the YAML and JSON exports (app.io.export) need it",
     "urllib.request": "20 ms (standard library): app.traces' viewer probe; at the top of "
