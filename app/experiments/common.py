@@ -374,12 +374,8 @@ def write_json(result: ExperimentResult, path: Path) -> None:
 
 def write_rrd(result: ExperimentResult, path: Path) -> None:
     """Save all traces (lanes prefixed by their group) via :mod:`app.traces`."""
-    try:
-        from app.traces import save_traces_rrd
-    except ImportError as exc:  # H6's module, imported lazily
-        raise RuntimeError(
-            f"--rrd needs app.traces.save_traces_rrd, which is unavailable: {exc}"
-        ) from None
+    from app.traces import save_traces_rrd
+
     traces = []
     for group, lanes in result.traces.items():
         for tr in lanes:
