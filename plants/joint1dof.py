@@ -44,8 +44,8 @@ from controllers.errors import PsmcError
 
 from ._validate import check_number
 from .contact import NoContact, RubberSheet, Wall
+from .coulomb import coulomb_velocity
 from .hand import SpringHand1D
-from .joint1dof_laws import coulomb_velocity
 from .sensor import ForceSensor
 
 

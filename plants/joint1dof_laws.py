@@ -4,9 +4,11 @@
 laws out in its own scalar step; the compiled batch of :mod:`app.run.batch1dof` calls them
 here, so that the compiled copy is written once (``tests/test_batch1dof.py`` holds the batch
 equal to the plant, bit for bit). The Coulomb step is one source for both languages:
-:func:`coulomb_velocity`, plain Python, which the plant calls and :func:`coulomb_step`
-compiles. ``inline="always"``: each is part of its caller's code (a caller declares this file
-in ``plants._numba_cache.depends_on``); :func:`warm_up` compiles them alone too.
+:func:`plants.coulomb.coulomb_velocity`, plain Python (in a module of its own, so that the
+plant loads no numba), which the plant calls and :func:`coulomb_step` compiles.
+``inline="always"``: each is part of its caller's code (a caller declares this file and
+``plants/coulomb.py`` in ``plants._numba_cache.depends_on``); :func:`warm_up` compiles them
+alone too.
 """
 
 from __future__ import annotations
@@ -17,6 +19,8 @@ try:  # always numba, as app.run.batch1dof, its caller (not plants.jit's stand-i
     from numba import njit
 except ImportError:  # pragma: no cover - without numba: the Python plant still imports this
     from plants.jit import njit
+
+from plants.coulomb import coulomb_velocity
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -36,20 +40,6 @@ def hand_force(Kh, Dh, cap, target, p, v):
     """The hand's spring-damper force on the joint toward ``target``, capped to ``±cap``."""
     hf = Kh * (target - p) - Dh * v
     return cap if hf > cap else (-cap if hf < -cap else hf)
-
-
-def coulomb_velocity(M: float, v: float, h: float, u: float, hb: float, den: float) -> float:
-    """(5) over one substep ``h`` with the Coulomb friction of relation (4): the velocity after
-    it, from the momentum ``q = M v + h u`` against the friction impulse bound ``hb = h F_c``
-    (``den = M + h c``: viscous friction implicit); 0 exactly while ``|q| <= hb``. Plain
-    Python: :class:`plants.joint1dof.Joint1DOF` calls it as it stands (its ``_step_inline``
-    inlines it for speed: a call costs ~20 % there), the kernels as :func:`coulomb_step`."""
-    q = M * v + h * u
-    if q > hb:
-        return (q - hb) / den
-    if q < -hb:
-        return (q + hb) / den
-    return 0.0
 
 
 #: :func:`coulomb_velocity` compiled: one source for both languages.

@@ -22,6 +22,11 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("controllers", "plants", "app")
 
 
+#: Plain-Python modules whose function a module of kernels compiles (and warms): the plant
+#: calls the source as it stands and must not load numba. module -> the module that compiles it.
+PLAIN_SOURCES = {"plants.coulomb": "plants.joint1dof_laws"}
+
+
 def _project_kernels():
     """Every numba dispatcher defined in the package's modules, found by importing them all."""
     found = {}
@@ -45,7 +50,11 @@ def test_every_kernel_is_cached_on_disk_and_compiled_by_its_modules_warm_up():
     kernels = _project_kernels()
     modules = warm.kernel_modules()
     assert {"plants.arm_physics", "app.run.joint_servo_kernel"} <= set(modules)
-    assert {m for m, _ in kernels} <= set(modules), "a module with kernels has no warm_up()"
+    compiled_elsewhere = {m for m, _ in kernels if m in PLAIN_SOURCES}
+    for m in compiled_elsewhere:  # its kernel is compiled (and warmed) by another module
+        assert PLAIN_SOURCES[m] in modules and m not in modules
+    assert {m for m, _ in kernels} - compiled_elsewhere <= set(modules), (
+        "a module with kernels has no warm_up()")
     for (module, name), k in kernels.items():  # (inline="always": part of its callers' code)
         if k.targetoptions.get("inline") != "always":
             assert _numba_cache._cache_file(k) is not None, f"{module}.{name} lacks cache=True"

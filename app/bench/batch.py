@@ -18,13 +18,13 @@ import numpy as np
 
 from app.bench.runner import BenchContext, Row, register
 from app.experiments import common
+from app.run import batch1dof
 
 LANES = 4096
 MIN_LANE_STEPS = 2e7
 
 
 def _batch(env_kind: str, lanes: int, duration: float):
-    from app.run import batch1dof
 
     env = common.make_environment(env_kind)
     p0 = common.contact_position(env, 1.0)
@@ -46,7 +46,6 @@ def _batch(env_kind: str, lanes: int, duration: float):
 @register
 def many_lanes_section(ctx: BenchContext) -> list[Row]:
     """Lane-steps per second of the batched closed loop, 4096 lanes, pole and rubber."""
-    from app.run import batch1dof
 
     sec = f"batched 1-DOF closed loop, {LANES} lanes (app.run.batch1dof)"
     batch1dof.warm_up()

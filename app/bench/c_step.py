@@ -24,6 +24,7 @@ import numpy as np
 from app import c_reference as cref
 from app.bench.core import DT, _inputs
 from app.bench.runner import BenchContext, Row, _na, register
+from app.run import joint_servo_kernel as arm_kernel
 from controllers import Admittance, Gains, make_controller
 
 SECTION = "C reference (controllers/c/psmc2.h)"
@@ -86,7 +87,6 @@ def c_reference_section(ctx: BenchContext) -> list[Row]:
              "py6": py6_loop, "py1": py1_loop}
     kernel = None
     try:
-        from app.run import joint_servo_kernel as arm_kernel
         from app.run.arm_lanes import JointControl
 
         if arm_kernel.AVAILABLE:

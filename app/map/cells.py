@@ -52,6 +52,8 @@ from app.io.presets import build_lanes, hand_motion, parse_preset
 from app.map.axes import GAIN_AXES, apply
 from app.map.batch_metrics import metrics_rows
 from app.map.rules import LABELS, RULES, T_RMS_FROM  # noqa: F401 - part of this module's API
+from app.run import batch1dof
+from app.run.batch_cells import pack_cells
 from app.run.loop import DivergedError, Lane, Trace
 from controllers import LABELS as SCHEME_LABELS
 from controllers import Admittance, GainError, make_controller
@@ -134,7 +136,6 @@ def run_chunk(chunk: Chunk) -> dict:
 
 
 def _cells_1dof(preset, chunk: Chunk) -> list[tuple[str, dict]]:
-    from app.run import batch1dof
 
     schedule = preset.scenario.f_d_schedule()  # one schedule object: evaluated once
     names = {chunk.x_name, chunk.y_name}
@@ -180,8 +181,6 @@ def _cells_packed(preset, chunk: Chunk, base, motion, schedule) -> list | None:
     gains and of m, b only), the metrics over the whole arrays
     (:mod:`app.map.batch_metrics`). None when a value is refused, so that the per-cell
     path names it as before."""
-    from app.run import batch1dof
-    from app.run.batch_cells import pack_cells
 
     cols = {chunk.x_name: [c[2] for c in chunk.cells], chunk.y_name: [c[3] for c in chunk.cells]}
     gains = {k: np.array(v, dtype=float) for k, v in cols.items() if k in GAIN_AXES}
@@ -208,7 +207,6 @@ def rows_1dof(lanes, motions, duration: float, dt: float,
     compiled loop over the lanes where ``fast[i]`` (:func:`app.run.batch1dof.batch_reason`
     is None), ``run_1dof`` for the others (same traces to the bit). ``f_d``: the batched
     lanes' common ``f_d(k dt)`` row when the caller has it (else ``pack`` evaluates it)."""
-    from app.run import batch1dof
 
     traces: list = [None] * len(lanes)
     rows: list = [None] * len(lanes)

@@ -20,6 +20,7 @@ import multiprocessing
 import os
 from typing import Callable, Iterator, Sequence
 
+from app.run import batch1dof
 from controllers.errors import PsmcError
 
 EXECUTORS = ("local", "dask")
@@ -70,8 +71,6 @@ class LocalExecutor:
 def _worker_init() -> None:
     """Load the compiled kernel once per worker (from numba's cache)."""
     try:
-        from app.run import batch1dof
-
         batch1dof.warm_up(parallel=False)
     except Exception:  # noqa: BLE001 - the task itself will report a real problem
         pass

@@ -45,6 +45,7 @@ from app.map.cells import LABELS, RULES, label_arm, rows_1dof
 from app.map.executors import Progress, executor_for
 from app.robust import uncertainty as unc
 from app.robust.linear import linear_samples
+from app.run import batch1dof
 from app.run.loop import DivergedError
 
 CHUNK_1DOF = 64
@@ -116,8 +117,6 @@ def run_1dof_samples(presets: Sequence[Preset], variant: str,
                      duration: float) -> list[tuple[str, dict]]:
     """Label and metrics of each 1-DOF preset: one batched compiled loop where it applies,
     ``run_1dof`` otherwise (same traces to the bit)."""
-    from app.run import batch1dof
-
     lanes, motions = [], []
     for p in presets:
         (lane,) = build_lanes(p, [variant])

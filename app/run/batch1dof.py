@@ -45,6 +45,7 @@ import numpy as np
 from numba import njit, prange
 
 import app.run.control_laws_jit
+import plants.coulomb
 import plants.joint1dof_laws
 from app.run.control_laws_jit import psmc2_step, spid_step, virtual_object
 from app.run.loop import Lane, Trace
@@ -217,10 +218,10 @@ def _run_parallel(C, S, fd, fd_row, hoff, h_row, noise, z_row, DB, OP, OPD, OTAU
 
 
 # numba's cache checks only this file; the kernels compile the helpers of
-# app.run.control_laws_jit and plants.joint1dof_laws in, so a change there must make their
-# cache stale too (plants/_numba_cache.py).
+# app.run.control_laws_jit, plants.joint1dof_laws and plants.coulomb in, so a change there
+# must make their cache stale too (plants/_numba_cache.py).
 _numba_cache.depends_on(_numba_cache.kernels_of(sys.modules[__name__]), app.run.control_laws_jit,
-                        plants.joint1dof_laws)
+                        plants.joint1dof_laws, plants.coulomb)
 
 
 # -- packing lanes -------------------------------------------------------------------------
