@@ -19,7 +19,7 @@ import numpy as np
 
 from controllers.errors import PsmcError
 
-from ._validate import check_number
+from ._validate import FINITE, NONNEGATIVE, POSITIVE, check_fields, check_number
 
 
 class ContactError(PsmcError, ValueError):
@@ -28,16 +28,6 @@ class ContactError(PsmcError, ValueError):
 
 def _check(name: str, value, low: float = 0.0, strict: bool = False) -> float:
     return check_number(name, value, low, strict, ContactError)
-
-
-def _check_finite(name: str, value) -> float:
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise ContactError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(x):
-        raise ContactError(f"{name} must be finite, got {value!r}; allowed range (-inf, inf)")
-    return x
 
 
 @dataclasses.dataclass(frozen=True)
@@ -92,9 +82,7 @@ class Wall:
     surface: float = 0.0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "stiffness", _check("stiffness", self.stiffness, strict=True))
-        object.__setattr__(self, "damping", _check("damping", self.damping))
-        object.__setattr__(self, "surface", _check_finite("surface", self.surface))
+        check_fields(self, ContactError, stiffness=POSITIVE, damping=NONNEGATIVE, surface=FINITE)
 
     def force(self, p: float, v: float) -> float:
         """``f`` [N] (<= 0) for position ``p`` [m] and velocity ``v`` [m/s]."""
@@ -151,13 +139,8 @@ class RubberSheet:
     c1: float = 600.0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "surface", _check_finite("surface", self.surface))
-        object.__setattr__(self, "damping", _check("damping", self.damping))
-        object.__setattr__(self, "c3", _check("c3", self.c3))
-        object.__setattr__(
-            self, "exponent", _check("exponent", self.exponent, low=1.0, strict=True)
-        )
-        object.__setattr__(self, "c1", _check("c1", self.c1))
+        check_fields(self, ContactError, surface=FINITE, damping=NONNEGATIVE, c3=NONNEGATIVE,
+                     exponent=(1.0, True), c1=NONNEGATIVE)
 
     def phi(self, x: float) -> float:
         """``φ(x)`` [N] for indentation ``x`` [m] (0 for x <= 0)."""

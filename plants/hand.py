@@ -22,15 +22,11 @@ import numpy as np
 
 from controllers.errors import PsmcError
 
-from ._validate import check_number
+from ._validate import NONNEGATIVE, POSITIVE, check_fields
 
 
 class HandError(PsmcError, ValueError):
     """A hand or motion parameter is out of its allowed range."""
-
-
-def _check(name: str, value, low: float = 0.0, strict: bool = False) -> float:
-    return check_number(name, value, low, strict, HandError)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -52,9 +48,8 @@ class HandParams:
     max_force: float = 100.0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "stiffness", _check("stiffness", self.stiffness))
-        object.__setattr__(self, "damping", _check("damping", self.damping))
-        object.__setattr__(self, "max_force", _check("max_force", self.max_force, strict=True))
+        check_fields(self, HandError, stiffness=NONNEGATIVE, damping=NONNEGATIVE,
+                     max_force=POSITIVE)
 
 
 class SpringHand1D:
@@ -129,9 +124,8 @@ class BackAndForth:
     center: float = 0.0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "amplitude", _check("amplitude", self.amplitude))
-        object.__setattr__(self, "frequency", _check("frequency", self.frequency, strict=True))
-        object.__setattr__(self, "fade_in", _check("fade_in", self.fade_in))
+        check_fields(self, HandError, amplitude=NONNEGATIVE, frequency=POSITIVE,
+                     fade_in=NONNEGATIVE)
         c = float(self.center)
         if not math.isfinite(c):
             raise HandError(f"center must be finite, got {self.center!r}")
@@ -175,9 +169,7 @@ class Circle:
             raise HandError(f"center must be 3 finite numbers, got {self.center!r}")
         if n.shape != (3,) or not np.all(np.isfinite(n)) or np.linalg.norm(n) == 0.0:
             raise HandError(f"normal must be 3 finite numbers, not all zero, got {self.normal!r}")
-        object.__setattr__(self, "radius", _check("radius", self.radius))
-        object.__setattr__(self, "period", _check("period", self.period, strict=True))
-        object.__setattr__(self, "fade_in", _check("fade_in", self.fade_in))
+        check_fields(self, HandError, radius=NONNEGATIVE, period=POSITIVE, fade_in=NONNEGATIVE)
         object.__setattr__(self, "phase", float(self.phase))
         n = n / np.linalg.norm(n)
         helper = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])

@@ -42,7 +42,7 @@ import numpy as np
 
 from controllers.errors import PsmcError
 
-from ._validate import check_number
+from ._validate import NONNEGATIVE, POSITIVE, check_fields, check_number
 from .contact import NoContact, RubberSheet, Wall
 from .hand import SpringHand1D
 from .sensor import ForceSensor
@@ -109,17 +109,9 @@ class Joint1DOFParams:
     speed_limit: float = 100.0
 
     def __post_init__(self) -> None:
-        for name in (
-            "mass",
-            "radius",
-            "gear_ratio",
-            "joint_stiffness",
-            "position_limit",
-            "speed_limit",
-        ):
-            object.__setattr__(self, name, _check(name, getattr(self, name), strict=True))
-        for name in ("coulomb", "viscous", "joint_damping"):
-            object.__setattr__(self, name, _check(name, getattr(self, name)))
+        check_fields(self, PlantError, mass=POSITIVE, radius=POSITIVE, gear_ratio=POSITIVE,
+                     joint_stiffness=POSITIVE, position_limit=POSITIVE, speed_limit=POSITIVE,
+                     coulomb=NONNEGATIVE, viscous=NONNEGATIVE, joint_damping=NONNEGATIVE)
         if not isinstance(self.elastic, (bool, np.bool_)):
             raise PlantError(f"elastic must be true or false, got {self.elastic!r}")
         object.__setattr__(self, "elastic", bool(self.elastic))
