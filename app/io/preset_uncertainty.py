@@ -29,8 +29,8 @@ UNCERTAINTY_ARM = {
     "viscous": ("scale on the per-joint viscous friction", "×", 0.0, False),
     "rotor_inertia": ("scale on the per-joint rotor inertia (armature)", "×", 0.0, False),
     "payload": ("payload mass at the tool", "kg", 0.0, False),
-    "hand_period": ("scale on the scripted hand's period", "×", 0.0, True),
-    "hand_amplitude": ("scale on the scripted hand's amplitude", "×", 0.0, False),
+    # the scripted hand's scales are the same on any plant
+    **{name: UNCERTAINTY_1DOF[name] for name in ("hand_period", "hand_amplitude")},
 }
 UNCERTAINTY_NAMES = tuple(dict.fromkeys([*UNCERTAINTY_1DOF, *UNCERTAINTY_ARM]))
 
