@@ -11,13 +11,13 @@ and exit status 2.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import threading
 from pathlib import Path
 from typing import Sequence
 
+from app.map.outputs import write_outputs
 from controllers import VARIANTS
 
 DEFAULT_X = "K:1e4:3e5:32"
@@ -116,13 +116,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     from app.map.figure import plot_map
 
-    json_path, png_path = out / "map.json", out / "map.png"
-    json_path.write_text(json.dumps(result.to_json(), indent=1) + "\n")
-    plot_map(result, png_path)
-    print(f"{preset.name}: {x.name} × {y.name} ({x.count} × {y.count} cells, "
-          f"{result.duration:g} s each) in {result.seconds:.1f} s on {result.executor}")
+    lines = [f"{preset.name}: {x.name} × {y.name} ({x.count} × {y.count} cells, "
+             f"{result.duration:g} s each) in {result.seconds:.1f} s on {result.executor}"]
     for v in variants:
         counts = ", ".join(f"{k} {n}" for k, n in result.counts(v).items())
-        print(f"  {v:10s} {counts}")
-    print(f"wrote {json_path}\nwrote {png_path}")
+        lines.append(f"  {v:10s} {counts}")
+    write_outputs(out, "map", result, plot_map, "\n".join(lines))
     return 0

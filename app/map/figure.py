@@ -101,19 +101,39 @@ def _legend_handles(point_text: str) -> list:
     return handles
 
 
-def plot_map(result: MapResult, path: str | Path, dpi: int = 110) -> None:
-    """Write ``path`` (PNG): a panel per variant, labels coloured, border and preset marked."""
+def panel_grid(count: int) -> tuple[int, int]:
+    """``(rows, columns)`` of a figure with one panel per variant: at most 3 a row."""
+    ncol = min(3, count)
+    return -(-count // ncol), ncol
+
+
+def panel_axes(parent, count: int) -> list:
+    """``count`` axes of a :func:`panel_grid` on ``parent`` (a matplotlib ``Figure`` or
+    ``SubFigure``), row by row; the grid's unused cells are hidden."""
+    nrow, ncol = panel_grid(count)
+    axes = parent.subplots(nrow, ncol, squeeze=False).ravel()
+    for ax in axes[count:]:
+        ax.set_visible(False)
+    return list(axes[:count])
+
+
+def agg_figure(width: float, height: float, **kwargs):
+    """A matplotlib ``Figure`` of ``width`` × ``height`` inches on the Agg canvas (no
+    ``pyplot``: safe in a background thread)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    variants = result.variants
-    ncol = min(3, len(variants))
-    nrow = -(-len(variants) // ncol)
-    fig = Figure(figsize=(4.4 * ncol, 3.9 * nrow + 0.8))
+    fig = Figure(figsize=(width, height), **kwargs)
     FigureCanvasAgg(fig)
-    axes = fig.subplots(nrow, ncol, squeeze=False)
-    for k, variant in enumerate(variants):
-        ax = axes[k // ncol][k % ncol]
+    return fig
+
+
+def plot_map(result: MapResult, path: str | Path, dpi: int = 110) -> None:
+    """Write ``path`` (PNG): a panel per variant, labels coloured, border and preset marked."""
+    variants = result.variants
+    nrow, ncol = panel_grid(len(variants))
+    fig = agg_figure(4.4 * ncol, 3.9 * nrow + 0.8)
+    for ax, variant in zip(panel_axes(fig, len(variants)), variants):
         _panel(ax, result, variant, result.preset_point, result.point_labels.get(variant))
         n = result.counts(variant)
         title = (f"{VARIANT_LABELS.get(variant, variant)}: "
@@ -121,8 +141,6 @@ def plot_map(result: MapResult, path: str | Path, dpi: int = 110) -> None:
         if variant in result.point_labels:
             title += f"; the preset's point: {result.point_labels[variant]}"
         ax.set_title(title, fontsize=9, loc="left")
-    for k in range(len(variants), nrow * ncol):
-        axes[k // ncol][k % ncol].set_visible(False)
     handles = _legend_handles("the preset's point (filled with its label)")
     fig.legend(handles=handles, loc="lower center", ncol=len(handles) if ncol > 1 else 3,
                fontsize=7, frameon=False)

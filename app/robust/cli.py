@@ -12,7 +12,6 @@ one line on stderr and exit status 2.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 from pathlib import Path
@@ -20,6 +19,7 @@ from typing import Sequence
 
 import numpy as np
 
+from app.map.outputs import write_outputs
 from controllers import VARIANTS
 
 EXECUTORS = ("auto", "serial", "local", "dask")
@@ -137,9 +137,5 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     from app.robust.figure import plot_robust
 
-    json_path, png_path = out / "robust.json", out / "robust.png"
-    json_path.write_text(json.dumps(result.to_json(), indent=1) + "\n")
-    plot_robust(result, png_path)
-    print(summary(result))
-    print(f"wrote {json_path}\nwrote {png_path}")
+    write_outputs(out, "robust", result, plot_robust, summary(result))
     return 0

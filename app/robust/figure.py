@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from app.map.cells import LABELS
-from app.map.figure import COLORS
+from app.map.figure import COLORS, agg_figure, panel_axes, panel_grid
 from app.robust.compute import RobustResult
 from controllers import LABELS as VARIANT_LABELS
 
@@ -23,29 +23,23 @@ def _axes_pair(result: RobustResult) -> list[int]:
 
 
 def plot_robust(result: RobustResult, path: str | Path, dpi: int = 110) -> None:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
     s = result.samples
     pair = _axes_pair(result)
     variants = result.variants
-    ncol = min(3, len(variants))
-    nrow = -(-len(variants) // ncol)
+    nrow, ncol = panel_grid(len(variants))
     lin = result.linear is not None
-    fig = Figure(figsize=(4.4 * max(ncol, 2), 3.8 * nrow + 0.9 + (3.4 if lin else 0.0)))
-    FigureCanvasAgg(fig)
+    fig = agg_figure(4.4 * max(ncol, 2), 3.8 * nrow + 0.9 + (3.4 if lin else 0.0))
     if lin:
         top, bottom = fig.subfigures(2, 1, height_ratios=(3.8 * nrow + 0.9, 3.4))
         _bode_row(bottom, result)
     else:
         top = fig
-    axes = top.subplots(nrow, ncol, squeeze=False)
     kinds = np.array(s.kinds)
     key = "path_rms" if result.arm else "rms_err"
-    for k, v in enumerate(variants):
-        ax = axes[k // ncol][k % ncol]
+    for ax, v in zip(panel_axes(top, len(variants)), variants):
         x = s.values[:, pair[0]]
         if len(pair) > 1:
             y = s.values[:, pair[1]]
@@ -67,8 +61,6 @@ def plot_robust(result: RobustResult, path: str | Path, dpi: int = 110) -> None:
         ax.set_xlabel(_label(result, s.names[pair[0]]), fontsize=8)
         ax.set_ylabel(ylabel, fontsize=8)
         ax.tick_params(labelsize=7)
-    for k in range(len(variants), nrow * ncol):
-        axes[k // ncol][k % ncol].set_visible(False)
     handles = [Patch(facecolor=COLORS[k], edgecolor="0.3", label=k) for k in LABELS]
     handles += [Line2D([], [], marker="*", ms=11, mfc="white", mec="k", ls="none",
                        label="nominal"),

@@ -27,6 +27,7 @@ from app.io.presets import Preset, parse_preset, preset_to_toml
 from app.map.axes import Axis
 from app.map.compute import MapResult
 from app.map.executors import Progress, executor_for
+from app.map.outputs import write_outputs
 from app.robust import uncertainty as unc
 from app.robust.compute import (
     SEVERITY,
@@ -165,25 +166,20 @@ def compute_robust_map(preset: Preset, x: Axis, y: Axis, variants, duration, box
 
 def plot_robust_map(rmap: RobustMap, path: str | Path, dpi: int = 110) -> None:
     """Each variant: the fraction of stable samples per cell, the 100 % border, the star."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.collections import LineCollection
-    from matplotlib.figure import Figure
 
-    from app.map.figure import border_segments, cell_edges
+    from app.map.figure import agg_figure, border_segments, cell_edges, panel_axes, panel_grid
     from controllers import LABELS as VARIANT_LABELS
 
     res = rmap.result
     variants = res.variants
-    ncol = min(3, len(variants))
-    nrow = -(-len(variants) // ncol)
-    fig = Figure(figsize=(4.6 * ncol, 3.9 * nrow + 0.6))
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(nrow, ncol, squeeze=False)
+    nrow, ncol = panel_grid(len(variants))
+    fig = agg_figure(4.6 * ncol, 3.9 * nrow + 0.6)
+    axes = panel_axes(fig, len(variants))
     xe, ye = cell_edges(res.x.values, res.x.log), cell_edges(res.y.values, res.y.log)
     units = res.to_json()
     mesh = None
-    for k, v in enumerate(variants):
-        ax = axes[k // ncol][k % ncol]
+    for ax, v in zip(axes, variants):
         frac = rmap.fraction[v]
         mesh = ax.pcolormesh(xe, ye, frac, cmap="RdYlGn", vmin=0.0, vmax=1.0, shading="flat")
         segs = border_segments(frac >= 1.0, xe, ye)
@@ -209,12 +205,10 @@ def plot_robust_map(rmap: RobustMap, path: str | Path, dpi: int = 110) -> None:
         ax.set_xlabel(f"{res.x.name} [{units['x']['unit']}]", fontsize=8)
         ax.set_ylabel(f"{res.y.name} [{units['y']['unit']}]", fontsize=8)
         ax.tick_params(labelsize=7)
-    for k in range(len(variants), nrow * ncol):
-        axes[k // ncol][k % ncol].set_visible(False)
     fig.subplots_adjust(left=0.08, right=0.86, bottom=0.12, top=0.84, wspace=0.3,
                         hspace=0.45)
     if mesh is not None:
-        fig.colorbar(mesh, ax=axes.ravel().tolist(), shrink=0.8,
+        fig.colorbar(mesh, ax=axes, shrink=0.8,
                      label="fraction of samples stable")
     fig.suptitle(f"Robust map: {res.preset.name}, {len(rmap.samples)} samples of "
                  f"{', '.join(rmap.samples.names)} per cell (black: the 100 % border)",
@@ -226,24 +220,19 @@ def plot_robust_map(rmap: RobustMap, path: str | Path, dpi: int = 110) -> None:
 def main_robust_map(args, preset: Preset, x: Axis, y: Axis, variants, out: Path) -> int:
     """``psmc-tuner map --vary ...`` (called by :func:`app.map.cli.main` inside its
     bad-input handling: a ValueError here is one line and exit status 2)."""
-    import json
-
     box = unc.make_box(preset, args.vary)
     samples = unc.make_samples(preset, box, args.samples, args.seed)
     rmap = compute_robust_map(preset, x, y, variants, args.duration, box, samples,
                               args.executor, args.scheduler, args.workers,
                               progress=not args.no_progress)
-    json_path, png_path = out / "map.json", out / "map.png"
-    json_path.write_text(json.dumps(rmap.to_json(), indent=1) + "\n")
-    plot_robust_map(rmap, png_path)
     res = rmap.result
-    print(f"{preset.name}: robust map {x.name} × {y.name} ({x.count} × {y.count} cells × "
-          f"{len(samples)} samples, {res.duration:g} s each) in {res.seconds:.1f} s on "
-          f"{res.executor}")
+    lines = [f"{preset.name}: robust map {x.name} × {y.name} ({x.count} × {y.count} cells × "
+             f"{len(samples)} samples, {res.duration:g} s each) in {res.seconds:.1f} s on "
+             f"{res.executor}"]
     for v in variants:
         full = 100 * float(np.mean(rmap.fraction[v] >= 1.0))
         pt = (f"; the preset {100 * rmap.point[v][0]:.0f}% ({rmap.point[v][1]} at worst)"
               if v in rmap.point else "")
-        print(f"  {v:10s} stable on every sample in {full:.0f}% of the cells{pt}")
-    print(f"wrote {json_path}\nwrote {png_path}")
+        lines.append(f"  {v:10s} stable on every sample in {full:.0f}% of the cells{pt}")
+    write_outputs(out, "map", rmap, plot_robust_map, "\n".join(lines))
     return 0
