@@ -286,6 +286,36 @@ class ExperimentResult:
         return {"experiment": self.name, "params": self.params, "metrics": self.metrics}
 
 
+#: The 1-DOF experiments' metrics as table columns: (metric key, header, format); each
+#: experiment picks its own with :func:`columns`.
+METRIC_COLUMNS = [
+    ("rms_err", "rms err N", ".2f"), ("rms_f", "rms|f| N", ".2f"),
+    ("peak_f", "peak|f| N", ".1f"), ("osc", "osc N", ".2f"),
+    ("lost", "lost", ".3f"), ("sat", "sat", ".3f"), ("reversals", "±F rev", ".0f"),
+    ("max_jump", "max Δτ N", ".2f"), ("roughness", "df/dt N/s", ".0f"),
+    ("stroke", "stroke m", ".3f"), ("t_contact", "t contact", ".3f"),
+    ("bounces", "bounces", ".0f"), ("settled_std", "std last1s", ".3f"),
+]
+
+
+def columns(*keys: str) -> list[tuple[str, str, str]]:
+    """The :data:`METRIC_COLUMNS` of ``keys``, in that order (for :func:`format_table`)."""
+    by_key = {c[0]: c for c in METRIC_COLUMNS}
+    return [by_key[k] for k in keys]
+
+
+def save_figure(fig, path, title: str, top: float | None = None) -> None:
+    """Title ``fig``, lay it out below the title at ``top`` (None: as drawn), write it to
+    ``path`` (PNG, 110 dpi) and close it."""
+    import matplotlib.pyplot as plt
+
+    fig.suptitle(title, fontsize=10)
+    if top is not None:
+        fig.tight_layout(rect=(0, 0, 1, top))
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def format_table(
     title: str, rows: dict[str, dict[str, float]], columns: Sequence[tuple[str, str, str]]
 ) -> str:
@@ -463,3 +493,17 @@ def cli(
         print(f"error: simulation diverged: {exc}", file=sys.stderr)
         return 1
     return finish(result, paths, plot)
+
+
+def experiment_main(name: str, description: str, default_duration: float,
+                    run: Callable[..., ExperimentResult],
+                    plot: Callable[[ExperimentResult, Path], None],
+                    plant_options: bool = False) -> Callable[[Sequence[str] | None], int]:
+    """An experiment's ``main(argv)``: :func:`cli` with these arguments."""
+
+    def main(argv: Sequence[str] | None = None) -> int:
+        return cli(name, description, default_duration, run, plot, argv, plant_options)
+
+    main.__doc__ = (f"``psmc-tuner experiment {name} [--json FILE] [--png FILE] [--rrd FILE] "
+                    "[--out DIR] ...``.")
+    return main

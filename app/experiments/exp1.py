@@ -25,12 +25,14 @@ from app.experiments.common import (
     VIRTUAL_OBJECT,
     ExperimentResult,
     SquareSchedule,
-    cli,
+    columns,
     contact_position,
+    experiment_main,
     format_table,
     make_environment,
     make_lane,
     run_1dof,
+    save_figure,
 )
 from controllers import LABELS, VARIANTS, Gains
 from plants.joint1dof import Joint1DOFParams
@@ -43,15 +45,7 @@ INITIAL_FORCE = 1.0
 SWITCH_PERIOD = 0.5
 F_D_VALUES = (-8.0, -3.0)
 
-COLUMNS = [
-    ("rms_err", "rms err N", ".2f"),
-    ("lost", "lost", ".3f"),
-    ("sat", "sat", ".3f"),
-    ("reversals", "±F rev", ".0f"),
-    ("max_jump", "max Δτ N", ".2f"),
-    ("roughness", "df/dt N/s", ".0f"),
-    ("peak_f", "peak|f| N", ".1f"),
-]
+COLUMNS = columns("rms_err", "lost", "sat", "reversals", "max_jump", "roughness", "peak_f")
 
 
 def run(
@@ -207,14 +201,8 @@ def plot(result: ExperimentResult, path: Path) -> None:
         )
         axes[-1][j].set_xlabel("t [s]")
     axes[0][0].legend(loc="upper right", fontsize=7, ncol=3)
-    fig.suptitle(
-        "Experiment I (Fig. 5): measured force f (black), actuator force τ (gray), "
-        "desired force $f_d$ (gray thick)",
-        fontsize=10,
-    )
-    fig.tight_layout(rect=(0, 0, 1, 0.97))
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, "Experiment I (Fig. 5): measured force f (black), actuator force τ "
+                "(gray), desired force $f_d$ (gray thick)", top=0.97)
     _plot_zoom(result, Path(path).with_name(Path(path).stem + "-fig6.png"))
 
 
@@ -257,16 +245,11 @@ def _plot_zoom(result: ExperimentResult, path: Path) -> None:
         ax.set_ylim(-23, 23)
         ax.legend(loc="upper right", fontsize=7, ncol=3)
     axes[-1, 0].set_xlabel("t [s]")
-    fig.suptitle("Experiment I (Fig. 6): actuator force at transitions", fontsize=10)
-    fig.tight_layout(rect=(0, 0, 1, 0.96))
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, "Experiment I (Fig. 6): actuator force at transitions", top=0.96)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """``psmc-tuner experiment exp1 [--json FILE] [--png FILE] [--rrd FILE] [--out DIR] ...``."""
-    return cli(NAME, "Experiment I: pushing with a switching desired force (Fig. 5, 6).",
-               DURATION, run, plot, argv, plant_options=True)
+main = experiment_main(NAME, "Experiment I: pushing with a switching desired force (Fig. 5, 6).",
+                       DURATION, run, plot, plant_options=True)
 
 
 if __name__ == "__main__":

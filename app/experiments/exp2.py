@@ -25,11 +25,13 @@ from app.experiments.common import (
     VIRTUAL_OBJECT,
     ConstantSchedule,
     ExperimentResult,
-    cli,
+    columns,
+    experiment_main,
     format_table,
     make_environment,
     make_lane,
     run_1dof,
+    save_figure,
 )
 from controllers import Gains
 from plants.joint1dof import Joint1DOFParams
@@ -42,15 +44,7 @@ F_D = -5.0
 M_VALUES = (0.0, 5.0, 10.0)
 J_VALUES = (0.0, 0.02, 0.04)
 
-COLUMNS = [
-    ("t_contact", "t contact", ".3f"),
-    ("bounces", "bounces", ".0f"),
-    ("lost", "lost", ".3f"),
-    ("osc", "osc N", ".2f"),
-    ("peak_f", "peak|f| N", ".1f"),
-    ("settled_std", "std last1s", ".3f"),
-    ("sat", "sat", ".3f"),
-]
+COLUMNS = columns("t_contact", "bounces", "lost", "osc", "peak_f", "settled_std", "sat")
 
 
 def sweeps(gains: Gains = PAPER_GAINS) -> dict[str, list[tuple[str, Gains]]]:
@@ -201,19 +195,12 @@ def plot(result: ExperimentResult, path: Path) -> None:
             ax.set_xlabel("t [s]")
             ax.set_ylabel("f [N]")
             ax.legend(fontsize=7, loc="lower right" if lo > -60 else "center right")
-    fig.suptitle(
-        f"Experiment II (Fig. 7): measured force after a collision from 0.01 m, $f_d$ = {F_D:g} N",
-        fontsize=10,
-    )
-    fig.tight_layout(rect=(0, 0, 1, 0.96))
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, "Experiment II (Fig. 7): measured force after a collision from "
+                f"0.01 m, $f_d$ = {F_D:g} N", top=0.96)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """``psmc-tuner experiment exp2 [--json FILE] [--png FILE] [--rrd FILE] [--out DIR] ...``."""
-    return cli(NAME, "Experiment II: pushing after a collision; M and J sweeps (Fig. 7).",
-               DURATION, run, plot, argv, plant_options=True)
+main = experiment_main(NAME, "Experiment II: pushing after a collision; M and J sweeps (Fig. 7).",
+                       DURATION, run, plot, plant_options=True)
 
 
 if __name__ == "__main__":

@@ -24,10 +24,12 @@ from app.experiments.common import (
     PAPER_GAINS,
     ConstantSchedule,
     ExperimentResult,
-    cli,
+    columns,
+    experiment_main,
     format_table,
     make_lane,
     run_1dof,
+    save_figure,
 )
 from controllers import Gains
 from plants.contact import NoContact
@@ -41,15 +43,7 @@ VARIANTS3 = ("psmc2+aff", "psmc+aff", "spid+aff")
 VIRTUAL_OBJECT3 = (1.0, 1.0)
 MOTION = BackAndForth(amplitude=0.1, frequency=1.0, fade_in=2.0, center=0.0)
 
-COLUMNS = [
-    ("peak_f", "peak|f| N", ".1f"),
-    ("rms_f", "rms|f| N", ".2f"),
-    ("roughness", "df/dt N/s", ".0f"),
-    ("sat", "sat", ".3f"),
-    ("reversals", "±F rev", ".0f"),
-    ("max_jump", "max Δτ N", ".2f"),
-    ("stroke", "stroke m", ".3f"),
-]
+COLUMNS = columns("peak_f", "rms_f", "roughness", "sat", "reversals", "max_jump", "stroke")
 
 
 def run(
@@ -161,20 +155,13 @@ def plot(result: ExperimentResult, path: Path) -> None:
             fontsize=8,
             loc="left",
         )
-    fig.suptitle(
-        "Experiment III (Fig. 8): end-effector moved by a spring-damper hand at 1 Hz; "
-        "p-f loops after the fade-in (top), f (black) and τ (gray) (bottom)",
-        fontsize=10,
-    )
-    fig.tight_layout(rect=(0, 0, 1, 0.95))
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, "Experiment III (Fig. 8): end-effector moved by a spring-damper hand "
+                "at 1 Hz; p-f loops after the fade-in (top), f (black) and τ (gray) (bottom)",
+                top=0.95)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """``psmc-tuner experiment exp3 [--json FILE] [--png FILE] [--rrd FILE] [--out DIR] ...``."""
-    return cli(NAME, "Experiment III: moving the end-effector by hand (Fig. 8).",
-               DURATION, run, plot, argv, plant_options=True)
+main = experiment_main(NAME, "Experiment III: moving the end-effector by hand (Fig. 8).",
+                       DURATION, run, plot, plant_options=True)
 
 
 if __name__ == "__main__":

@@ -27,7 +27,12 @@ from typing import Sequence
 
 import numpy as np
 
-from app.experiments.common import ExperimentResult, cli, format_table
+from app.experiments.common import (
+    ExperimentResult,
+    experiment_main,
+    format_table,
+    save_figure,
+)
 from app.run.arm_lanes import DT, make_arm_lanes, run_arm
 from app.run.loop import Trace
 from controllers import Gains, GainWarning
@@ -245,16 +250,12 @@ def plot(result: ExperimentResult, path: Path) -> None:
                 axt.set_xlabel("t [s]", fontsize=8)
     for ax in fig.axes:
         ax.tick_params(labelsize=7)
-    fig.suptitle("Experiment IV (Fig. 9): hand drawing circles, joint-space admittance on a UR5",
-                 fontsize=10)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, "Experiment IV (Fig. 9): hand drawing circles, joint-space admittance "
+                "on a UR5")
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """``psmc-tuner experiment exp4 [--json F] [--png F] [--rrd F] [--out DIR] ...``."""
-    return cli(NAME, "Experiment IV: 6-DOF joint-space admittance, hand draws circles "
-               "(PSMC2+AFF, PSMC+AFF, SPID+AFF)", DEFAULT_DURATION, run, plot, argv)
+main = experiment_main(NAME, "Experiment IV: 6-DOF joint-space admittance, hand draws circles "
+                       "(PSMC2+AFF, PSMC+AFF, SPID+AFF)", DEFAULT_DURATION, run, plot)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -33,7 +33,12 @@ from typing import Sequence
 import numpy as np
 
 from app.experiments import exp4
-from app.experiments.common import ExperimentResult, cli, format_table
+from app.experiments.common import (
+    ExperimentResult,
+    experiment_main,
+    format_table,
+    save_figure,
+)
 from app.run.arm_lanes import DT, run_arm
 from app.run.loop import Trace
 from app.run.task_ik import IKParams
@@ -204,17 +209,13 @@ def plot(result: ExperimentResult, path: Path) -> None:
         axt.set_xlabel("t [s]", fontsize=8)
     for ax in fig.axes:
         ax.tick_params(labelsize=7)
-    fig.suptitle("Exp. IV's circle: task-space virtual object with IK (solid) or transpose-"
-                 "Jacobian servos (dotted), joint-space virtual object (dashed), UR5", fontsize=10)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, "Exp. IV's circle: task-space virtual object with IK (solid) or "
+                "transpose-Jacobian servos (dotted), joint-space virtual object (dashed), UR5")
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """``psmc-tuner experiment task [--json F] [--png F] [--rrd F] [--out DIR] ...``."""
-    return cli(NAME, "Exp. IV's circle with a task-space virtual object and IK, beside the "
-               "joint-space one (PSMC2+AFF, PSMC+AFF, SPID+AFF)", DEFAULT_DURATION, run, plot,
-               argv)
+main = experiment_main(NAME, "Exp. IV's circle with a task-space virtual object and IK, beside "
+                       "the joint-space one (PSMC2+AFF, PSMC+AFF, SPID+AFF)", DEFAULT_DURATION,
+                       run, plot)
 
 
 if __name__ == "__main__":  # pragma: no cover
