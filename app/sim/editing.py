@@ -11,7 +11,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import warnings
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -288,14 +288,20 @@ class LiveEditing:
         except PresetError as exc:
             raise SimInputError(str(exc).removeprefix(f"{section}: ")) from None
 
-    def set_hand(self, **values) -> None:
-        """Hand spring-damper: ``stiffness`` [N/m], ``damping`` [N·s/m], ``max_force`` [N]."""
-        preset = self._validated("hand", {**self.preset.hand, **values})
+    def _set_section(self, section: str, values: dict, swap: Callable[[Preset], bool]) -> None:
+        """Validate the preset with ``section`` = ``values``; apply it in place by ``swap``
+        (which keeps the motion going) where every plant can, else rebuild the lanes."""
+        preset = self._validated(section, values)
         with self._lock:
-            if self._swap_hand(preset):
-                self.preset = dataclasses.replace(self.preset, hand=preset.hand)
+            if swap(preset):
+                self.preset = dataclasses.replace(self.preset,
+                                                  **{section: getattr(preset, section)})
                 return
         self._rebuild(preset)
+
+    def set_hand(self, **values) -> None:
+        """Hand spring-damper: ``stiffness`` [N/m], ``damping`` [N·s/m], ``max_force`` [N]."""
+        self._set_section("hand", {**self.preset.hand, **values}, self._swap_hand)
 
     def _swap_hand(self, preset: Preset) -> bool:
         """Change each plant's hand law in place (keeps the motion going)."""
@@ -312,12 +318,7 @@ class LiveEditing:
         if "kind" in values and values["kind"] != env.get("kind"):
             env = {"kind": values["kind"]}
         env.update(values)
-        preset = self._validated("environment", env)
-        with self._lock:
-            if self._swap_environment(preset):
-                self.preset = dataclasses.replace(self.preset, environment=preset.environment)
-                return
-        self._rebuild(preset)
+        self._set_section("environment", env, self._swap_environment)
 
     def _swap_environment(self, preset: Preset) -> bool:
         if not all(hasattr(sl.plant, "environment") for sl in self.lanes):
