@@ -38,6 +38,29 @@ from app.sim.snapshot import Snapshots
 from controllers import LABELS, GainWarning
 
 
+def _clock_attribute(name: str, doc: str, settable: bool = False) -> property:
+    """A :class:`Simulation` property that is its :class:`Clock`'s attribute ``name``."""
+
+    def get(self):
+        return getattr(self.clock, name)
+
+    def set_(self, value) -> None:
+        setattr(self.clock, name, value)
+
+    return property(get, set_ if settable else None, doc=doc)
+
+
+def _clock_method(name: str, doc: str):
+    """A :class:`Simulation` method that calls its :class:`Clock`'s method ``name``."""
+
+    def method(self) -> None:
+        getattr(self.clock, name)()
+
+    method.__name__ = method.__qualname__ = name
+    method.__doc__ = doc
+    return method
+
+
 class Simulation(LiveEditing, ModeSwitching, Snapshots):
     """Lanes of the web app stepped together, with live parameters (the contract in docs/design.md).
 
@@ -85,54 +108,21 @@ class Simulation(LiveEditing, ModeSwitching, Snapshots):
         self.apply_preset(preset if preset is not None else default_preset())
 
     # ------------------------------------------------------------------ the clock
-    @property
-    def playing(self) -> bool:
-        """Whether the clock's thread advances time."""
-        return self.clock.playing
-
-    @property
-    def speed(self) -> float:
-        """Sim seconds per wall second (1 = real time, 0.1 = slow motion)."""
-        return self.clock.speed
-
-    @speed.setter
-    def speed(self, value: float) -> None:
-        self.clock.speed = value
-
-    @property
-    def realtime_factor(self) -> float:
-        """Sim seconds per wall second over the last second while playing."""
-        return self.clock.realtime_factor
-
-    @property
-    def capacity(self) -> float:
-        """Sim seconds per second of compute (how far above real time)."""
-        return self.clock.capacity
-
-    @property
-    def missed_steps(self) -> int:
-        """Samples dropped in this run because the thread fell behind real time."""
-        return self.clock.missed_steps
-
-    @missed_steps.setter
-    def missed_steps(self, value: int) -> None:
-        self.clock.missed_steps = value
-
-    def play(self) -> None:
-        """Run in real time × :attr:`speed` (with :meth:`start`)."""
-        self.clock.play()
-
-    def pause(self) -> None:
-        """Stop advancing time (state kept)."""
-        self.clock.pause()
-
-    def start(self) -> None:
-        """Start the clock's thread, which paces the lanes to real time × speed."""
-        self.clock.start()
-
-    def stop(self) -> None:
-        """Stop the clock's thread (state kept)."""
-        self.clock.stop()
+    playing = _clock_attribute("playing", "Whether the clock's thread advances time.")
+    speed = _clock_attribute("speed", "Sim seconds per wall second (1 = real time, 0.1 = slow "
+                             "motion).", settable=True)
+    realtime_factor = _clock_attribute(
+        "realtime_factor", "Sim seconds per wall second over the last second while playing.")
+    capacity = _clock_attribute(
+        "capacity", "Sim seconds per second of compute (how far above real time).")
+    missed_steps = _clock_attribute(
+        "missed_steps", "Samples dropped in this run because the thread fell behind real time.",
+        settable=True)
+    play = _clock_method("play", "Run in real time × :attr:`speed` (with :meth:`start`).")
+    pause = _clock_method("pause", "Stop advancing time (state kept).")
+    start = _clock_method("start", "Start the clock's thread, which paces the lanes to real "
+                          "time × speed.")
+    stop = _clock_method("stop", "Stop the clock's thread (state kept).")
 
     # ------------------------------------------------------------------ stepping
     def single_step(self, n: int = 1) -> None:
