@@ -125,6 +125,20 @@ def _sensor_reader(sensor):
     raise ArmParamError(f"sensor {type(sensor).__name__} has no measure(f) method")
 
 
+def _state_row(row: int, doc: str) -> property:
+    """An :class:`Arm` property for row ``row`` of its state array ``buffers.X``: read, a
+    copy; set, a new state array with that row replaced (the last step's status cleared)."""
+
+    def get(self) -> np.ndarray:
+        return self.buffers.X[row].copy()
+
+    def set_(self, value) -> None:
+        X = self.buffers.X.copy()
+        X[row] = value
+        self.buffers.X, self.buffers.status = X, None
+
+    return property(get, set_, doc=doc)
+
 class Arm(ArmContact, ArmReferencePath):
     """A pinocchio arm with friction, armature, soft limits, hand, environment and sensor.
 
@@ -315,27 +329,8 @@ class Arm(ArmContact, ArmReferencePath):
         return pin.computeGeneralizedGravity(model, data, np.asarray(q, float))
 
     # -- state as views of the state array ---------------------------------------------------
-    @property
-    def q(self) -> np.ndarray:
-        """Configuration [rad], (nv,) (a copy)."""
-        return self.buffers.X[0].copy()
-
-    @q.setter
-    def q(self, value) -> None:
-        X = self.buffers.X.copy()
-        X[0] = value
-        self.buffers.X, self.buffers.status = X, None
-
-    @property
-    def v(self) -> np.ndarray:
-        """Joint velocities [rad/s], (nv,) (a copy)."""
-        return self.buffers.X[1].copy()
-
-    @v.setter
-    def v(self, value) -> None:
-        X = self.buffers.X.copy()
-        X[1] = value
-        self.buffers.X, self.buffers.status = X, None
+    q = _state_row(0, "Configuration [rad], (nv,) (a copy).")
+    v = _state_row(1, "Joint velocities [rad/s], (nv,) (a copy).")
 
     @property
     def lam(self) -> np.ndarray:
