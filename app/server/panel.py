@@ -156,20 +156,18 @@ class PanelMixin:
         self.bind(self.speed_dropdown, self._on_speed)
 
         tabs = gui.add_tab_group()
-        with tabs.add_tab("Controller"):
-            self.controller_tab = ControllerTab(self)
-        with tabs.add_tab("Hand & env"):
-            self.hand_env_tab = HandEnvTab(self)
-        with tabs.add_tab("Scenario"):
-            self.scenario_tab = ScenarioTab(self)
-        with tabs.add_tab("Presets"):
-            self.presets_tab = PresetsTab(self)
-        with tabs.add_tab("Map"):
-            self.map_tab = MapTab(self)
-        with tabs.add_tab("Robust"):
-            self.robust_tab = RobustTab(self)
-        with tabs.add_tab("Logs"):  # load a log, replay, fit plant (app/server/logs_tab.py)
-            self.logs_tab = LogsTab(self)
+
+        def tab(title: str, cls):
+            with tabs.add_tab(title):  # the tab's class adds its controls inside it
+                return cls(self)
+
+        self.controller_tab = tab("Controller", ControllerTab)
+        self.hand_env_tab = tab("Hand & env", HandEnvTab)
+        self.scenario_tab = tab("Scenario", ScenarioTab)
+        self.presets_tab = tab("Presets", PresetsTab)
+        self.map_tab = tab("Map", MapTab)
+        self.robust_tab = tab("Robust", RobustTab)
+        self.logs_tab = tab("Logs", LogsTab)  # load a log, replay, fit (app/server/logs_tab.py)
         self.tabs = tabs
         # Live signals in their own window (bottom left, movable), so plots stay in view
         # while the controls are edited.
