@@ -42,6 +42,18 @@ def _per_joint(value, dof: int) -> np.ndarray:
     return np.broadcast_to(np.asarray(value, dtype=float), (dof,)).copy()
 
 
+
+def _numbers(values: dict) -> dict[str, float]:
+    """``values`` as floats (the gain sliders' values); :class:`GainError` names the first
+    that is not a number."""
+    out = {}
+    for name, value in values.items():
+        try:
+            out[name] = float(value)
+        except (TypeError, ValueError):
+            raise GainError(f"{name} must be a number, got {value!r}") from None
+    return out
+
 class LiveEditing:
     """The setters of :class:`app.sim.Simulation` (a part of it, see the module's docstring)."""
 
@@ -64,11 +76,7 @@ class LiveEditing:
             ):
                 raise GainError(f"joint = {joint!r} is out of range; allowed range [0, {dof - 1}]")
             changes = {}
-            for name, value in values.items():
-                try:
-                    value = float(value)
-                except (TypeError, ValueError):
-                    raise GainError(f"{name} must be a number, got {value!r}") from None
+            for name, value in _numbers(values).items():
                 current = getattr(self.gains, name)
                 if joint is None:
                     changes[name] = value  # the same on every joint: a scalar
@@ -104,11 +112,7 @@ class LiveEditing:
         _check_gain_names(values)
         with self._lock:
             changes = {}
-            for name, value in values.items():
-                try:
-                    value = float(value)
-                except (TypeError, ValueError):
-                    raise GainError(f"{name} must be a number, got {value!r}") from None
+            for name, value in _numbers(values).items():
                 changes[name] = self._rescaled(name, getattr(self.gains, name), value)
             return self._apply_gains(self.gains.replace, changes, values)
 
