@@ -304,11 +304,16 @@ def columns(*keys: str) -> list[tuple[str, str, str]]:
     return [by_key[k] for k in keys]
 
 
-def save_figure(fig, path, title: str, top: float | None = None) -> None:
+def save_figure(fig, path, title: str, top: float | None = None,
+                tick_size: float | None = None) -> None:
     """Title ``fig``, lay it out below the title at ``top`` (None: as drawn), write it to
-    ``path`` (PNG, 110 dpi) and close it."""
+    ``path`` (PNG, 110 dpi) and close it; with ``tick_size``, every axis's tick labels in
+    that size first."""
     import matplotlib.pyplot as plt
 
+    if tick_size is not None:
+        for ax in fig.axes:
+            ax.tick_params(labelsize=tick_size)
     fig.suptitle(title, fontsize=10)
     if top is not None:
         fig.tight_layout(rect=(0, 0, 1, top))

@@ -248,10 +248,8 @@ def plot(result: ExperimentResult, path: Path) -> None:
             axt.set_ylim(-1.15 * Fj, 1.15 * Fj)
             if j == 2:
                 axt.set_xlabel("t [s]", fontsize=8)
-    for ax in fig.axes:
-        ax.tick_params(labelsize=7)
     save_figure(fig, path, "Experiment IV (Fig. 9): hand drawing circles, joint-space admittance "
-                "on a UR5")
+                "on a UR5", tick_size=7)
 
 
 main = experiment_main(NAME, "Experiment IV: 6-DOF joint-space admittance, hand draws circles "

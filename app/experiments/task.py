@@ -207,10 +207,9 @@ def plot(result: ExperimentResult, path: Path) -> None:
         axt.set_ylim(-1.15 * Fj, 1.15 * Fj)
         axt.set_ylabel("τ2 [N·m]", fontsize=8)
         axt.set_xlabel("t [s]", fontsize=8)
-    for ax in fig.axes:
-        ax.tick_params(labelsize=7)
     save_figure(fig, path, "Exp. IV's circle: task-space virtual object with IK (solid) or "
-                "transpose-Jacobian servos (dotted), joint-space virtual object (dashed), UR5")
+                "transpose-Jacobian servos (dotted), joint-space virtual object (dashed), UR5",
+                tick_size=7)
 
 
 main = experiment_main(NAME, "Exp. IV's circle with a task-space virtual object and IK, beside "
