@@ -32,6 +32,7 @@ import warnings
 
 import numpy as np
 
+from app.bench.arm_loops import aba_loop, step_loop, warm_on_circle
 from app.bench.runner import BenchContext, Row, register
 
 ABA_RATIO_MAX = 3.0  # issue 11 (was 8x in issue 3)
@@ -105,41 +106,15 @@ def arm_section(ctx: BenchContext) -> list[Row]:
     _, (lane_np,) = _exp4_lanes(("psmc2+aff",), backend="numpy")
     circle = setup.circle
     arm = lane.plant
-    model, data = arm.model, arm.model.createData()
-    q, v, zero = arm.q.copy(), np.full(arm.nv, 0.1), np.zeros(arm.nv)
-
-    def aba(n):
-        for _ in range(n):
-            pin.aba(model, data, q, v, zero)
-
+    aba = aba_loop(arm)
     warm = max(10, int(2500 * min(1.0, ctx.scale)))  # into the circle: torques saturate
-    for ln in (lane, generic, lane_np):
-        ln.reset()
-        for k in range(warm):
-            ln.plant.hand_target = circle.target(k * 1e-3)
-            ln.step(k * 1e-3)
-    target = circle.target(warm * 1e-3)
-    for ln in (lane, generic, lane_np):
-        ln.plant.hand_target = target
-    t_now = warm * 1e-3
-
-    def fused(n, lane=lane):
-        step = lane.step
-        for _ in range(n):
-            step(t_now)
-
-    def numpy_backend(n, lane=lane_np):
-        step = lane.step
-        for _ in range(n):
-            step(t_now)
-
-    plain_lane = Lane(generic.name, generic.servo, generic.admittance, generic.plant,
-                      generic.f_d)
-
-    def plain(n, lane=plain_lane):  # app.run.loop.Lane.step: servo.step + Admittance.step
-        step = lane.step
-        for _ in range(n):
-            step(t_now)
+    t_now = warm_on_circle((lane, generic, lane_np), circle, warm)
+    target = circle.target(t_now)
+    fused = step_loop(lane, t_now)
+    numpy_backend = step_loop(lane_np, t_now)
+    # app.run.loop.Lane.step: servo.step + Admittance.step
+    plain = step_loop(Lane(generic.name, generic.servo, generic.admittance, generic.plant,
+                           generic.f_d), t_now)
 
     # the breakdown, on a copy of the fused lane's state (the lane itself is not disturbed)
     dyn, dd = arm.dyn_model, arm.dyn_data

@@ -22,6 +22,7 @@ import warnings
 
 import numpy as np
 
+from app.bench.arm_loops import aba_loop, step_loop, warm_on_circle
 from app.bench.runner import BenchContext, Row, register
 
 TASK_RATIO_MAX = 2.0
@@ -51,30 +52,12 @@ def task_section(ctx: BenchContext) -> list[Row]:
     setup, joint, task = _lanes()
     circle = setup.circle
     warm = max(10, int(2500 * min(1.0, ctx.scale)))
-    for ln in (joint, task):
-        ln.reset()
-        for k in range(warm):
-            ln.plant.hand_target = circle.target(k * 1e-3)
-            ln.step(k * 1e-3)
-        ln.plant.hand_target = circle.target(warm * 1e-3)
-    t_now = warm * 1e-3
+    t_now = warm_on_circle((joint, task), circle, warm)
     arm = task.plant
-    model, data = arm.model, arm.model.createData()
-    q, v, zero = arm.q.copy(), np.full(arm.nv, 0.1), np.zeros(arm.nv)
-
-    def aba(n):
-        for _ in range(n):
-            pin.aba(model, data, q, v, zero)
-
-    def joint_step(n, lane=joint):
-        step = lane.step
-        for _ in range(n):
-            step(t_now)
-
-    def task_step(n, lane=task):
-        step = lane.step
-        for _ in range(n):
-            step(t_now)
+    model = arm.model
+    aba = aba_loop(arm)
+    joint_step = step_loop(joint, t_now)
+    task_step = step_loop(task, t_now)
 
     # one IK step toward a pose 1 mm / 1 mrad away, from the task lane's current q_d
     ik = task.ik
@@ -107,10 +90,7 @@ def task_section(ctx: BenchContext) -> list[Row]:
         jt.plant.hand_target = circle.target(k * 1e-3)
         jt.step(k * 1e-3)
 
-    def jt_step(n, lane=jt):
-        step = lane.step
-        for _ in range(n):
-            step(t_now)
+    jt_step = step_loop(jt, t_now)
 
     loops = {"aba": aba, "joint": joint_step, "task": task_step, "jt": jt_step,
              "ik": ik_compiled, "ik_ref": ik_reference}
