@@ -1,14 +1,14 @@
 """The one number check every plant parameter class uses (each raises its own error type),
-and :func:`check_fields`, which applies it to a dataclass's fields by their ranges."""
+and the ranges a parameter dataclass declares at its fields (:func:`positive`,
+:func:`nonnegative`, :func:`finite`, :func:`above`), which :func:`check_fields` applies."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
-#: Ranges of :func:`check_fields`, ``(low, strict)``: > 0, >= 0, any finite number.
-POSITIVE = (0.0, True)
-NONNEGATIVE = (0.0, False)
-FINITE = (-math.inf, False)
+#: The key of a field's ``metadata`` that holds its range, ``(low, strict)``.
+RANGE = "range"
 
 
 def check_number(name: str, value, low: float = 0.0, strict: bool = False,
@@ -33,12 +33,36 @@ def check_number(name: str, value, low: float = 0.0, strict: bool = False,
     return x
 
 
-def check_fields(obj, error: type[ValueError], **ranges: tuple[float, bool]) -> None:
-    """Check the fields of the (frozen) dataclass ``obj`` named in ``ranges``, each against
-    its ``(low, strict)`` by :func:`check_number`, in that order, and set each to its float.
+def above(low: float, default: float, strict: bool = True):
+    """A dataclass field with ``default`` whose value must be ``> low`` (``>= low`` unless
+    ``strict``), checked by :func:`check_fields`."""
+    return dataclasses.field(default=default, metadata={RANGE: (low, strict)})
+
+
+def positive(default: float):
+    """A dataclass field with ``default`` whose value must be > 0."""
+    return above(0.0, default)
+
+
+def nonnegative(default: float):
+    """A dataclass field with ``default`` whose value must be >= 0."""
+    return above(0.0, default, strict=False)
+
+
+def finite(default: float):
+    """A dataclass field with ``default`` whose value must be a finite number."""
+    return above(-math.inf, default, strict=False)
+
+
+def check_fields(obj, error: type[ValueError]) -> None:
+    """Check each field of the (frozen) dataclass ``obj`` declared with a range against it
+    (:func:`check_number`), in the order of declaration, and set it to its float.
 
     Raises:
         error: on the first field out of its range.
     """
-    for name, (low, strict) in ranges.items():
-        object.__setattr__(obj, name, check_number(name, getattr(obj, name), low, strict, error))
+    for f in dataclasses.fields(obj):
+        rng = f.metadata.get(RANGE)
+        if rng is not None:
+            value = check_number(f.name, getattr(obj, f.name), rng[0], rng[1], error)
+            object.__setattr__(obj, f.name, value)

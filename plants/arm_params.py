@@ -12,7 +12,7 @@ from typing import Optional, Sequence, Union
 
 import numpy as np
 
-from ._validate import check_number
+from ._validate import check_fields, check_number, nonnegative, positive
 from .robots import ArmParamError
 
 Vector = Union[float, Sequence[float]]
@@ -89,21 +89,21 @@ class ArmParams:
     q0: Optional[tuple] = None
     coulomb: Optional[Vector] = None
     viscous: Optional[Vector] = None
-    gear_ratio: float = 100.0
+    gear_ratio: float = positive(100.0)
     rotor_inertia: Optional[Vector] = None
     armature: Optional[Vector] = None
     gravity: str = "compensated"
     mode: str = "joint_space"
-    limit_stiffness: float = 2e4
-    limit_damping: float = 200.0
+    limit_stiffness: float = nonnegative(2e4)
+    limit_damping: float = nonnegative(200.0)
     substeps: int = 1
     tool_frame: Optional[str] = None
     ground: bool = True
     ground_height: float = 0.0
-    ground_stiffness: float = 2e4
-    ground_damping: float = 500.0
-    ground_margin: float = 0.05
-    payload: float = 0.0
+    ground_stiffness: float = positive(2e4)
+    ground_damping: float = nonnegative(500.0)
+    ground_margin: float = nonnegative(0.05)
+    payload: float = nonnegative(0.0)
 
     def __post_init__(self) -> None:
         if not isinstance(self.robot, str) or not self.robot:
@@ -114,18 +114,12 @@ class ArmParams:
             raise ArmParamError(f"gravity = {self.gravity!r}; allowed: {', '.join(GRAVITY_MODES)}")
         if self.mode not in MODES:
             raise ArmParamError(f"mode = {self.mode!r}; allowed: {', '.join(MODES)}")
-        _check_scalar("gear_ratio", self.gear_ratio, 0.0, strict=True)
-        _check_scalar("limit_stiffness", self.limit_stiffness, 0.0)
-        _check_scalar("limit_damping", self.limit_damping, 0.0)
+        check_fields(self, ArmParamError)
         if not isinstance(self.ground, (bool, np.bool_)):
             raise ArmParamError(f"ground = {self.ground!r}; allowed: true or false")
         height = float(self.ground_height) if isinstance(self.ground_height, (int, float)) else None
         if height is None or not math.isfinite(height):
             raise ArmParamError(f"ground_height = {self.ground_height!r} must be a finite number")
-        _check_scalar("ground_stiffness", self.ground_stiffness, 0.0, strict=True)
-        _check_scalar("ground_damping", self.ground_damping, 0.0)
-        _check_scalar("ground_margin", self.ground_margin, 0.0)
-        _check_scalar("payload", self.payload, 0.0)
         if (
             isinstance(self.substeps, bool)
             or int(self.substeps) != self.substeps

@@ -19,7 +19,7 @@ import numpy as np
 
 from controllers.errors import PsmcError
 
-from ._validate import FINITE, NONNEGATIVE, POSITIVE, check_fields, check_number
+from ._validate import above, check_fields, check_number, finite, nonnegative, positive
 
 
 class ContactError(PsmcError, ValueError):
@@ -77,12 +77,12 @@ class Wall:
         surface: surface position in [m]; contact where ``p < surface``.
     """
 
-    stiffness: float = 2.0e5
-    damping: float = 100.0
-    surface: float = 0.0
+    stiffness: float = positive(2.0e5)
+    damping: float = nonnegative(100.0)
+    surface: float = finite(0.0)
 
     def __post_init__(self) -> None:
-        check_fields(self, ContactError, stiffness=POSITIVE, damping=NONNEGATIVE, surface=FINITE)
+        check_fields(self, ContactError)
 
     def force(self, p: float, v: float) -> float:
         """``f`` [N] (<= 0) for position ``p`` [m] and velocity ``v`` [m/s]."""
@@ -132,15 +132,14 @@ class RubberSheet:
         c1: linear stiffness in [N/m].
     """
 
-    surface: float = -0.137
-    damping: float = 20.0
-    c3: float = 7.02e7
-    exponent: float = 3.28
-    c1: float = 600.0
+    surface: float = finite(-0.137)
+    damping: float = nonnegative(20.0)
+    c3: float = nonnegative(7.02e7)
+    exponent: float = above(1.0, 3.28)
+    c1: float = nonnegative(600.0)
 
     def __post_init__(self) -> None:
-        check_fields(self, ContactError, surface=FINITE, damping=NONNEGATIVE, c3=NONNEGATIVE,
-                     exponent=(1.0, True), c1=NONNEGATIVE)
+        check_fields(self, ContactError)
 
     def phi(self, x: float) -> float:
         """``φ(x)`` [N] for indentation ``x`` [m] (0 for x <= 0)."""

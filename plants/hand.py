@@ -22,7 +22,7 @@ import numpy as np
 
 from controllers.errors import PsmcError
 
-from ._validate import NONNEGATIVE, POSITIVE, check_fields
+from ._validate import check_fields, nonnegative, positive
 
 
 class HandError(PsmcError, ValueError):
@@ -43,13 +43,12 @@ class HandParams:
         max_force: cap on |h| in [N], > 0.
     """
 
-    stiffness: float = 1000.0
-    damping: float = 30.0
-    max_force: float = 100.0
+    stiffness: float = nonnegative(1000.0)
+    damping: float = nonnegative(30.0)
+    max_force: float = positive(100.0)
 
     def __post_init__(self) -> None:
-        check_fields(self, HandError, stiffness=NONNEGATIVE, damping=NONNEGATIVE,
-                     max_force=POSITIVE)
+        check_fields(self, HandError)
 
 
 class SpringHand1D:
@@ -118,14 +117,13 @@ class BackAndForth:
         center: position in [m] the motion is centred on.
     """
 
-    amplitude: float = 0.1
-    frequency: float = 1.0
-    fade_in: float = 2.0
+    amplitude: float = nonnegative(0.1)
+    frequency: float = positive(1.0)
+    fade_in: float = nonnegative(2.0)
     center: float = 0.0
 
     def __post_init__(self) -> None:
-        check_fields(self, HandError, amplitude=NONNEGATIVE, frequency=POSITIVE,
-                     fade_in=NONNEGATIVE)
+        check_fields(self, HandError)
         c = float(self.center)
         if not math.isfinite(c):
             raise HandError(f"center must be finite, got {self.center!r}")
@@ -156,10 +154,10 @@ class Circle:
     """
 
     center: tuple = (0.0, 0.0, 0.0)
-    radius: float = 0.1
-    period: float = 2.0
+    radius: float = nonnegative(0.1)
+    period: float = positive(2.0)
     normal: tuple = (0.0, 0.0, 1.0)
-    fade_in: float = 2.0
+    fade_in: float = nonnegative(2.0)
     phase: float = 0.0
 
     def __post_init__(self) -> None:
@@ -169,7 +167,7 @@ class Circle:
             raise HandError(f"center must be 3 finite numbers, got {self.center!r}")
         if n.shape != (3,) or not np.all(np.isfinite(n)) or np.linalg.norm(n) == 0.0:
             raise HandError(f"normal must be 3 finite numbers, not all zero, got {self.normal!r}")
-        check_fields(self, HandError, radius=NONNEGATIVE, period=POSITIVE, fade_in=NONNEGATIVE)
+        check_fields(self, HandError)
         object.__setattr__(self, "phase", float(self.phase))
         n = n / np.linalg.norm(n)
         helper = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])

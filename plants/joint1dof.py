@@ -42,7 +42,7 @@ import numpy as np
 
 from controllers.errors import PsmcError
 
-from ._validate import NONNEGATIVE, POSITIVE, check_fields, check_number
+from ._validate import check_fields, check_number, nonnegative, positive
 from .contact import NoContact, RubberSheet, Wall
 from .hand import SpringHand1D
 from .sensor import ForceSensor
@@ -95,23 +95,21 @@ class Joint1DOFParams:
         speed_limit: |v| in [m/s] beyond which the state counts as diverged.
     """
 
-    mass: float = 10.0
-    coulomb: float = 10.0
-    viscous: float = 5.0
+    mass: float = positive(10.0)
+    coulomb: float = nonnegative(10.0)
+    viscous: float = nonnegative(5.0)
     elastic: bool = False
-    motor_mass: float = 6.0
-    joint_stiffness: float = 7.0e4
-    joint_damping: float = 40.0
-    radius: float = 0.44
-    gear_ratio: float = 100.0
+    motor_mass: float = 6.0  # > 0, and < mass when elastic: checked below
+    joint_stiffness: float = positive(7.0e4)
+    joint_damping: float = nonnegative(40.0)
+    radius: float = positive(0.44)
+    gear_ratio: float = positive(100.0)
     substeps: int = 0
-    position_limit: float = 10.0
-    speed_limit: float = 100.0
+    position_limit: float = positive(10.0)
+    speed_limit: float = positive(100.0)
 
     def __post_init__(self) -> None:
-        check_fields(self, PlantError, mass=POSITIVE, radius=POSITIVE, gear_ratio=POSITIVE,
-                     joint_stiffness=POSITIVE, position_limit=POSITIVE, speed_limit=POSITIVE,
-                     coulomb=NONNEGATIVE, viscous=NONNEGATIVE, joint_damping=NONNEGATIVE)
+        check_fields(self, PlantError)
         if not isinstance(self.elastic, (bool, np.bool_)):
             raise PlantError(f"elastic must be true or false, got {self.elastic!r}")
         object.__setattr__(self, "elastic", bool(self.elastic))

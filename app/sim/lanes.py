@@ -5,7 +5,6 @@ a scenario's scripted hand motion, a lane's servo target)."""
 from __future__ import annotations
 
 import dataclasses
-import math
 from typing import Callable, Sequence
 
 import numpy as np
@@ -13,6 +12,7 @@ import numpy as np
 from app.io.presets import Preset, Scenario, build_lanes, list_presets, load_preset
 from app.run.loop import Lane
 from app.sim.history import History
+from plants._validate import check_fields, check_number, positive
 from plants.hand import BackAndForth, Circle
 
 #: Lanes of the compare switch (Sec. V: the paper's three internal servos).
@@ -35,23 +35,15 @@ class SimConfig:
         rerun_block_seconds: sim time between rerun log blocks [s].
     """
 
-    speed: float = 1.0
-    history_seconds: float = 10.0
-    lane_spacing: float = 1.25
+    speed: float = positive(1.0)
+    history_seconds: float = positive(10.0)
+    lane_spacing: float = positive(1.25)
     block_steps: int = 10
-    rerun_block_seconds: float = 0.1
+    rerun_block_seconds: float = positive(0.1)
 
     def __post_init__(self) -> None:
-        for name in (
-            "speed",
-            "history_seconds",
-            "lane_spacing",
-            "block_steps",
-            "rerun_block_seconds",
-        ):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"{name} = {v!r} is out of range; allowed range (0, inf)")
+        check_fields(self, ValueError)
+        check_number("block_steps", self.block_steps, strict=True)  # > 0, kept as given
 
 
 @dataclasses.dataclass
