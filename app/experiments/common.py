@@ -189,6 +189,52 @@ def run_1dof(
     return traces
 
 
+def gains_dict(gains: Gains) -> dict[str, float]:
+    """``gains`` as plain data (a run's ``params["gains"]``)."""
+    return {k: float(v) for k, v in gains.as_dict().items()}
+
+
+def plant_dict(plant: Joint1DOFParams | None) -> dict:
+    """A 1-DOF run's plant as plain data (None: the default plant)."""
+    return dataclasses.asdict(plant if plant is not None else Joint1DOFParams())
+
+
+def run_groups(
+    name: str,
+    groups: dict[str, Sequence[Lane]],
+    duration: float,
+    dt: float,
+    progress: bool,
+    metric: Callable[[Trace], dict],
+    title: Callable[[str], str],
+    columns: Sequence[tuple[str, str, str]],
+) -> tuple[dict[str, list[Trace]], dict[str, dict[str, dict]], str]:
+    """Run each group's lanes by :func:`run_1dof` (a lane that diverges stops, the others go
+    on) under one progress bar named ``name``.
+
+    Returns:
+        the traces and the metrics (``metric(trace)`` by lane name) of each group, and the
+        groups' tables (:func:`format_table` of ``title(group)`` and ``columns``).
+    """
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        total = int(round(duration / dt)) * sum(len(lanes) for lanes in groups.values())
+        bar = tqdm(total=total, desc=name, unit="step", unit_scale=True, leave=False,
+                   mininterval=0.25)
+    traces, all_metrics, tables = {}, {}, []
+    try:
+        for group, lanes in groups.items():
+            traces[group] = run_1dof(lanes, duration, dt, on_diverge="stop", bar=bar)
+            all_metrics[group] = {tr.name: metric(tr) for tr in traces[group]}
+            tables.append(format_table(title(group), all_metrics[group], columns))
+    finally:
+        if bar is not None:
+            bar.close()
+    return traces, all_metrics, "\n\n".join(tables)
+
+
 def _run_lane(
     lane: Lane, times, targets, dt, record_extra, check_every, bar, strict, fused=True
 ) -> Trace:

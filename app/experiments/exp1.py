@@ -28,10 +28,11 @@ from app.experiments.common import (
     columns,
     contact_position,
     experiment_main,
-    format_table,
+    gains_dict,
     make_environment,
     make_lane,
-    run_1dof,
+    plant_dict,
+    run_groups,
     save_figure,
 )
 from controllers import LABELS, VARIANTS, Gains
@@ -75,52 +76,34 @@ def run(
     if quick:
         duration = QUICK_DURATION
     f_d = SquareSchedule(F_D_VALUES[0], F_D_VALUES[1], SWITCH_PERIOD)
-    traces, table_parts, all_metrics = {}, [], {}
-    bar = _bar(progress, len(environments) * len(variants) * int(round(duration / dt)))
+    groups = {}
     for env_name in environments:
         env = make_environment(env_name)
         p0 = contact_position(env, initial_force)
-        lanes = [
+        groups[env_name] = [
             make_lane(v, gains, env, VIRTUAL_OBJECT[env_name], p0, f_d, plant_params=plant, dt=dt)
             for v in variants
         ]
-        trs = run_1dof(lanes, duration, dt, on_diverge="stop", bar=bar)
-        traces[env_name] = trs
-        rows = {}
-        for tr in trs:
-            rows[tr.name] = lane_metrics(tr, t_switch=SWITCH_PERIOD)
-        all_metrics[env_name] = rows
+
+    def title(env_name: str) -> str:
         m, b = VIRTUAL_OBJECT[env_name]
-        table_parts.append(format_table(
-            f"Experiment I, {ENV_LABELS[env_name]} (m = {m:g} kg, b = {b:g} N·s/m), "
-            f"{duration:g} s; rms err after t = {SWITCH_PERIOD:g} s", rows, COLUMNS))
-    if bar is not None:
-        bar.close()
+        return (f"Experiment I, {ENV_LABELS[env_name]} (m = {m:g} kg, b = {b:g} N·s/m), "
+                f"{duration:g} s; rms err after t = {SWITCH_PERIOD:g} s")
+
+    traces, all_metrics, table = run_groups(
+        NAME, groups, duration, dt, progress, lambda tr: lane_metrics(tr, t_switch=SWITCH_PERIOD),
+        title, COLUMNS)
     params = {
         "duration": duration,
         "dt": dt,
         "initial_force": initial_force,
         "f_d": list(F_D_VALUES),
         "switch_period": SWITCH_PERIOD,
-        "gains": {k: float(v) for k, v in gains.as_dict().items()},
+        "gains": gains_dict(gains),
         "virtual_object": {e: list(VIRTUAL_OBJECT[e]) for e in environments},
-        "plant": _plant_dict(plant),
+        "plant": plant_dict(plant),
     }
-    return ExperimentResult(NAME, traces, all_metrics, params, "\n\n".join(table_parts))
-
-
-def _bar(progress: bool, total: int):
-    if not progress:
-        return None
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc=NAME, unit="step", unit_scale=True, leave=False, mininterval=0.25)
-
-
-def _plant_dict(plant: Joint1DOFParams | None) -> dict:
-    import dataclasses
-
-    return dataclasses.asdict(plant if plant is not None else Joint1DOFParams())
+    return ExperimentResult(NAME, traces, all_metrics, params, table)
 
 
 def lane_metrics(tr, t_switch: float = SWITCH_PERIOD) -> dict[str, float]:

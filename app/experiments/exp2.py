@@ -27,10 +27,11 @@ from app.experiments.common import (
     ExperimentResult,
     columns,
     experiment_main,
-    format_table,
+    gains_dict,
     make_environment,
     make_lane,
-    run_1dof,
+    plant_dict,
+    run_groups,
     save_figure,
 )
 from controllers import Gains
@@ -68,20 +69,13 @@ def run(
     """Run Experiment II; groups are ``"<env>/M"`` and ``"<env>/J"``, lanes the swept values."""
     if quick:
         duration = QUICK_DURATION
-    n = int(round(duration / dt))
     sw = sweeps(gains)
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        total = n * len(environments) * sum(len(v) for v in sw.values())
-        bar = tqdm(total=total, desc=NAME, unit="step", unit_scale=True, leave=False)
-    traces, all_metrics, tables = {}, {}, []
+    groups = {}
     for env_name in environments:
         env = make_environment(env_name)
         p0 = env.surface + start_gap
         for sweep, items in sw.items():
-            lanes = [
+            groups[f"{env_name}/{sweep}"] = [
                 make_lane(
                     "psmc2+aff",
                     g,
@@ -95,18 +89,15 @@ def run(
                 )
                 for label, g in items
             ]
-            trs = run_1dof(lanes, duration, dt, on_diverge="stop", bar=bar)
-            group = f"{env_name}/{sweep}"
-            traces[group] = trs
-            rows = {tr.name: _metrics(tr) for tr in trs}
-            all_metrics[group] = rows
-            m, b = VIRTUAL_OBJECT[env_name]
-            tables.append(format_table(
-                f"Experiment II, {ENV_LABELS[env_name]} (m = {m:g}, b = {b:g}), PSMC2+AFF, "
-                f"{sweep} sweep, {duration:g} s", rows, COLUMNS))
-    if bar is not None:
-        bar.close()
-    import dataclasses
+
+    def title(group: str) -> str:
+        env_name, sweep = group.split("/")
+        m, b = VIRTUAL_OBJECT[env_name]
+        return (f"Experiment II, {ENV_LABELS[env_name]} (m = {m:g}, b = {b:g}), PSMC2+AFF, "
+                f"{sweep} sweep, {duration:g} s")
+
+    traces, all_metrics, tables = run_groups(NAME, groups, duration, dt, progress, _metrics,
+                                             title, COLUMNS)
 
     params = {
         "duration": duration,
@@ -115,11 +106,11 @@ def run(
         "start_gap": start_gap,
         "M_values": list(M_VALUES),
         "J_values": list(J_VALUES),
-        "gains": {k: float(v) for k, v in gains.as_dict().items()},
+        "gains": gains_dict(gains),
         "virtual_object": {e: list(VIRTUAL_OBJECT[e]) for e in environments},
-        "plant": dataclasses.asdict(plant if plant is not None else Joint1DOFParams()),
+        "plant": plant_dict(plant),
     }
-    return ExperimentResult(NAME, traces, all_metrics, params, "\n\n".join(tables))
+    return ExperimentResult(NAME, traces, all_metrics, params, tables)
 
 
 def _metrics(tr) -> dict[str, float]:

@@ -27,7 +27,9 @@ from app.experiments.common import (
     columns,
     experiment_main,
     format_table,
+    gains_dict,
     make_lane,
+    plant_dict,
     run_1dof,
     save_figure,
 )
@@ -97,10 +99,10 @@ def run(
         "dt": dt,
         "metrics_from_t": t_from,
         "virtual_object": list(VIRTUAL_OBJECT3),
-        "gains": {k: float(v) for k, v in gains.as_dict().items()},
+        "gains": gains_dict(gains),
         "hand": dataclasses.asdict(hand),
         "motion": dataclasses.asdict(motion),
-        "plant": dataclasses.asdict(plant if plant is not None else Joint1DOFParams()),
+        "plant": plant_dict(plant),
     }
     return ExperimentResult(NAME, {"hand": trs}, {"hand": rows}, params, table)
 
