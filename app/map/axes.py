@@ -31,6 +31,7 @@ import warnings
 import numpy as np
 
 from app.io.presets import Preset, PresetError
+from app.io.spec_text import parse_bounds, split_spec
 from controllers import GainError, GainWarning
 from controllers.errors import PsmcError
 
@@ -93,19 +94,13 @@ def valid_names(preset: Preset | None = None) -> tuple[str, ...]:
 def parse_axis(text: str, log: bool = False, preset: Preset | None = None) -> Axis:
     """``NAME:LOW:HIGH:COUNT`` -> :class:`Axis`; :class:`AxisError` names what is wrong."""
     names = valid_names(preset)
-    parts = str(text).split(":")
-    if len(parts) != 4:
-        raise AxisError(f"axis {text!r} must be NAME:LOW:HIGH:COUNT, e.g. K:1e4:3e5:32; "
-                        f"valid names: {', '.join(names)}")
-    name, low_s, high_s, count_s = parts
+    name, low_s, high_s, count_s = split_spec(
+        text, 4, f"axis {text!r} must be NAME:LOW:HIGH:COUNT, e.g. K:1e4:3e5:32; valid names: "
+        f"{', '.join(names)}", AxisError)
     if name not in names:
         where = " on an arm preset" if preset is not None and is_arm(preset) else ""
         raise AxisError(f"unknown axis {name!r}{where}; valid names: {', '.join(names)}")
-    try:
-        low, high = float(low_s), float(high_s)
-    except ValueError:
-        raise AxisError(f"axis {name}: LOW and HIGH must be numbers, got {low_s!r}, "
-                        f"{high_s!r}") from None
+    low, high = parse_bounds(f"axis {name}", low_s, high_s, AxisError)
     try:
         count = int(count_s)
     except ValueError:

@@ -29,6 +29,7 @@ import numpy as np
 from app.io.preset_fields import PresetError
 from app.io.preset_schema import Preset
 from app.io.preset_uncertainty import check_uncertainty, uncertainty_names
+from app.io.spec_text import parse_bounds, split_spec
 from controllers.errors import PsmcError
 
 MAX_SAMPLES = 4096
@@ -41,17 +42,10 @@ class UncertaintyError(PsmcError, ValueError):
 
 def parse_vary(text: str, preset: Preset) -> tuple[str, tuple[float, float]]:
     """``NAME:LO:HI`` -> ``(name, (lo, hi))``, checked as a ``[uncertainty]`` entry."""
-    parts = str(text).split(":")
     names = ", ".join(applicable(preset))
-    if len(parts) != 3:
-        raise UncertaintyError(f"--vary {text!r} must be NAME:LO:HI, e.g. mass:6:10; "
-                               f"names for this preset: {names}")
-    name, lo_s, hi_s = parts
-    try:
-        lo, hi = float(lo_s), float(hi_s)
-    except ValueError:
-        raise UncertaintyError(f"--vary {name}: LO and HI must be numbers, got {lo_s!r}, "
-                               f"{hi_s!r}") from None
+    name, lo_s, hi_s = split_spec(text, 3, f"--vary {text!r} must be NAME:LO:HI, e.g. mass:6:10; "
+                                  f"names for this preset: {names}", UncertaintyError)
+    lo, hi = parse_bounds(f"--vary {name}", lo_s, hi_s, UncertaintyError, ("LO", "HI"))
     try:
         (entry,) = check_uncertainty({name: [lo, hi]}, preset.plant, preset.environment,
                                      preset.scenario, "--vary ").items()
