@@ -24,6 +24,25 @@ DEFAULT_X = "K:1e4:3e5:32"
 DEFAULT_Y = "L:1e4:3e5:32"
 
 
+def add_run_options(ap: argparse.ArgumentParser, stem: str, duration_help: str,
+                    executors: Sequence[str], executor_help: str) -> None:
+    """The options ``map`` and ``robust`` share: ``--variant``, ``--duration`` (its help
+    given), ``--out`` (``STEM.png`` and ``STEM.json``), ``--executor`` (one of
+    ``executors``, the first the default), ``--scheduler``, ``--workers``, ``--no-progress``."""
+    ap.add_argument("--variant", default=None,
+                    help=f"{' | '.join(VARIANTS)} | all, or a comma-separated list "
+                    "(default: the preset's variant)")
+    ap.add_argument("--duration", type=float, default=None, metavar="S", help=duration_help)
+    ap.add_argument("--out", default=".", metavar="DIR",
+                    help=f"write {stem}.png and {stem}.json into DIR (default: here)")
+    ap.add_argument("--executor", default=executors[0], choices=executors, help=executor_help)
+    ap.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                    help="Dask scheduler, e.g. tcp://10.0.0.5:8786 (default: a LocalCluster)")
+    ap.add_argument("--workers", type=int, default=None,
+                    help="processes (local) or LocalCluster workers (default: one per core)")
+    ap.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+
+
 def parser() -> argparse.ArgumentParser:
     from app.map.axes import AXES_1DOF, AXES_ARM
 
@@ -41,20 +60,8 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--y", default=DEFAULT_Y, metavar="NAME:LOW:HIGH:COUNT",
                     help=f"vertical axis (default {DEFAULT_Y})")
     ap.add_argument("--log", action="store_true", help="log-spaced values on both axes")
-    ap.add_argument("--variant", default=None,
-                    help=f"{' | '.join(VARIANTS)} | all, or a comma-separated list "
-                    "(default: the preset's variant)")
-    ap.add_argument("--duration", type=float, default=None, metavar="S",
-                    help="simulated seconds per cell (default 2; 6 on an arm)")
-    ap.add_argument("--out", default=".", metavar="DIR",
-                    help="write map.png and map.json into DIR (default: here)")
-    ap.add_argument("--executor", default="local", choices=("local", "dask"),
-                    help="local processes (default) or a Dask cluster")
-    ap.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                    help="Dask scheduler, e.g. tcp://10.0.0.5:8786 (default: a LocalCluster)")
-    ap.add_argument("--workers", type=int, default=None,
-                    help="processes (local) or LocalCluster workers (default: one per core)")
-    ap.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    add_run_options(ap, "map", "simulated seconds per cell (default 2; 6 on an arm)",
+                    ("local", "dask"), "local processes (default) or a Dask cluster")
     ap.add_argument("--vary", action="append", default=[], metavar="NAME:LO:HI",
                     help="a robust map: run each cell on samples of this range (repeatable; "
                     "see psmc-tuner robust) and colour it by the fraction stable")

@@ -19,8 +19,8 @@ from typing import Sequence
 
 import numpy as np
 
+from app.map.cli import add_run_options
 from app.map.outputs import write_outputs
-from controllers import VARIANTS
 
 EXECUTORS = ("auto", "serial", "local", "dask")
 
@@ -47,24 +47,12 @@ def parser() -> argparse.ArgumentParser:
                     help="a grid of floor(N^(1/d)) values per parameter instead of the "
                     "Latin hypercube (plus the nominal)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the Latin hypercube")
-    ap.add_argument("--variant", default=None,
-                    help=f"{' | '.join(VARIANTS)} | all, or a comma-separated list "
-                    "(default: the preset's variant)")
-    ap.add_argument("--duration", type=float, default=None, metavar="S",
-                    help="simulated seconds per sample (default: the preset's scenario)")
-    ap.add_argument("--out", default=".", metavar="DIR",
-                    help="write robust.json and robust.png into DIR (default: here)")
-    ap.add_argument("--executor", default="auto", choices=EXECUTORS,
-                    help="auto (serial for a small 1-DOF job, else local), serial, local "
-                    "processes or a Dask cluster")
-    ap.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                    help="Dask scheduler address (default: a LocalCluster)")
-    ap.add_argument("--workers", type=int, default=None,
-                    help="processes (local) or LocalCluster workers (default: one per core)")
+    add_run_options(ap, "robust", "simulated seconds per sample (default: the preset's "
+                    "scenario)", EXECUTORS, "auto (serial for a small 1-DOF job, else local), "
+                    "serial, local processes or a Dask cluster")
     ap.add_argument("--linear", action="store_true",
                     help="add the linear view: gain and phase margins of the unsaturated "
                     "loops (python-control) per sample, and their Bode plot")
-    ap.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     return ap
 
 
