@@ -189,16 +189,6 @@ def run_1dof(
     return traces
 
 
-def gains_dict(gains: Gains) -> dict[str, float]:
-    """``gains`` as plain data (a run's ``params["gains"]``)."""
-    return {k: float(v) for k, v in gains.as_dict().items()}
-
-
-def plant_dict(plant: Joint1DOFParams | None) -> dict:
-    """A 1-DOF run's plant as plain data (None: the default plant)."""
-    return dataclasses.asdict(plant if plant is not None else Joint1DOFParams())
-
-
 def run_groups(
     name: str,
     groups: dict[str, Sequence[Lane]],

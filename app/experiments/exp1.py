@@ -28,10 +28,8 @@ from app.experiments.common import (
     columns,
     contact_position,
     experiment_main,
-    gains_dict,
     make_environment,
     make_lane,
-    plant_dict,
     run_groups,
     save_figure,
 )
@@ -99,11 +97,17 @@ def run(
         "initial_force": initial_force,
         "f_d": list(F_D_VALUES),
         "switch_period": SWITCH_PERIOD,
-        "gains": gains_dict(gains),
+        "gains": {k: float(v) for k, v in gains.as_dict().items()},
         "virtual_object": {e: list(VIRTUAL_OBJECT[e]) for e in environments},
-        "plant": plant_dict(plant),
+        "plant": _plant_dict(plant),
     }
     return ExperimentResult(NAME, traces, all_metrics, params, table)
+
+
+def _plant_dict(plant: Joint1DOFParams | None) -> dict:
+    import dataclasses
+
+    return dataclasses.asdict(plant if plant is not None else Joint1DOFParams())
 
 
 def lane_metrics(tr, t_switch: float = SWITCH_PERIOD) -> dict[str, float]:

@@ -12,6 +12,7 @@ last second).
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Sequence
 
@@ -27,10 +28,8 @@ from app.experiments.common import (
     ExperimentResult,
     columns,
     experiment_main,
-    gains_dict,
     make_environment,
     make_lane,
-    plant_dict,
     run_groups,
     save_figure,
 )
@@ -106,9 +105,9 @@ def run(
         "start_gap": start_gap,
         "M_values": list(M_VALUES),
         "J_values": list(J_VALUES),
-        "gains": gains_dict(gains),
+        "gains": {k: float(v) for k, v in gains.as_dict().items()},
         "virtual_object": {e: list(VIRTUAL_OBJECT[e]) for e in environments},
-        "plant": plant_dict(plant),
+        "plant": dataclasses.asdict(plant if plant is not None else Joint1DOFParams()),
     }
     return ExperimentResult(NAME, traces, all_metrics, params, tables)
 

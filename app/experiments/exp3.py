@@ -27,9 +27,7 @@ from app.experiments.common import (
     columns,
     experiment_main,
     format_table,
-    gains_dict,
     make_lane,
-    plant_dict,
     run_1dof,
     save_figure,
 )
@@ -99,10 +97,10 @@ def run(
         "dt": dt,
         "metrics_from_t": t_from,
         "virtual_object": list(VIRTUAL_OBJECT3),
-        "gains": gains_dict(gains),
+        "gains": {k: float(v) for k, v in gains.as_dict().items()},
         "hand": dataclasses.asdict(hand),
         "motion": dataclasses.asdict(motion),
-        "plant": plant_dict(plant),
+        "plant": dataclasses.asdict(plant if plant is not None else Joint1DOFParams()),
     }
     return ExperimentResult(NAME, {"hand": trs}, {"hand": rows}, params, table)
 

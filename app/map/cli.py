@@ -43,6 +43,16 @@ def add_run_options(ap: argparse.ArgumentParser, stem: str, duration_help: str,
     ap.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
 
+def check_run_options(args: argparse.Namespace) -> None:
+    """ValueError (one line) on a ``--duration`` or ``--workers`` of :func:`add_run_options`
+    out of range."""
+    if args.duration is not None and not (math.isfinite(args.duration)
+                                          and 0.0 < args.duration <= 60.0):
+        raise ValueError(f"--duration {args.duration!r} is out of range; allowed (0, 60] s")
+    if args.workers is not None and not 1 <= args.workers <= 256:
+        raise ValueError(f"--workers {args.workers} is out of range; allowed 1..256")
+
+
 def parser() -> argparse.ArgumentParser:
     from app.map.axes import AXES_1DOF, AXES_ARM
 
@@ -103,11 +113,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if x.name == y.name:
             raise ValueError(f"--x and --y are both {x.name}; choose two different axes")
         variants = _variants(args.variant, preset)
-        if args.duration is not None and not (math.isfinite(args.duration)
-                                              and 0.0 < args.duration <= 60.0):
-            raise ValueError(f"--duration {args.duration!r} is out of range; allowed (0, 60] s")
-        if args.workers is not None and not 1 <= args.workers <= 256:
-            raise ValueError(f"--workers {args.workers} is out of range; allowed 1..256")
+        check_run_options(args)
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
         # matplotlib loads while the worker processes start (they take longer)

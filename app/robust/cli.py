@@ -12,14 +12,13 @@ one line on stderr and exit status 2.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
-from app.map.cli import add_run_options
+from app.map.cli import add_run_options, check_run_options
 from app.map.outputs import write_outputs
 
 EXECUTORS = ("auto", "serial", "local", "dask")
@@ -73,11 +72,7 @@ def prepare(args) -> tuple:
     box = make_box(preset, args.vary)
     samples = make_samples(preset, box, args.samples, args.seed, args.grid)
     variants = variants_arg(args.variant, preset)
-    if args.duration is not None and not (math.isfinite(args.duration)
-                                          and 0.0 < args.duration <= 60.0):
-        raise ValueError(f"--duration {args.duration!r} is out of range; allowed (0, 60] s")
-    if args.workers is not None and not 1 <= args.workers <= 256:
-        raise ValueError(f"--workers {args.workers} is out of range; allowed 1..256")
+    check_run_options(args)
     return preset, box, samples, variants
 
 
