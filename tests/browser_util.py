@@ -26,6 +26,7 @@ from __future__ import annotations
 import io
 import os
 import re
+import signal
 import subprocess
 import sys
 import tempfile
@@ -37,6 +38,7 @@ from typing import Any, Callable, Iterator, Optional
 
 import numpy as np
 
+from app.bench.soak import stop_process
 from app.traces import viewer_process
 
 REPO = Path(__file__).resolve().parents[1]
@@ -156,13 +158,8 @@ class ServerProcess:
         return self
 
     def __exit__(self, *exc: object) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(timeout=10)
+        if self.proc is not None:
+            stop_process(self.proc, signal.SIGTERM, timeout=10.0)
         self._log.close()
 
 
@@ -448,3 +445,10 @@ def label_row(page: Any, label: str) -> Any:
 def visible_input(row: Any) -> Any:
     """The typeable input of a panel row (sliders also carry a hidden input)."""
     return row.locator("input:not([type=hidden])").first
+
+
+def type_into(page: Any, label: str, value: str) -> None:
+    """Type ``value`` into the box of the panel row ``label`` and press Enter, as a user does."""
+    box = visible_input(label_row(page, label))
+    box.fill(value)
+    box.press("Enter")
