@@ -189,6 +189,42 @@ def run_1dof(
     return traces
 
 
+def run_groups(
+    name: str,
+    groups: dict[str, Sequence[Lane]],
+    duration: float,
+    dt: float,
+    progress: bool,
+    metric: Callable[[Trace], dict],
+    title: Callable[[str], str],
+    columns: Sequence[tuple[str, str, str]],
+) -> tuple[dict[str, list[Trace]], dict[str, dict[str, dict]], str]:
+    """Run each group's lanes by :func:`run_1dof` (a lane that diverges stops, the others go
+    on) under one progress bar named ``name``.
+
+    Returns:
+        the traces and the metrics (``metric(trace)`` by lane name) of each group, and the
+        groups' tables (:func:`format_table` of ``title(group)`` and ``columns``).
+    """
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        total = int(round(duration / dt)) * sum(len(lanes) for lanes in groups.values())
+        bar = tqdm(total=total, desc=name, unit="step", unit_scale=True, leave=False,
+                   mininterval=0.25)
+    traces, all_metrics, tables = {}, {}, []
+    try:
+        for group, lanes in groups.items():
+            traces[group] = run_1dof(lanes, duration, dt, on_diverge="stop", bar=bar)
+            all_metrics[group] = {tr.name: metric(tr) for tr in traces[group]}
+            tables.append(format_table(title(group), all_metrics[group], columns))
+    finally:
+        if bar is not None:
+            bar.close()
+    return traces, all_metrics, "\n\n".join(tables)
+
+
 def _run_lane(
     lane: Lane, times, targets, dt, record_extra, check_every, bar, strict, fused=True
 ) -> Trace:
@@ -284,6 +320,41 @@ class ExperimentResult:
     def to_json(self) -> dict:
         """Metrics and parameters as plain JSON data."""
         return {"experiment": self.name, "params": self.params, "metrics": self.metrics}
+
+
+#: The 1-DOF experiments' metrics as table columns: (metric key, header, format); each
+#: experiment picks its own with :func:`columns`.
+METRIC_COLUMNS = [
+    ("rms_err", "rms err N", ".2f"), ("rms_f", "rms|f| N", ".2f"),
+    ("peak_f", "peak|f| N", ".1f"), ("osc", "osc N", ".2f"),
+    ("lost", "lost", ".3f"), ("sat", "sat", ".3f"), ("reversals", "±F rev", ".0f"),
+    ("max_jump", "max Δτ N", ".2f"), ("roughness", "df/dt N/s", ".0f"),
+    ("stroke", "stroke m", ".3f"), ("t_contact", "t contact", ".3f"),
+    ("bounces", "bounces", ".0f"), ("settled_std", "std last1s", ".3f"),
+]
+
+
+def columns(*keys: str) -> list[tuple[str, str, str]]:
+    """The :data:`METRIC_COLUMNS` of ``keys``, in that order (for :func:`format_table`)."""
+    by_key = {c[0]: c for c in METRIC_COLUMNS}
+    return [by_key[k] for k in keys]
+
+
+def save_figure(fig, path, title: str, top: float | None = None,
+                tick_size: float | None = None) -> None:
+    """Title ``fig``, lay it out below the title at ``top`` (None: as drawn), write it to
+    ``path`` (PNG, 110 dpi) and close it; with ``tick_size``, every axis's tick labels in
+    that size first."""
+    import matplotlib.pyplot as plt
+
+    if tick_size is not None:
+        for ax in fig.axes:
+            ax.tick_params(labelsize=tick_size)
+    fig.suptitle(title, fontsize=10)
+    if top is not None:
+        fig.tight_layout(rect=(0, 0, 1, top))
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def format_table(
@@ -459,3 +530,17 @@ def cli(
         print(f"error: simulation diverged: {exc}", file=sys.stderr)
         return 1
     return finish(result, paths, plot)
+
+
+def experiment_main(name: str, description: str, default_duration: float,
+                    run: Callable[..., ExperimentResult],
+                    plot: Callable[[ExperimentResult, Path], None],
+                    plant_options: bool = False) -> Callable[[Sequence[str] | None], int]:
+    """An experiment's ``main(argv)``: :func:`cli` with these arguments."""
+
+    def main(argv: Sequence[str] | None = None) -> int:
+        return cli(name, description, default_duration, run, plot, argv, plant_options)
+
+    main.__doc__ = (f"``psmc-tuner experiment {name} [--json FILE] [--png FILE] [--rrd FILE] "
+                    "[--out DIR] ...``.")
+    return main

@@ -12,15 +12,14 @@ one line on stderr and exit status 2.
 from __future__ import annotations
 
 import argparse
-import json
-import math
 import sys
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
-from controllers import VARIANTS
+from app.map.cli import add_run_options, check_run_options
+from app.map.outputs import write_outputs
 
 EXECUTORS = ("auto", "serial", "local", "dask")
 
@@ -47,24 +46,12 @@ def parser() -> argparse.ArgumentParser:
                     help="a grid of floor(N^(1/d)) values per parameter instead of the "
                     "Latin hypercube (plus the nominal)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the Latin hypercube")
-    ap.add_argument("--variant", default=None,
-                    help=f"{' | '.join(VARIANTS)} | all, or a comma-separated list "
-                    "(default: the preset's variant)")
-    ap.add_argument("--duration", type=float, default=None, metavar="S",
-                    help="simulated seconds per sample (default: the preset's scenario)")
-    ap.add_argument("--out", default=".", metavar="DIR",
-                    help="write robust.json and robust.png into DIR (default: here)")
-    ap.add_argument("--executor", default="auto", choices=EXECUTORS,
-                    help="auto (serial for a small 1-DOF job, else local), serial, local "
-                    "processes or a Dask cluster")
-    ap.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                    help="Dask scheduler address (default: a LocalCluster)")
-    ap.add_argument("--workers", type=int, default=None,
-                    help="processes (local) or LocalCluster workers (default: one per core)")
+    add_run_options(ap, "robust", "simulated seconds per sample (default: the preset's "
+                    "scenario)", EXECUTORS, "auto (serial for a small 1-DOF job, else local), "
+                    "serial, local processes or a Dask cluster")
     ap.add_argument("--linear", action="store_true",
                     help="add the linear view: gain and phase margins of the unsaturated "
                     "loops (python-control) per sample, and their Bode plot")
-    ap.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     return ap
 
 
@@ -85,11 +72,7 @@ def prepare(args) -> tuple:
     box = make_box(preset, args.vary)
     samples = make_samples(preset, box, args.samples, args.seed, args.grid)
     variants = variants_arg(args.variant, preset)
-    if args.duration is not None and not (math.isfinite(args.duration)
-                                          and 0.0 < args.duration <= 60.0):
-        raise ValueError(f"--duration {args.duration!r} is out of range; allowed (0, 60] s")
-    if args.workers is not None and not 1 <= args.workers <= 256:
-        raise ValueError(f"--workers {args.workers} is out of range; allowed 1..256")
+    check_run_options(args)
     return preset, box, samples, variants
 
 
@@ -137,9 +120,5 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     from app.robust.figure import plot_robust
 
-    json_path, png_path = out / "robust.json", out / "robust.png"
-    json_path.write_text(json.dumps(result.to_json(), indent=1) + "\n")
-    plot_robust(result, png_path)
-    print(summary(result))
-    print(f"wrote {json_path}\nwrote {png_path}")
+    write_outputs(out, "robust", result, plot_robust, summary(result))
     return 0

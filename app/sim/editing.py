@@ -10,7 +10,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import warnings
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -42,6 +42,18 @@ def _per_joint(value, dof: int) -> np.ndarray:
     return np.broadcast_to(np.asarray(value, dtype=float), (dof,)).copy()
 
 
+def _numbers(values: dict) -> dict[str, float]:
+    """``values`` as floats (the gain sliders' values); :class:`GainError` names the first
+    that is not a number."""
+    out = {}
+    for name, value in values.items():
+        try:
+            out[name] = float(value)
+        except (TypeError, ValueError):
+            raise GainError(f"{name} must be a number, got {value!r}") from None
+    return out
+
+
 class LiveEditing(SimulationState):
     """The setters of :class:`app.sim.Simulation` (a part of it, see the module's docstring)."""
 
@@ -64,11 +76,7 @@ class LiveEditing(SimulationState):
             ):
                 raise GainError(f"joint = {joint!r} is out of range; allowed range [0, {dof - 1}]")
             changes = {}
-            for name, value in values.items():
-                try:
-                    value = float(value)
-                except (TypeError, ValueError):
-                    raise GainError(f"{name} must be a number, got {value!r}") from None
+            for name, value in _numbers(values).items():
                 current = getattr(self.gains, name)
                 if joint is None:
                     changes[name] = value  # the same on every joint: a scalar
@@ -104,11 +112,7 @@ class LiveEditing(SimulationState):
         _check_gain_names(values)
         with self._lock:
             changes = {}
-            for name, value in values.items():
-                try:
-                    value = float(value)
-                except (TypeError, ValueError):
-                    raise GainError(f"{name} must be a number, got {value!r}") from None
+            for name, value in _numbers(values).items():
                 changes[name] = self._rescaled(name, getattr(self.gains, name), value)
             return self._apply_gains(self.gains.replace, changes, values)
 
@@ -288,14 +292,20 @@ class LiveEditing(SimulationState):
         except PresetError as exc:
             raise SimInputError(str(exc).removeprefix(f"{section}: ")) from None
 
-    def set_hand(self, **values) -> None:
-        """Hand spring-damper: ``stiffness`` [N/m], ``damping`` [N·s/m], ``max_force`` [N]."""
-        preset = self._validated("hand", {**self.preset.hand, **values})
+    def _set_section(self, section: str, values: dict, swap: Callable[[Preset], bool]) -> None:
+        """Validate the preset with ``section`` = ``values``; apply it in place by ``swap``
+        (which keeps the motion going) where every plant can, else rebuild the lanes."""
+        preset = self._validated(section, values)
         with self._lock:
-            if self._swap_hand(preset):
-                self.preset = dataclasses.replace(self.preset, hand=preset.hand)
+            if swap(preset):
+                self.preset = dataclasses.replace(self.preset,
+                                                  **{section: getattr(preset, section)})
                 return
         self._rebuild(preset)
+
+    def set_hand(self, **values) -> None:
+        """Hand spring-damper: ``stiffness`` [N/m], ``damping`` [N·s/m], ``max_force`` [N]."""
+        self._set_section("hand", {**self.preset.hand, **values}, self._swap_hand)
 
     def _swap_hand(self, preset: Preset) -> bool:
         """Change each plant's hand law in place (keeps the motion going)."""
@@ -312,12 +322,7 @@ class LiveEditing(SimulationState):
         if "kind" in values and values["kind"] != env.get("kind"):
             env = {"kind": values["kind"]}
         env.update(values)
-        preset = self._validated("environment", env)
-        with self._lock:
-            if self._swap_environment(preset):
-                self.preset = dataclasses.replace(self.preset, environment=preset.environment)
-                return
-        self._rebuild(preset)
+        self._set_section("environment", env, self._swap_environment)
 
     def _swap_environment(self, preset: Preset) -> bool:
         if not all(hasattr(sl.plant, "environment") for sl in self.lanes):
