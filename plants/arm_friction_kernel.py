@@ -45,7 +45,7 @@ def cholesky_into(A, L):
 
 
 @njit(inline="always")  # part of its callers' code only: not cached alone
-def _cholesky_inverse(A, W):
+def cholesky_inverse(A, W):
     """``W = A⁻¹`` for SPD ``A`` (n, n) by Cholesky; returns False if A is not SPD."""
     n = A.shape[0]
     L = np.zeros((n, n))
@@ -96,7 +96,7 @@ def solve_upper_into(U, b, x):
 
 
 @njit(cache=True)
-def _solve_small(A, b, x):
+def solve_small(A, b, x):
     """``x = A⁻¹ b``: Cholesky, or Gaussian elimination with pivoting if A is not SPD."""
     n = A.shape[0]
     L = np.zeros((n, n))
@@ -179,7 +179,7 @@ def _polish(W, A, u, c, stuck, sign, has_wu, wu, v, lam):
                 for b in range(n_stuck):
                     WS[a, b] = W[S[a], S[b]]
             lS = np.empty(n_stuck)
-            _solve_small(WS, rS, lS)
+            solve_small(WS, rS, lS)
             for j in range(n):
                 s = r[j]
                 for a in range(n_stuck):
@@ -268,7 +268,7 @@ def solve_friction(W, A, u, c, stuck0, sign0, has_wu, wu, v, lam):
 
 
 @njit(inline="always")  # part of its callers' code only: not cached alone
-def _warm(W, u, c, sign, v, lam):
+def warm_kernels(W, u, c, sign, v, lam):
     """Last step's active set (``sign == 0``: stuck) if it still holds; else False."""
     n = u.shape[0]
     n_stuck = 0
@@ -295,7 +295,7 @@ def warm_up() -> float:
     t0 = time.perf_counter()
     n = 2
     W, A, e = np.eye(n), np.eye(n), np.ones(n)
-    _solve_small(A, e, np.empty(n))
+    solve_small(A, e, np.empty(n))
     solve_friction(W, A, e, np.full(n, 0.1), np.zeros(n, np.bool_), np.ones(n), False,
                    np.zeros(n), np.empty(n), np.empty(n))
     return time.perf_counter() - t0

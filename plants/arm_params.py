@@ -12,8 +12,8 @@ from typing import Optional, Sequence, Union
 
 import numpy as np
 
-from ._validate import check_fields, check_number, nonnegative, positive
 from .robots import ArmParamError
+from .validate import check_fields, check_number, nonnegative, positive
 
 Vector = Union[float, Sequence[float]]
 

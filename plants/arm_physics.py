@@ -76,12 +76,12 @@ from plants.arm_buffers import (
 from plants.arm_friction_kernel import (  # noqa: F401 - importable from plants.arm_physics
     MAX_PIVOTS,
     MAX_SWEEPS,
-    _cholesky_inverse,
-    _solve_small,
-    _warm,
     chol_solve_into,
     cholesky_into,
+    cholesky_inverse,
     solve_friction,
+    solve_small,
+    warm_kernels,
 )
 from plants.arm_kinematics import (  # noqa: F401 - importable from plants.arm_physics
     AXIS_CODES,
@@ -151,13 +151,13 @@ def dynamics_ws(PP, act, X, Xn, M, nle, tau, JTf, ws):
     for a in range(n):
         for b in range(n):
             A[a, b] = M[act[a], act[b]]
-    if not _cholesky_inverse(A, W):  # not SPD numerically: column by column, with pivoting
+    if not cholesky_inverse(A, W):  # not SPD numerically: column by column, with pivoting
         e = np.zeros(n)
         col = np.empty(n)
         for b in range(n):
             e[:] = 0.0
             e[b] = 1.0
-            _solve_small(A, e, col)
+            solve_small(A, e, col)
             W[:, b] = col
     for a in range(n):
         i = act[a]
@@ -175,7 +175,7 @@ def dynamics_ws(PP, act, X, Xn, M, nle, tau, JTf, ws):
     if frictionless:
         for a in range(n):
             v_new[a] = u[a]
-    elif not _warm(W, u, c, X[3, :n], v_new, lam):
+    elif not warm_kernels(W, u, c, X[3, :n], v_new, lam):
         stuck = np.empty(n, np.bool_)
         sign = np.empty(n)
         all_stuck = True

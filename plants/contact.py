@@ -19,7 +19,7 @@ import numpy as np
 
 from controllers.errors import PsmcError
 
-from ._validate import above, check_fields, check_number, finite, nonnegative, positive
+from .validate import above, check_fields, check_number, finite, nonnegative, positive
 
 
 class ContactError(PsmcError, ValueError):

@@ -22,7 +22,7 @@ import numpy as np
 
 from controllers.errors import PsmcError
 
-from ._validate import check_fields, nonnegative, positive
+from .validate import check_fields, nonnegative, positive
 
 
 class HandError(PsmcError, ValueError):

@@ -42,11 +42,11 @@ import numpy as np
 
 from controllers.errors import PsmcError
 
-from ._validate import check_fields, check_number, nonnegative, positive
 from .contact import NoContact, RubberSheet, Wall
 from .coulomb import coulomb_velocity
 from .hand import SpringHand1D
 from .sensor import ForceSensor
+from .validate import check_fields, check_number, nonnegative, positive
 
 
 class PlantError(PsmcError, ValueError):

@@ -24,7 +24,7 @@ import numpy as np
 
 from controllers.errors import PsmcError
 
-from ._validate import check_number
+from .validate import check_number
 
 LAWS = ("linear", "rubber")
 RUBBER_C3, RUBBER_EXPONENT, RUBBER_C1 = 7.02e7, 3.28, 600.0

@@ -38,8 +38,8 @@ from typing import Any, Callable, Iterator, Optional
 
 import numpy as np
 
-from app.bench.soak import stop_process
 from app.traces import viewer_process
+from app.traces.viewer_process import stop_process
 
 REPO = Path(__file__).resolve().parents[1]
 CHROMIUM = "/usr/bin/chromium"

@@ -32,7 +32,7 @@ def test_floor_is_the_same_law_as_the_product(tiny):
 def test_floor_loop_matches_controller_step_scalar():
     from controllers import Gains, make_controller
 
-    seq = core._inputs(3000)
+    seq = core.bench_inputs(3000)
     ctrl = make_controller("psmc2+aff", Gains(**core.PAPER_GAINS), core.DT, 1)
     ctrl.reset([seq[0][0]], [seq[0][1]])
     taus = [ctrl.step_scalar(pd, p) for pd, p in seq]

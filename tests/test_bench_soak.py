@@ -6,6 +6,7 @@ from __future__ import annotations
 import pytest
 
 from app.bench import runner, soak
+from app.traces.viewer_process import stop_process
 
 
 def test_soak_samples_a_real_serve_process_and_reports_rows():
@@ -54,12 +55,12 @@ def test_stop_process_signals_then_kills_one_that_ignores_the_signal():
     import signal
 
     polite = _child(ignore_term=False)
-    soak.stop_process(polite, signal.SIGTERM, timeout=20.0)
+    stop_process(polite, signal.SIGTERM, timeout=20.0)
     assert polite.returncode == -signal.SIGTERM  # it ended by the signal, not killed
     stubborn = _child(ignore_term=True)
-    soak.stop_process(stubborn, signal.SIGTERM, timeout=0.5)
+    stop_process(stubborn, signal.SIGTERM, timeout=0.5)
     assert stubborn.returncode == -signal.SIGKILL
-    soak.stop_process(stubborn)  # a process that has ended: nothing to do, no error
+    stop_process(stubborn)  # a process that has ended: nothing to do, no error
     assert stubborn.returncode == -signal.SIGKILL
     for p in (polite, stubborn):
         p.stdout.close()

@@ -15,9 +15,9 @@ import rerun as rr
 
 from app import traces as R
 from app.bench import traces as bench_traces
-from app.bench.soak import stop_process
 from app.run.loop import Trace
 from app.traces import live
+from app.traces.viewer_process import stop_process
 
 SIGNALS = ("tau", "f", "f_d", "p", "p_d", "sigma", "saturated")
 
@@ -426,7 +426,7 @@ def test_serve_on_a_taken_port_fails_with_a_clear_message():
 
 
 def test_servers_that_fail_to_listen_are_reported(monkeypatch):
-    monkeypatch.setattr(live, "_port_is_free", lambda host, port: True)  # skip the pre-check
+    monkeypatch.setattr(live, "port_is_free", lambda host, port: True)  # skip the pre-check
     with socket.socket() as taken:
         taken.bind(("127.0.0.1", 0))
         taken.listen()

@@ -1,4 +1,4 @@
-"""The ranges a parameter dataclass declares at its fields (``plants/_validate.py``): each one
+"""The ranges a parameter dataclass declares at its fields (``plants/validate.py``): each one
 is the range its docstring states, and each one is enforced at its bound."""
 
 from __future__ import annotations
@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 
 from app.sim.lanes import SimConfig
-from plants._validate import RANGE
 from plants.arm_params import ArmParams
 from plants.contact import RubberSheet, Wall
 from plants.hand import BackAndForth, Circle, HandParams
 from plants.joint1dof import Joint1DOFParams
+from plants.validate import RANGE
 
 CLASSES = (Joint1DOFParams, Wall, RubberSheet, HandParams, BackAndForth, Circle, ArmParams,
            SimConfig)

@@ -22,8 +22,8 @@ import warnings
 import numpy as np
 
 from app import c_reference as cref
-from app.bench.core import DT, _inputs
-from app.bench.runner import BenchContext, Row, _na, register
+from app.bench.core import DT, bench_inputs
+from app.bench.runner import BenchContext, Row, na_row, register
 from app.run import joint_servo_kernel as arm_kernel
 from controllers import Admittance, Gains, make_controller
 
@@ -42,9 +42,9 @@ def c_reference_section(ctx: BenchContext) -> list[Row]:
         tmp = tempfile.TemporaryDirectory(prefix="psmc2-bench-")
         lib = cref.load_library(cref.compile_library(tmp.name))
     except cref.CompileError as exc:
-        return [_na(SECTION, "C step", str(exc).splitlines()[0])]
+        return [na_row(SECTION, "C step", str(exc).splitlines()[0])]
     n = ctx.steps(20_000)
-    seq = np.array(_inputs(n))
+    seq = np.array(bench_inputs(n))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         g6 = Gains(**{k: np.array(v) if isinstance(v, list) else v for k, v in TABLE_I.items()})
@@ -122,7 +122,7 @@ def c_reference_section(ctx: BenchContext) -> list[Row]:
                         "ns/joint-smp", note="one call per sample from Python "
                         f"(JointControl.step), {ns['nb6'] / ns['c6a']:.0f}x the C"))
     else:
-        rows.append(_na(SECTION, "numba arm kernel (40)+(36), 6 joints",
+        rows.append(na_row(SECTION, "numba arm kernel (40)+(36), 6 joints",
                         kernel if isinstance(kernel, str) else "numba unavailable"))
     tmp.cleanup()
     return rows

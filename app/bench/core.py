@@ -28,7 +28,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from app.bench.runner import BenchContext, Row, _na, register
+from app.bench.runner import BenchContext, Row, na_row, register
 from app.experiments.common import run_1dof
 from app.run.fast1dof import fused_reason, run_fused
 from app.run.loop import Lane, run
@@ -52,7 +52,7 @@ PAPER_GAINS = dict(K=60000.0, B=1000.0, L=90000.0, M=10.0, H=0.4, J=0.04, F=20.0
 DT = 1e-3
 
 
-def _inputs(n: int) -> list[tuple[float, float]]:
+def bench_inputs(n: int) -> list[tuple[float, float]]:
     """(p_d, p) pairs: a 1 Hz motion tracked with a lag, and 5 mm steps that saturate.
 
     About a quarter of the samples saturate, so both branches of (36d) are timed.
@@ -102,11 +102,11 @@ def controller_section(ctx: BenchContext) -> list[Row]:
     sec = "servo, 1 lane (dof = 1)"
     n = ctx.steps(60_000)
     n_arr = ctx.steps(4_000)
-    seq = _inputs(n)
+    seq = bench_inputs(n)
     arr_seq = [(np.array([pd]), np.array([p])) for pd, p in seq[:n_arr]]
 
     # The floor must be the same law as the product: compare τ over a short run.
-    check = _inputs(2000)
+    check = bench_inputs(2000)
     ctrl = make_controller("psmc2+aff", Gains(**PAPER_GAINS), DT, 1)
     ctrl.reset([check[0][0]], [check[0][1]])
     taus = [ctrl.step_scalar(pd, p) for pd, p in check]
@@ -240,7 +240,7 @@ def closed_loop_section(ctx: BenchContext) -> list[Row]:
     try:
         _make_1dof("pole", "ideal")
     except (ImportError, AttributeError, TypeError, ValueError) as exc:
-        return [_na(sec, "closed loop", f"plants.joint1dof fast path unavailable: {exc}")]
+        return [na_row(sec, "closed loop", f"plants.joint1dof fast path unavailable: {exc}")]
 
     rows: list[Row] = []
     n = ctx.steps(50_000)
@@ -252,7 +252,7 @@ def closed_loop_section(ctx: BenchContext) -> list[Row]:
     ]
     # The floor is timed again, in the same rounds as the loops, so that the ratio that
     # the target is about does not depend on when the machine was busy.
-    seq = _inputs(n)
+    seq = bench_inputs(n)
     loops: dict = {"floor": lambda m: _floor_loop(seq[:m], T=DT, **PAPER_GAINS)}
     plants = {}
     for case in cases:
@@ -343,13 +343,13 @@ def _runner_rows(ctx: BenchContext, sec: str, floor: float) -> list[Row]:
         rows.append(Row(sec, "run_1dof(fused=False) (per-call; records traces)", s * 1e6,
                         "µs/step", s / floor))
     except Exception as exc:  # noqa: BLE001 - report, never fail the bench
-        rows.append(_na(sec, "app.experiments.common.run_1dof", f"{type(exc).__name__}: {exc}"))
+        rows.append(na_row(sec, "app.experiments.common.run_1dof", f"{type(exc).__name__}: {exc}"))
     try:
         s = timed(lambda lanes: run(lanes, duration, DT))
         rows.append(Row(sec, "app.run.loop.run (array path, records traces)", s * 1e6, "µs/step",
                         s / floor))
     except Exception as exc:  # noqa: BLE001
-        rows.append(_na(sec, "app.run.loop.run", f"{type(exc).__name__}: {exc}"))
+        rows.append(na_row(sec, "app.run.loop.run", f"{type(exc).__name__}: {exc}"))
     return rows
 
 
@@ -381,7 +381,7 @@ def batch_section(ctx: BenchContext) -> list[Row]:
     for variant in VARIANTS:
         ctrl = make_controller(variant, gains, DT, 1)
         if ctrl.step(*inputs[0]).shape != (lanes, 1):
-            rows.append(_na(sec, variant, "step() did not return (N, 1)"))
+            rows.append(na_row(sec, variant, "step() did not return (N, 1)"))
             continue
 
         def loop(m, step=ctrl.step):

@@ -107,7 +107,7 @@ def register(section: Section) -> Section:
     return section
 
 
-def _na(section: str, name: str, reason: str) -> Row:
+def na_row(section: str, name: str, reason: str) -> Row:
     return Row(section, name, None, "", status="n/a", note=reason)
 
 
@@ -123,9 +123,9 @@ def _load_extensions(names: Sequence[str]) -> list[Row]:
             importlib.import_module(name)
         except ModuleNotFoundError as exc:
             if exc.name != name and not name.startswith(f"{exc.name}."):
-                rows.append(_na("extensions", name, f"import failed: {exc}"))
+                rows.append(na_row("extensions", name, f"import failed: {exc}"))
         except Exception as exc:  # noqa: BLE001 - report, never fail the bench
-            rows.append(_na("extensions", name, f"import failed: {type(exc).__name__}: {exc}"))
+            rows.append(na_row("extensions", name, f"import failed: {type(exc).__name__}: {exc}"))
     return rows
 
 
@@ -137,7 +137,7 @@ def run_sections(ctx: BenchContext, sections: Sequence[Section] | None = None) -
             rows.extend(section(ctx))
         except Exception as exc:  # noqa: BLE001 - report, never fail the bench
             name = getattr(section, "__name__", repr(section))
-            rows.append(_na(name, name, f"{type(exc).__name__}: {exc}"))
+            rows.append(na_row(name, name, f"{type(exc).__name__}: {exc}"))
     return rows
 
 

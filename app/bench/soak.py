@@ -25,7 +25,7 @@ import numpy as np
 
 from app.bench.rows import Row
 from app.traces import DEFAULT_SERVER_MEMORY, parse_memory_limit
-from app.traces.viewer_process import free_port
+from app.traces.viewer_process import free_port, stop_process
 
 MB = 1e6
 
@@ -158,19 +158,6 @@ def soak(
         finally:
             stop_process(proc, signal.SIGTERM, timeout=20.0)
     return SoakResult(samples, status, rerun_memory or "default")
-
-
-def stop_process(proc: subprocess.Popen, sig: int = signal.SIGTERM,
-                 timeout: float = 10.0) -> None:
-    """Send ``sig`` to ``proc`` if it still runs; kill it if it has not exited ``timeout``
-    seconds later."""
-    if proc.poll() is None:
-        proc.send_signal(sig)
-        try:
-            proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=timeout)
 
 
 def _slope_mb_per_min(samples: list[SoakSample]) -> float | None:

@@ -80,7 +80,7 @@ def parser() -> argparse.ArgumentParser:
     return ap
 
 
-def _variants(arg: str | None, preset) -> tuple[str, ...]:
+def parse_variants(arg: str | None, preset) -> tuple[str, ...]:
     if arg is None:
         return (preset.variant,)
     if arg == "all":
@@ -112,7 +112,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         y = parse_axis(args.y, args.log, preset)
         if x.name == y.name:
             raise ValueError(f"--x and --y are both {x.name}; choose two different axes")
-        variants = _variants(args.variant, preset)
+        variants = parse_variants(args.variant, preset)
         check_run_options(args)
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)

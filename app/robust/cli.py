@@ -56,9 +56,9 @@ def parser() -> argparse.ArgumentParser:
 
 
 def variants_arg(arg: str | None, preset) -> tuple[str, ...]:
-    from app.map.cli import _variants
+    from app.map.cli import parse_variants
 
-    return _variants(arg, preset)
+    return parse_variants(arg, preset)
 
 
 def prepare(args) -> tuple:

@@ -69,7 +69,7 @@ class RobustChunk:
 
 
 @functools.lru_cache(maxsize=8192)
-def _sample_preset(preset_toml: str, names: tuple, values: tuple) -> Preset:
+def sample_preset(preset_toml: str, names: tuple, values: tuple) -> Preset:
     """One sample's preset (parsed and validated once per process: the tuner's trials
     reuse the samples with other gains)."""
     preset = parse_preset(preset_toml, source="<robust preset>")
@@ -94,7 +94,7 @@ def with_overrides(preset: Preset, overrides) -> Preset:
 def run_samples(chunk: RobustChunk) -> dict:
     """Run a chunk; ``{"index": [...], "labels": [...], "metrics": {key: [...]}}``."""
     preset = parse_preset(chunk.preset_toml, source="<robust preset>")
-    presets = [with_overrides(_sample_preset(chunk.preset_toml, chunk.names, values),
+    presets = [with_overrides(sample_preset(chunk.preset_toml, chunk.names, values),
                               chunk.overrides) for _, values in chunk.rows]
     rows = run_presets(presets, chunk.variant, chunk.duration, preset.plant.get("kind") == "arm")
     keys = list(rows[0][1]) if rows else []
@@ -195,7 +195,7 @@ class RobustResult:
 
     def sample_presets(self) -> list[Preset]:
         text = preset_to_toml(self.preset)
-        return [_sample_preset(text, self.samples.names, tuple(float(x) for x in row))
+        return [sample_preset(text, self.samples.names, tuple(float(x) for x in row))
                 for row in self.samples.values]
 
     def linear_fraction(self, variant: str) -> float:

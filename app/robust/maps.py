@@ -33,8 +33,8 @@ from app.map.outputs import write_outputs
 from app.robust import uncertainty as unc
 from app.robust.compute import (
     SEVERITY,
-    _sample_preset,
     run_presets,
+    sample_preset,
 )
 from controllers import LABELS as VARIANT_LABELS
 
@@ -68,7 +68,7 @@ def run_cells(chunk: RobustMapChunk) -> dict:
     presets = []
     for _, _, xv, yv in chunk.cells:
         for values in chunk.rows:
-            sp = _sample_preset(chunk.preset_toml, chunk.names, values)
+            sp = sample_preset(chunk.preset_toml, chunk.names, values)
             presets.append(apply(sp, {chunk.x_name: xv, chunk.y_name: yv}))
     rows = run_presets(presets, chunk.variant, chunk.duration, base.plant.get("kind") == "arm")
     n = len(chunk.rows)

@@ -12,8 +12,8 @@ import numpy as np
 from app.io.presets import Preset, Scenario, build_lanes, list_presets, load_preset
 from app.run.loop import Lane
 from app.sim.history import History
-from plants._validate import check_fields, check_number, positive
 from plants.hand import BackAndForth, Circle
+from plants.validate import check_fields, check_number, positive
 
 #: Lanes of the compare switch (Sec. V: the paper's three internal servos).
 DEFAULT_COMPARE = ("psmc2+aff", "psmc+aff", "spid+aff")

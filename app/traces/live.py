@@ -23,14 +23,14 @@ from app.traces.common import (
     parse_memory_limit,
     parse_rerun_mode,
 )
-from app.traces.log_queue import BlockQueue, LiveStats, _Block
+from app.traces.log_queue import Block, BlockQueue, LiveStats
 from app.traces.viewer_process import (
-    _port_is_free,
-    _stop_process,
-    _url_host,
     free_port,
+    host_for_url,
+    port_is_free,
     spawn_viewer,
     start_web_viewer_cli,
+    stop_process,
     viewer_url,
     wait_http,
 )
@@ -151,13 +151,13 @@ class LiveStream(BlockQueue):
             rec.save(self.path, default_blueprint=self._blueprint())
         elif self.mode == "serve":
             for port, what in ((grpc_port, "grpc_port"), (web_port, "web_port")):
-                if port is not None and not _port_is_free(self._host, port):
+                if port is not None and not port_is_free(self._host, port):
                     raise RerunUnavailableError(
                         f"--rerun serve: {what} {port} is already in use on {self._host}"
                     )
             self.grpc_port = grpc_port or free_port(self._host)
             self.web_port = web_port or free_port(self._host)
-            url_host = self._public_host or _url_host(self._host)
+            url_host = self._public_host or host_for_url(self._host)
             cors = [f"http://{url_host}:{self.web_port}"] if self._public_host else None
             sink = rr.GrpcServerSink(
                 bind_ip=self._host,
@@ -201,10 +201,10 @@ class LiveStream(BlockQueue):
             self._web_proc, self._web_log = start_web_viewer_cli(
                 self._host, self.web_port, self.grpc_url)
             # Stop the viewer server when this process exits without close() (Ctrl-C, errors).
-            self._web_finalizer = weakref.finalize(self, _stop_process, self._web_proc)
+            self._web_finalizer = weakref.finalize(self, stop_process, self._web_proc)
         else:
             raise ValueError(f"web_server: {web_server!r} (allowed: 'cli', 'inprocess')")
-        wait_http(f"http://{_url_host(self._host)}:{self.web_port}/", timeout, self._web_proc,
+        wait_http(f"http://{host_for_url(self._host)}:{self.web_port}/", timeout, self._web_proc,
                   self._web_log)
 
     # -- public API -----------------------------------------------------------------------
@@ -277,7 +277,7 @@ class LiveStream(BlockQueue):
             data[:, i, :] = a.reshape(n, dof)
         key = keys[lane_name]
         t = self._stream_time(key, t)
-        self._enqueue(_Block(key, joints, t, data))
+        self._enqueue(Block(key, joints, t, data))
 
     def _stream_time(self, key: str, t: np.ndarray) -> np.ndarray:
         """Shift ``t`` so the ``time`` timeline never runs backwards.
@@ -321,7 +321,7 @@ class LiveStream(BlockQueue):
         if self._rec is not None:
             self._guard(self._rec.disconnect)
         if self._web_proc is not None:
-            _stop_process(self._web_proc)
+            stop_process(self._web_proc)
             self._web_proc = None
         if self._web_log is not None:
             self._web_log.close()

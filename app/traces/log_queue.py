@@ -33,7 +33,7 @@ class LiveStats(NamedTuple):
 
 
 @dataclasses.dataclass
-class _Block:
+class Block:
     lane: str
     joints: tuple[str, ...]
     t: np.ndarray
@@ -59,7 +59,7 @@ class BlockQueue:
         self._closed = False
         self._lock = threading.Lock()
         self._wake = threading.Condition(self._lock)
-        self._queue: list[_Block] = []
+        self._queue: list[Block] = []
         self._inflight = 0
         self._counts = dict(blocks_in=0, blocks_sent=0, samples_sent=0, dropped_blocks=0, errors=0)
         self._last_error: str | None = None
@@ -80,7 +80,7 @@ class BlockQueue:
             self._worker = threading.Thread(target=self._run, name=name, daemon=True)
             self._worker.start()
 
-    def _enqueue(self, block: _Block) -> None:
+    def _enqueue(self, block: Block) -> None:
         with self._lock:
             self._counts["blocks_in"] += 1
             self._queue.append(block)
@@ -154,7 +154,7 @@ class BlockQueue:
             blocks, self._queue = self._queue, []
             self._inflight += 1
         try:
-            by_lane: dict[tuple[str, tuple[str, ...]], list[_Block]] = {}
+            by_lane: dict[tuple[str, tuple[str, ...]], list[Block]] = {}
             for b in blocks:
                 by_lane.setdefault((b.lane, b.joints), []).append(b)
             for (lane, joints), parts in by_lane.items():

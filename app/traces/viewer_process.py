@@ -5,7 +5,7 @@
 * the web viewer's server (``rerun --serve-web``, :func:`start_web_viewer_cli`) and the wait
   until it answers (:func:`wait_http`);
 * the native viewer (``rerun --port``, :func:`spawn_viewer`), detached;
-* stopping a child (:func:`_stop_process`) and the tail of its log (:func:`_log_tail`).
+* stopping a child (:func:`stop_process`) and the tail of its log (:func:`_log_tail`).
 
 Every child runs with analytics off (:mod:`app.traces.no_analytics`).
 """
@@ -15,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import os
 import re
+import signal
 import socket
 import subprocess
 import tempfile
@@ -33,7 +34,7 @@ def free_port(host: str = "127.0.0.1") -> int:
         return s.getsockname()[1]
 
 
-def _port_is_free(host: str, port: int) -> bool:
+def port_is_free(host: str, port: int) -> bool:
     with contextlib.closing(socket.socket(socket.AF_INET, socket.SOCK_STREAM)) as s:
         try:
             s.bind((host, port))
@@ -131,7 +132,7 @@ def spawn_viewer(grpc_port: int, memory_limit: str, timeout: float) -> None:
             if listening_since is not None and now - listening_since > 1.5:
                 return
             if now > deadline:
-                _stop_process(proc)
+                stop_process(proc)
                 raise RerunUnavailableError(
                     f"--rerun spawn: the viewer did not listen on port {grpc_port} "
                     f"within {timeout:.0f} s"
@@ -184,19 +185,19 @@ def port_answers(host: str, port: int) -> bool:
         return False
 
 
-def _stop_process(proc: subprocess.Popen) -> None:
-    """Terminate a child process (kill it if it does not stop within 5 s)."""
-    if proc.poll() is not None:
-        return
-    proc.terminate()
-    try:
-        proc.wait(timeout=5.0)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait(timeout=5.0)
+def stop_process(proc: subprocess.Popen, sig: int = signal.SIGTERM, timeout: float = 5.0) -> None:
+    """Send ``sig`` to ``proc`` if it still runs; kill it if it has not exited ``timeout``
+    seconds later (the rerun viewers here, the soaked server, the tests' servers)."""
+    if proc.poll() is None:
+        proc.send_signal(sig)
+        try:
+            proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=timeout)
 
 
-def _url_host(host: str) -> str:
+def host_for_url(host: str) -> str:
     """Host part for a URL (0.0.0.0 / :: -> 127.0.0.1; IPv6 in brackets)."""
     if host in ("0.0.0.0", "::", ""):
         return "127.0.0.1"
