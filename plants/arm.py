@@ -57,6 +57,7 @@ import math
 import numpy as np
 import pinocchio as pin
 
+from plants import _numba_cache
 from plants import arm_physics as _kernel
 from plants.arm_buffers import (
     ENV_GIVEN,
@@ -103,17 +104,6 @@ _UNSET = object()
 #: or the numpy reference path (used when numba is not importable).
 BACKENDS = ("numba", "numpy")
 DEFAULT_BACKEND = "numba" if _kernel.AVAILABLE else "numpy"
-#: Seconds the first Arm spent compiling / loading the kernels (None: not yet).
-WARM_UP_SECONDS: float | None = None
-
-
-def _warm_up() -> None:
-    """Compile (or load from numba's on-disk cache) the kernels once per process."""
-    global WARM_UP_SECONDS
-    if WARM_UP_SECONDS is None:
-        WARM_UP_SECONDS = _kernel.warm_up()
-
-
 def _sensor_reader(sensor):
     """Return ``read(f) -> f_measured`` for a sensor (``plants.sensor.ForceSensor``)."""
     if sensor is None:
@@ -298,8 +288,8 @@ class Arm(ArmContact, ArmReferencePath):
         self.buffers.KIN, self.buffers.FP = chain if chain is not None else (None, None)
         self.buffers.X = np.zeros((4, nv))
         self.hand_target: np.ndarray | None = None
-        if self.compiled:
-            _warm_up()
+        if self.compiled:  # compile, or load from numba's cache, the kernels once per process
+            _numba_cache.warm_once(_kernel)
         self.reset()
 
     def _add_payload(self, mass: float):
