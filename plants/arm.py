@@ -57,6 +57,7 @@ import math
 import numpy as np
 import pinocchio as pin
 
+from plants import _numba_cache
 from plants import arm_physics as _kernel
 from plants.arm_buffers import (
     ENV_GIVEN,
@@ -71,6 +72,8 @@ from plants.arm_buffers import (
     PS_FRICTIONLESS,
     ArmBuffers,
 )
+from plants.hand import HandParams, SpringHand
+from plants.task_env import ground_plane
 
 from .arm_contact import ArmContact
 from .arm_friction import solve_friction  # noqa: F401 - importable from plants.arm, as before
@@ -101,17 +104,6 @@ _UNSET = object()
 #: or the numpy reference path (used when numba is not importable).
 BACKENDS = ("numba", "numpy")
 DEFAULT_BACKEND = "numba" if _kernel.AVAILABLE else "numpy"
-#: Seconds the first Arm spent compiling / loading the kernels (None: not yet).
-WARM_UP_SECONDS: float | None = None
-
-
-def _warm_up() -> None:
-    """Compile (or load from numba's on-disk cache) the kernels once per process."""
-    global WARM_UP_SECONDS
-    if WARM_UP_SECONDS is None:
-        WARM_UP_SECONDS = _kernel.warm_up()
-
-
 def _sensor_reader(sensor):
     """Return ``read(f) -> f_measured`` for a sensor (``plants.sensor.ForceSensor``)."""
     if sensor is None:
@@ -124,6 +116,20 @@ def _sensor_reader(sensor):
             return fn
     raise ArmParamError(f"sensor {type(sensor).__name__} has no measure(f) method")
 
+
+def _state_row(row: int, doc: str) -> property:
+    """An :class:`Arm` property for row ``row`` of its state array ``buffers.X``: read, a
+    copy; set, a new state array with that row replaced (the last step's status cleared)."""
+
+    def get(self) -> np.ndarray:
+        return self.buffers.X[row].copy()
+
+    def set_(self, value) -> None:
+        X = self.buffers.X.copy()
+        X[row] = value
+        self.buffers.X, self.buffers.status = X, None
+
+    return property(get, set_, doc=doc)
 
 class Arm(ArmContact, ArmReferencePath):
     """A pinocchio arm with friction, armature, soft limits, hand, environment and sensor.
@@ -242,8 +248,6 @@ class Arm(ArmContact, ArmReferencePath):
 
         self.environment = environment
         if hand is None:
-            from plants.hand import SpringHand
-
             hand = SpringHand()
         self.hand = hand
         self.sensor = sensor
@@ -284,8 +288,8 @@ class Arm(ArmContact, ArmReferencePath):
         self.buffers.KIN, self.buffers.FP = chain if chain is not None else (None, None)
         self.buffers.X = np.zeros((4, nv))
         self.hand_target: np.ndarray | None = None
-        if self.compiled:
-            _warm_up()
+        if self.compiled:  # compile, or load from numba's cache, the kernels once per process
+            _numba_cache.warm_once(_kernel)
         self.reset()
 
     def _add_payload(self, mass: float):
@@ -315,27 +319,8 @@ class Arm(ArmContact, ArmReferencePath):
         return pin.computeGeneralizedGravity(model, data, np.asarray(q, float))
 
     # -- state as views of the state array ---------------------------------------------------
-    @property
-    def q(self) -> np.ndarray:
-        """Configuration [rad], (nv,) (a copy)."""
-        return self.buffers.X[0].copy()
-
-    @q.setter
-    def q(self, value) -> None:
-        X = self.buffers.X.copy()
-        X[0] = value
-        self.buffers.X, self.buffers.status = X, None
-
-    @property
-    def v(self) -> np.ndarray:
-        """Joint velocities [rad/s], (nv,) (a copy)."""
-        return self.buffers.X[1].copy()
-
-    @v.setter
-    def v(self, value) -> None:
-        X = self.buffers.X.copy()
-        X[1] = value
-        self.buffers.X, self.buffers.status = X, None
+    q = _state_row(0, "Configuration [rad], (nv,) (a copy).")
+    v = _state_row(1, "Joint velocities [rad/s], (nv,) (a copy).")
 
     @property
     def lam(self) -> np.ndarray:
@@ -393,8 +378,6 @@ class Arm(ArmContact, ArmReferencePath):
 
     def set_ground(self, on: bool) -> None:
         """Switch the floor contact on or off, live (:attr:`ArmParams.ground`)."""
-        from plants.task_env import ground_plane
-
         pr = self.params
         self.ground = (ground_plane(pr.ground_height, pr.ground_stiffness, pr.ground_damping)
                        if on else None)
@@ -402,8 +385,6 @@ class Arm(ArmContact, ArmReferencePath):
 
     def set_hand(self, stiffness: float, damping: float, max_force: float) -> None:
         """Change the hand's spring-damper live (validated ``HandParams``); next sample on."""
-        from plants.hand import HandParams
-
         self.hand.params = HandParams(stiffness, damping, max_force)
 
     # -- observation -------------------------------------------------------------------------

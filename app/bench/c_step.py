@@ -17,11 +17,15 @@ figures only.
 from __future__ import annotations
 
 import tempfile
+import warnings
 
 import numpy as np
 
-from app.bench.core import DT, _inputs
-from app.bench.runner import BenchContext, Row, _na, register
+from app import c_reference as cref
+from app.bench.core import DT, bench_inputs
+from app.bench.runner import BenchContext, Row, na_row, register
+from app.run import joint_servo_kernel as arm_kernel
+from controllers import Admittance, Gains, make_controller
 
 SECTION = "C reference (controllers/c/psmc2.h)"
 TABLE_I = dict(K=[30000.0, 100000.0, 21000.0, 6000.0, 6000.0, 3000.0],
@@ -34,18 +38,13 @@ TABLE_I = dict(K=[30000.0, 100000.0, 21000.0, 6000.0, 6000.0, 3000.0],
 @register
 def c_reference_section(ctx: BenchContext) -> list[Row]:
     """ns per joint-sample: C, numpy, numba (6 joints) and C vs plain floats (1 joint)."""
-    import warnings
-
-    from app import c_reference as cref
-    from controllers import Admittance, Gains, make_controller
-
     try:
         tmp = tempfile.TemporaryDirectory(prefix="psmc2-bench-")
         lib = cref.load_library(cref.compile_library(tmp.name))
     except cref.CompileError as exc:
-        return [_na(SECTION, "C step", str(exc).splitlines()[0])]
+        return [na_row(SECTION, "C step", str(exc).splitlines()[0])]
     n = ctx.steps(20_000)
-    seq = np.array(_inputs(n))
+    seq = np.array(bench_inputs(n))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         g6 = Gains(**{k: np.array(v) if isinstance(v, list) else v for k, v in TABLE_I.items()})
@@ -88,7 +87,6 @@ def c_reference_section(ctx: BenchContext) -> list[Row]:
              "py6": py6_loop, "py1": py1_loop}
     kernel = None
     try:
-        from app.run import joint_servo_kernel as arm_kernel
         from app.run.arm_lanes import JointControl
 
         if arm_kernel.AVAILABLE:
@@ -124,7 +122,7 @@ def c_reference_section(ctx: BenchContext) -> list[Row]:
                         "ns/joint-smp", note="one call per sample from Python "
                         f"(JointControl.step), {ns['nb6'] / ns['c6a']:.0f}x the C"))
     else:
-        rows.append(_na(SECTION, "numba arm kernel (40)+(36), 6 joints",
+        rows.append(na_row(SECTION, "numba arm kernel (40)+(36), 6 joints",
                         kernel if isinstance(kernel, str) else "numba unavailable"))
     tmp.cleanup()
     return rows

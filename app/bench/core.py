@@ -28,7 +28,14 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from app.bench.runner import BenchContext, Row, _na, register
+from app.bench.runner import BenchContext, Row, na_row, register
+from app.experiments.common import run_1dof
+from app.run.fast1dof import fused_reason, run_fused
+from app.run.loop import Lane, run
+from controllers import VARIANTS, Admittance, Gains, make_controller
+from plants.contact import RubberSheet, Wall
+from plants.joint1dof import Joint1DOF, Joint1DOFParams
+from plants.sensor import ForceSensor, SensorParams
 
 #: Targets of issue 2 §7.
 CLOSED_LOOP_MAX_FLOOR_RATIO = 3.0
@@ -45,7 +52,7 @@ PAPER_GAINS = dict(K=60000.0, B=1000.0, L=90000.0, M=10.0, H=0.4, J=0.04, F=20.0
 DT = 1e-3
 
 
-def _inputs(n: int) -> list[tuple[float, float]]:
+def bench_inputs(n: int) -> list[tuple[float, float]]:
     """(p_d, p) pairs: a 1 Hz motion tracked with a lag, and 5 mm steps that saturate.
 
     About a quarter of the samples saturate, so both branches of (36d) are timed.
@@ -92,16 +99,14 @@ def _floor_loop(seq: Sequence[tuple[float, float]], K, B, L, M, H, J, F, T) -> f
 @register
 def controller_section(ctx: BenchContext) -> list[Row]:
     """Floor, then every variant with dof = 1 through make_controller."""
-    from controllers import VARIANTS, Gains, make_controller
-
     sec = "servo, 1 lane (dof = 1)"
     n = ctx.steps(60_000)
     n_arr = ctx.steps(4_000)
-    seq = _inputs(n)
+    seq = bench_inputs(n)
     arr_seq = [(np.array([pd]), np.array([p])) for pd, p in seq[:n_arr]]
 
     # The floor must be the same law as the product: compare τ over a short run.
-    check = _inputs(2000)
+    check = bench_inputs(2000)
     ctrl = make_controller("psmc2+aff", Gains(**PAPER_GAINS), DT, 1)
     ctrl.reset([check[0][0]], [check[0][1]])
     taus = [ctrl.step_scalar(pd, p) for pd, p in check]
@@ -152,10 +157,6 @@ def controller_section(ctx: BenchContext) -> list[Row]:
 
 def _make_1dof(env_kind: str, sensor_kind: str):
     """Build (plant, f_d, m, b) for the pole or the rubber (Exp. I's virtual objects)."""
-    from plants.contact import RubberSheet, Wall
-    from plants.joint1dof import Joint1DOF, Joint1DOFParams
-    from plants.sensor import ForceSensor, SensorParams
-
     if sensor_kind == "ideal":
         sensor = ForceSensor(SensorParams(), DT)
     else:
@@ -175,8 +176,6 @@ def _make_1dof(env_kind: str, sensor_kind: str):
 def _make_lane(variant: str, env_kind: str, sensor_kind: str):
     """``(plant, f_d, servo, admittance)`` of :func:`_make_1dof`, with the paper's gains,
     the servo and the admittance reset at the plant's position."""
-    from controllers import Admittance, Gains, make_controller
-
     plant, f_d, m, b = _make_1dof(env_kind, sensor_kind)
     servo = make_controller(variant, Gains(**PAPER_GAINS), DT, 1)
     adm = Admittance(m, b, DT, 1)
@@ -208,8 +207,6 @@ def _closed_loop(variant: str, env_kind: str, sensor_kind: str):
 def _fused_loop(variant: str, env_kind: str, sensor_kind: str):
     """Return ``(loop, plant)``: ``loop(n)`` runs n samples of :func:`app.run.fast1dof.run_fused`
     into fresh lists p, p_d, τ, f, σ (what the experiments record), f_d given per sample."""
-    from app.run.fast1dof import fused_reason, run_fused
-
     plant, f_d, servo, adm = _make_lane(variant, env_kind, sensor_kind)
     reason = fused_reason(servo, adm, plant)
     if reason is not None:
@@ -224,10 +221,6 @@ def _fused_loop(variant: str, env_kind: str, sensor_kind: str):
 
 def _fused_mismatch(variant: str, env_kind: str, sensor_kind: str, n: int = 2000) -> float:
     """Largest |difference| of p, p_d, τ, f, σ between run_1dof's fused and per-call paths."""
-    from app.experiments.common import run_1dof
-    from app.run.loop import Lane
-    from controllers import Admittance, Gains, make_controller
-
     traces = []
     for fused in (True, False):
         plant, f_d, m, b = _make_1dof(env_kind, sensor_kind)
@@ -247,7 +240,7 @@ def closed_loop_section(ctx: BenchContext) -> list[Row]:
     try:
         _make_1dof("pole", "ideal")
     except (ImportError, AttributeError, TypeError, ValueError) as exc:
-        return [_na(sec, "closed loop", f"plants.joint1dof fast path unavailable: {exc}")]
+        return [na_row(sec, "closed loop", f"plants.joint1dof fast path unavailable: {exc}")]
 
     rows: list[Row] = []
     n = ctx.steps(50_000)
@@ -259,7 +252,7 @@ def closed_loop_section(ctx: BenchContext) -> list[Row]:
     ]
     # The floor is timed again, in the same rounds as the loops, so that the ratio that
     # the target is about does not depend on when the machine was busy.
-    seq = _inputs(n)
+    seq = bench_inputs(n)
     loops: dict = {"floor": lambda m: _floor_loop(seq[:m], T=DT, **PAPER_GAINS)}
     plants = {}
     for case in cases:
@@ -298,8 +291,6 @@ def closed_loop_section(ctx: BenchContext) -> list[Row]:
 
 def _breakdown(ctx: BenchContext, sec: str, floor: float | None) -> list[Row]:
     """Each fast-path call alone (same state as in the loop), to see where the time goes."""
-    from controllers import Admittance, Gains, make_controller
-
     plant, f_d, m, b = _make_1dof("pole", "ideal")
     servo = make_controller("psmc2+aff", Gains(**PAPER_GAINS), DT, 1)
     adm = Admittance(m, b, DT, 1)
@@ -328,11 +319,6 @@ def _breakdown(ctx: BenchContext, sec: str, floor: float | None) -> list[Row]:
 def _runner_rows(ctx: BenchContext, sec: str, floor: float) -> list[Row]:
     """The experiments' runner and app.run.loop.run, one lane, for reference (no target)."""
     rows = []
-    try:
-        from app.run.loop import Lane, run
-        from controllers import Admittance, Gains, make_controller
-    except ImportError as exc:
-        return [_na(sec, "app.run.loop.run", str(exc))]
     duration = ctx.steps(2000) * DT
 
     def lane():
@@ -350,8 +336,6 @@ def _runner_rows(ctx: BenchContext, sec: str, floor: float) -> list[Row]:
         return best / round(duration / DT)
 
     try:
-        from app.experiments.common import run_1dof
-
         s = timed(lambda lanes: run_1dof(lanes, duration, DT))
         rows.append(Row(sec, "app.experiments.common.run_1dof (fused; records traces)",
                         s * 1e6, "µs/step", s / floor))
@@ -359,13 +343,13 @@ def _runner_rows(ctx: BenchContext, sec: str, floor: float) -> list[Row]:
         rows.append(Row(sec, "run_1dof(fused=False) (per-call; records traces)", s * 1e6,
                         "µs/step", s / floor))
     except Exception as exc:  # noqa: BLE001 - report, never fail the bench
-        rows.append(_na(sec, "app.experiments.common.run_1dof", f"{type(exc).__name__}: {exc}"))
+        rows.append(na_row(sec, "app.experiments.common.run_1dof", f"{type(exc).__name__}: {exc}"))
     try:
         s = timed(lambda lanes: run(lanes, duration, DT))
         rows.append(Row(sec, "app.run.loop.run (array path, records traces)", s * 1e6, "µs/step",
                         s / floor))
     except Exception as exc:  # noqa: BLE001
-        rows.append(_na(sec, "app.run.loop.run", f"{type(exc).__name__}: {exc}"))
+        rows.append(na_row(sec, "app.run.loop.run", f"{type(exc).__name__}: {exc}"))
     return rows
 
 
@@ -375,8 +359,6 @@ def _runner_rows(ctx: BenchContext, sec: str, floor: float) -> list[Row]:
 
 
 def _batch_gains(n: int):
-    from controllers import Gains
-
     rng = np.random.default_rng(0)
     g = {k: np.full((n, 1), v) for k, v in PAPER_GAINS.items()}
     g["K"] = g["K"] * rng.uniform(0.5, 1.5, (n, 1))  # a sweep: every row its own gains
@@ -387,8 +369,6 @@ def _batch_gains(n: int):
 @register
 def batch_section(ctx: BenchContext) -> list[Row]:
     """Every variant with 10⁴ parameter sets of shape (10000, 1), one call per sample."""
-    from controllers import VARIANTS, make_controller
-
     sec = f"batched servo, {BATCH_LANES} lanes (gains (N, 1))"
     lanes = BATCH_LANES
     gains = _batch_gains(lanes)
@@ -401,7 +381,7 @@ def batch_section(ctx: BenchContext) -> list[Row]:
     for variant in VARIANTS:
         ctrl = make_controller(variant, gains, DT, 1)
         if ctrl.step(*inputs[0]).shape != (lanes, 1):
-            rows.append(_na(sec, variant, "step() did not return (N, 1)"))
+            rows.append(na_row(sec, variant, "step() did not return (N, 1)"))
             continue
 
         def loop(m, step=ctrl.step):

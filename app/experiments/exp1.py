@@ -12,6 +12,7 @@ reaching -> sliding transition, and force roughness.
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Sequence
 
@@ -25,12 +26,13 @@ from app.experiments.common import (
     VIRTUAL_OBJECT,
     ExperimentResult,
     SquareSchedule,
-    cli,
+    columns,
     contact_position,
-    format_table,
+    experiment_main,
     make_environment,
     make_lane,
-    run_1dof,
+    run_groups,
+    save_figure,
 )
 from controllers import LABELS, VARIANTS, Gains
 from plants.joint1dof import Joint1DOFParams
@@ -43,15 +45,7 @@ INITIAL_FORCE = 1.0
 SWITCH_PERIOD = 0.5
 F_D_VALUES = (-8.0, -3.0)
 
-COLUMNS = [
-    ("rms_err", "rms err N", ".2f"),
-    ("lost", "lost", ".3f"),
-    ("sat", "sat", ".3f"),
-    ("reversals", "±F rev", ".0f"),
-    ("max_jump", "max Δτ N", ".2f"),
-    ("roughness", "df/dt N/s", ".0f"),
-    ("peak_f", "peak|f| N", ".1f"),
-]
+COLUMNS = columns("rms_err", "lost", "sat", "reversals", "max_jump", "roughness", "peak_f")
 
 
 def run(
@@ -81,27 +75,23 @@ def run(
     if quick:
         duration = QUICK_DURATION
     f_d = SquareSchedule(F_D_VALUES[0], F_D_VALUES[1], SWITCH_PERIOD)
-    traces, table_parts, all_metrics = {}, [], {}
-    bar = _bar(progress, len(environments) * len(variants) * int(round(duration / dt)))
+    groups = {}
     for env_name in environments:
         env = make_environment(env_name)
         p0 = contact_position(env, initial_force)
-        lanes = [
+        groups[env_name] = [
             make_lane(v, gains, env, VIRTUAL_OBJECT[env_name], p0, f_d, plant_params=plant, dt=dt)
             for v in variants
         ]
-        trs = run_1dof(lanes, duration, dt, on_diverge="stop", bar=bar)
-        traces[env_name] = trs
-        rows = {}
-        for tr in trs:
-            rows[tr.name] = lane_metrics(tr, t_switch=SWITCH_PERIOD)
-        all_metrics[env_name] = rows
+
+    def title(env_name: str) -> str:
         m, b = VIRTUAL_OBJECT[env_name]
-        table_parts.append(format_table(
-            f"Experiment I, {ENV_LABELS[env_name]} (m = {m:g} kg, b = {b:g} N·s/m), "
-            f"{duration:g} s; rms err after t = {SWITCH_PERIOD:g} s", rows, COLUMNS))
-    if bar is not None:
-        bar.close()
+        return (f"Experiment I, {ENV_LABELS[env_name]} (m = {m:g} kg, b = {b:g} N·s/m), "
+                f"{duration:g} s; rms err after t = {SWITCH_PERIOD:g} s")
+
+    traces, all_metrics, table = run_groups(
+        NAME, groups, duration, dt, progress, lambda tr: lane_metrics(tr, t_switch=SWITCH_PERIOD),
+        title, COLUMNS)
     params = {
         "duration": duration,
         "dt": dt,
@@ -112,20 +102,10 @@ def run(
         "virtual_object": {e: list(VIRTUAL_OBJECT[e]) for e in environments},
         "plant": _plant_dict(plant),
     }
-    return ExperimentResult(NAME, traces, all_metrics, params, "\n\n".join(table_parts))
-
-
-def _bar(progress: bool, total: int):
-    if not progress:
-        return None
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc=NAME, unit="step", unit_scale=True, leave=False, mininterval=0.25)
+    return ExperimentResult(NAME, traces, all_metrics, params, table)
 
 
 def _plant_dict(plant: Joint1DOFParams | None) -> dict:
-    import dataclasses
-
     return dataclasses.asdict(plant if plant is not None else Joint1DOFParams())
 
 
@@ -207,14 +187,8 @@ def plot(result: ExperimentResult, path: Path) -> None:
         )
         axes[-1][j].set_xlabel("t [s]")
     axes[0][0].legend(loc="upper right", fontsize=7, ncol=3)
-    fig.suptitle(
-        "Experiment I (Fig. 5): measured force f (black), actuator force τ (gray), "
-        "desired force $f_d$ (gray thick)",
-        fontsize=10,
-    )
-    fig.tight_layout(rect=(0, 0, 1, 0.97))
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, "Experiment I (Fig. 5): measured force f (black), actuator force τ "
+                "(gray), desired force $f_d$ (gray thick)", top=0.97)
     _plot_zoom(result, Path(path).with_name(Path(path).stem + "-fig6.png"))
 
 
@@ -257,16 +231,11 @@ def _plot_zoom(result: ExperimentResult, path: Path) -> None:
         ax.set_ylim(-23, 23)
         ax.legend(loc="upper right", fontsize=7, ncol=3)
     axes[-1, 0].set_xlabel("t [s]")
-    fig.suptitle("Experiment I (Fig. 6): actuator force at transitions", fontsize=10)
-    fig.tight_layout(rect=(0, 0, 1, 0.96))
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, "Experiment I (Fig. 6): actuator force at transitions", top=0.96)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """``psmc-tuner experiment exp1 [--json FILE] [--png FILE] [--rrd FILE] [--out DIR] ...``."""
-    return cli(NAME, "Experiment I: pushing with a switching desired force (Fig. 5, 6).",
-               DURATION, run, plot, argv, plant_options=True)
+main = experiment_main(NAME, "Experiment I: pushing with a switching desired force (Fig. 5, 6).",
+                       DURATION, run, plot, plant_options=True)
 
 
 if __name__ == "__main__":

@@ -12,6 +12,7 @@ last second).
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Sequence
 
@@ -25,11 +26,12 @@ from app.experiments.common import (
     VIRTUAL_OBJECT,
     ConstantSchedule,
     ExperimentResult,
-    cli,
-    format_table,
+    columns,
+    experiment_main,
     make_environment,
     make_lane,
-    run_1dof,
+    run_groups,
+    save_figure,
 )
 from controllers import Gains
 from plants.joint1dof import Joint1DOFParams
@@ -42,15 +44,7 @@ F_D = -5.0
 M_VALUES = (0.0, 5.0, 10.0)
 J_VALUES = (0.0, 0.02, 0.04)
 
-COLUMNS = [
-    ("t_contact", "t contact", ".3f"),
-    ("bounces", "bounces", ".0f"),
-    ("lost", "lost", ".3f"),
-    ("osc", "osc N", ".2f"),
-    ("peak_f", "peak|f| N", ".1f"),
-    ("settled_std", "std last1s", ".3f"),
-    ("sat", "sat", ".3f"),
-]
+COLUMNS = columns("t_contact", "bounces", "lost", "osc", "peak_f", "settled_std", "sat")
 
 
 def sweeps(gains: Gains = PAPER_GAINS) -> dict[str, list[tuple[str, Gains]]]:
@@ -74,20 +68,13 @@ def run(
     """Run Experiment II; groups are ``"<env>/M"`` and ``"<env>/J"``, lanes the swept values."""
     if quick:
         duration = QUICK_DURATION
-    n = int(round(duration / dt))
     sw = sweeps(gains)
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        total = n * len(environments) * sum(len(v) for v in sw.values())
-        bar = tqdm(total=total, desc=NAME, unit="step", unit_scale=True, leave=False)
-    traces, all_metrics, tables = {}, {}, []
+    groups = {}
     for env_name in environments:
         env = make_environment(env_name)
         p0 = env.surface + start_gap
         for sweep, items in sw.items():
-            lanes = [
+            groups[f"{env_name}/{sweep}"] = [
                 make_lane(
                     "psmc2+aff",
                     g,
@@ -101,18 +88,15 @@ def run(
                 )
                 for label, g in items
             ]
-            trs = run_1dof(lanes, duration, dt, on_diverge="stop", bar=bar)
-            group = f"{env_name}/{sweep}"
-            traces[group] = trs
-            rows = {tr.name: _metrics(tr) for tr in trs}
-            all_metrics[group] = rows
-            m, b = VIRTUAL_OBJECT[env_name]
-            tables.append(format_table(
-                f"Experiment II, {ENV_LABELS[env_name]} (m = {m:g}, b = {b:g}), PSMC2+AFF, "
-                f"{sweep} sweep, {duration:g} s", rows, COLUMNS))
-    if bar is not None:
-        bar.close()
-    import dataclasses
+
+    def title(group: str) -> str:
+        env_name, sweep = group.split("/")
+        m, b = VIRTUAL_OBJECT[env_name]
+        return (f"Experiment II, {ENV_LABELS[env_name]} (m = {m:g}, b = {b:g}), PSMC2+AFF, "
+                f"{sweep} sweep, {duration:g} s")
+
+    traces, all_metrics, tables = run_groups(NAME, groups, duration, dt, progress, _metrics,
+                                             title, COLUMNS)
 
     params = {
         "duration": duration,
@@ -125,7 +109,7 @@ def run(
         "virtual_object": {e: list(VIRTUAL_OBJECT[e]) for e in environments},
         "plant": dataclasses.asdict(plant if plant is not None else Joint1DOFParams()),
     }
-    return ExperimentResult(NAME, traces, all_metrics, params, "\n\n".join(tables))
+    return ExperimentResult(NAME, traces, all_metrics, params, tables)
 
 
 def _metrics(tr) -> dict[str, float]:
@@ -201,19 +185,12 @@ def plot(result: ExperimentResult, path: Path) -> None:
             ax.set_xlabel("t [s]")
             ax.set_ylabel("f [N]")
             ax.legend(fontsize=7, loc="lower right" if lo > -60 else "center right")
-    fig.suptitle(
-        f"Experiment II (Fig. 7): measured force after a collision from 0.01 m, $f_d$ = {F_D:g} N",
-        fontsize=10,
-    )
-    fig.tight_layout(rect=(0, 0, 1, 0.96))
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, "Experiment II (Fig. 7): measured force after a collision from "
+                f"0.01 m, $f_d$ = {F_D:g} N", top=0.96)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """``psmc-tuner experiment exp2 [--json FILE] [--png FILE] [--rrd FILE] [--out DIR] ...``."""
-    return cli(NAME, "Experiment II: pushing after a collision; M and J sweeps (Fig. 7).",
-               DURATION, run, plot, argv, plant_options=True)
+main = experiment_main(NAME, "Experiment II: pushing after a collision; M and J sweeps (Fig. 7).",
+                       DURATION, run, plot, plant_options=True)
 
 
 if __name__ == "__main__":

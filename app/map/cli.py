@@ -11,17 +11,46 @@ and exit status 2.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import threading
 from pathlib import Path
 from typing import Sequence
 
+from app.map.outputs import write_outputs
 from controllers import VARIANTS
 
 DEFAULT_X = "K:1e4:3e5:32"
 DEFAULT_Y = "L:1e4:3e5:32"
+
+
+def add_run_options(ap: argparse.ArgumentParser, stem: str, duration_help: str,
+                    executors: Sequence[str], executor_help: str) -> None:
+    """The options ``map`` and ``robust`` share: ``--variant``, ``--duration`` (its help
+    given), ``--out`` (``STEM.png`` and ``STEM.json``), ``--executor`` (one of
+    ``executors``, the first the default), ``--scheduler``, ``--workers``, ``--no-progress``."""
+    ap.add_argument("--variant", default=None,
+                    help=f"{' | '.join(VARIANTS)} | all, or a comma-separated list "
+                    "(default: the preset's variant)")
+    ap.add_argument("--duration", type=float, default=None, metavar="S", help=duration_help)
+    ap.add_argument("--out", default=".", metavar="DIR",
+                    help=f"write {stem}.png and {stem}.json into DIR (default: here)")
+    ap.add_argument("--executor", default=executors[0], choices=executors, help=executor_help)
+    ap.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                    help="Dask scheduler, e.g. tcp://10.0.0.5:8786 (default: a LocalCluster)")
+    ap.add_argument("--workers", type=int, default=None,
+                    help="processes (local) or LocalCluster workers (default: one per core)")
+    ap.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+
+
+def check_run_options(args: argparse.Namespace) -> None:
+    """ValueError (one line) on a ``--duration`` or ``--workers`` of :func:`add_run_options`
+    out of range."""
+    if args.duration is not None and not (math.isfinite(args.duration)
+                                          and 0.0 < args.duration <= 60.0):
+        raise ValueError(f"--duration {args.duration!r} is out of range; allowed (0, 60] s")
+    if args.workers is not None and not 1 <= args.workers <= 256:
+        raise ValueError(f"--workers {args.workers} is out of range; allowed 1..256")
 
 
 def parser() -> argparse.ArgumentParser:
@@ -41,20 +70,8 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--y", default=DEFAULT_Y, metavar="NAME:LOW:HIGH:COUNT",
                     help=f"vertical axis (default {DEFAULT_Y})")
     ap.add_argument("--log", action="store_true", help="log-spaced values on both axes")
-    ap.add_argument("--variant", default=None,
-                    help=f"{' | '.join(VARIANTS)} | all, or a comma-separated list "
-                    "(default: the preset's variant)")
-    ap.add_argument("--duration", type=float, default=None, metavar="S",
-                    help="simulated seconds per cell (default 2; 6 on an arm)")
-    ap.add_argument("--out", default=".", metavar="DIR",
-                    help="write map.png and map.json into DIR (default: here)")
-    ap.add_argument("--executor", default="local", choices=("local", "dask"),
-                    help="local processes (default) or a Dask cluster")
-    ap.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                    help="Dask scheduler, e.g. tcp://10.0.0.5:8786 (default: a LocalCluster)")
-    ap.add_argument("--workers", type=int, default=None,
-                    help="processes (local) or LocalCluster workers (default: one per core)")
-    ap.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    add_run_options(ap, "map", "simulated seconds per cell (default 2; 6 on an arm)",
+                    ("local", "dask"), "local processes (default) or a Dask cluster")
     ap.add_argument("--vary", action="append", default=[], metavar="NAME:LO:HI",
                     help="a robust map: run each cell on samples of this range (repeatable; "
                     "see psmc-tuner robust) and colour it by the fraction stable")
@@ -63,7 +80,7 @@ def parser() -> argparse.ArgumentParser:
     return ap
 
 
-def _variants(arg: str | None, preset) -> tuple[str, ...]:
+def parse_variants(arg: str | None, preset) -> tuple[str, ...]:
     if arg is None:
         return (preset.variant,)
     if arg == "all":
@@ -95,12 +112,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         y = parse_axis(args.y, args.log, preset)
         if x.name == y.name:
             raise ValueError(f"--x and --y are both {x.name}; choose two different axes")
-        variants = _variants(args.variant, preset)
-        if args.duration is not None and not (math.isfinite(args.duration)
-                                              and 0.0 < args.duration <= 60.0):
-            raise ValueError(f"--duration {args.duration!r} is out of range; allowed (0, 60] s")
-        if args.workers is not None and not 1 <= args.workers <= 256:
-            raise ValueError(f"--workers {args.workers} is out of range; allowed 1..256")
+        variants = parse_variants(args.variant, preset)
+        check_run_options(args)
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
         # matplotlib loads while the worker processes start (they take longer)
@@ -116,13 +129,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     from app.map.figure import plot_map
 
-    json_path, png_path = out / "map.json", out / "map.png"
-    json_path.write_text(json.dumps(result.to_json(), indent=1) + "\n")
-    plot_map(result, png_path)
-    print(f"{preset.name}: {x.name} × {y.name} ({x.count} × {y.count} cells, "
-          f"{result.duration:g} s each) in {result.seconds:.1f} s on {result.executor}")
+    lines = [f"{preset.name}: {x.name} × {y.name} ({x.count} × {y.count} cells, "
+             f"{result.duration:g} s each) in {result.seconds:.1f} s on {result.executor}"]
     for v in variants:
         counts = ", ".join(f"{k} {n}" for k, n in result.counts(v).items())
-        print(f"  {v:10s} {counts}")
-    print(f"wrote {json_path}\nwrote {png_path}")
+        lines.append(f"  {v:10s} {counts}")
+    write_outputs(out, "map", result, plot_map, "\n".join(lines))
     return 0

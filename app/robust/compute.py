@@ -40,10 +40,13 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from app.io.presets import Preset, parse_preset, preset_to_toml
+from app.io.presets import Preset, build_lanes, hand_motion, parse_preset, preset_to_toml
 from app.map.cells import LABELS, RULES, label_arm, rows_1dof
 from app.map.executors import Progress, executor_for
 from app.robust import uncertainty as unc
+from app.robust.linear import linear_samples
+from app.run import batch1dof
+from app.run.loop import DivergedError
 
 CHUNK_1DOF = 64
 SEVERITY = {"stable": 0, "oscillating": 1, "bouncing": 2, "diverged": 3}
@@ -66,7 +69,7 @@ class RobustChunk:
 
 
 @functools.lru_cache(maxsize=8192)
-def _sample_preset(preset_toml: str, names: tuple, values: tuple) -> Preset:
+def sample_preset(preset_toml: str, names: tuple, values: tuple) -> Preset:
     """One sample's preset (parsed and validated once per process: the tuner's trials
     reuse the samples with other gains)."""
     preset = parse_preset(preset_toml, source="<robust preset>")
@@ -91,7 +94,7 @@ def with_overrides(preset: Preset, overrides) -> Preset:
 def run_samples(chunk: RobustChunk) -> dict:
     """Run a chunk; ``{"index": [...], "labels": [...], "metrics": {key: [...]}}``."""
     preset = parse_preset(chunk.preset_toml, source="<robust preset>")
-    presets = [with_overrides(_sample_preset(chunk.preset_toml, chunk.names, values),
+    presets = [with_overrides(sample_preset(chunk.preset_toml, chunk.names, values),
                               chunk.overrides) for _, values in chunk.rows]
     rows = run_presets(presets, chunk.variant, chunk.duration, preset.plant.get("kind") == "arm")
     keys = list(rows[0][1]) if rows else []
@@ -114,9 +117,6 @@ def run_1dof_samples(presets: Sequence[Preset], variant: str,
                      duration: float) -> list[tuple[str, dict]]:
     """Label and metrics of each 1-DOF preset: one batched compiled loop where it applies,
     ``run_1dof`` otherwise (same traces to the bit)."""
-    from app.io.presets import build_lanes, hand_motion
-    from app.run import batch1dof
-
     lanes, motions = [], []
     for p in presets:
         (lane,) = build_lanes(p, [variant])
@@ -153,9 +153,7 @@ def _fd_row(key: tuple, f_d, duration: float, dt: float) -> np.ndarray:
 def run_arm_sample(preset: Preset, variant: str, duration: float) -> tuple[str, dict]:
     """Label and Exp. IV metrics of one arm run of ``preset`` (a map cell's rules)."""
     from app.experiments.exp4 import lane_metrics
-    from app.io.presets import build_lanes, hand_motion
     from app.run.arm_lanes import run_arm
-    from app.run.loop import DivergedError
 
     (lane,) = build_lanes(preset, [variant])
     motion = hand_motion(preset, lane.plant)
@@ -197,7 +195,7 @@ class RobustResult:
 
     def sample_presets(self) -> list[Preset]:
         text = preset_to_toml(self.preset)
-        return [_sample_preset(text, self.samples.names, tuple(float(x) for x in row))
+        return [sample_preset(text, self.samples.names, tuple(float(x) for x in row))
                 for row in self.samples.values]
 
     def linear_fraction(self, variant: str) -> float:
@@ -334,8 +332,6 @@ def compute_robust(preset: Preset, box: dict, samples: unc.Samples, variants: Se
     result = RobustResult(preset, dict(box), samples, tuple(variants), duration, labels,
                           metrics, 0.0, getattr(ex, "name", "custom"))
     if linear:
-        from app.robust.linear import linear_samples
-
         presets = [with_overrides(p, overrides) for p in result.sample_presets()]
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")

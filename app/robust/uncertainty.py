@@ -26,10 +26,15 @@ import math
 
 import numpy as np
 
+from app.io.preset_build import build_plant
 from app.io.preset_fields import PresetError
 from app.io.preset_schema import Preset
 from app.io.preset_uncertainty import check_uncertainty, uncertainty_names
+from app.io.spec_text import parse_bounds, split_spec
 from controllers.errors import PsmcError
+from plants.contact import RubberSheet, Wall
+from plants.joint1dof import Joint1DOFParams
+from plants.sensor import SensorParams
 
 MAX_SAMPLES = 4096
 MAX_CORNER_DIMS = 10
@@ -41,17 +46,10 @@ class UncertaintyError(PsmcError, ValueError):
 
 def parse_vary(text: str, preset: Preset) -> tuple[str, tuple[float, float]]:
     """``NAME:LO:HI`` -> ``(name, (lo, hi))``, checked as a ``[uncertainty]`` entry."""
-    parts = str(text).split(":")
     names = ", ".join(applicable(preset))
-    if len(parts) != 3:
-        raise UncertaintyError(f"--vary {text!r} must be NAME:LO:HI, e.g. mass:6:10; "
-                               f"names for this preset: {names}")
-    name, lo_s, hi_s = parts
-    try:
-        lo, hi = float(lo_s), float(hi_s)
-    except ValueError:
-        raise UncertaintyError(f"--vary {name}: LO and HI must be numbers, got {lo_s!r}, "
-                               f"{hi_s!r}") from None
+    name, lo_s, hi_s = split_spec(text, 3, f"--vary {text!r} must be NAME:LO:HI, e.g. mass:6:10; "
+                                  f"names for this preset: {names}", UncertaintyError)
+    lo, hi = parse_bounds(f"--vary {name}", lo_s, hi_s, UncertaintyError, ("LO", "HI"))
     try:
         (entry,) = check_uncertainty({name: [lo, hi]}, preset.plant, preset.environment,
                                      preset.scenario, "--vary ").items()
@@ -90,16 +88,12 @@ def nominal(preset: Preset, name: str) -> float:
     if preset.plant.get("kind") == "arm" or name in ("rubber_factor", "hand_period",
                                                        "hand_amplitude"):
         return 1.0
-    from plants.joint1dof import Joint1DOFParams
-    from plants.sensor import SensorParams
 
     if name in ("mass", "coulomb", "viscous"):
         return float(preset.plant.get(name, getattr(Joint1DOFParams, name)))
     if name == "noise_std":
         return float(preset.sensor.get("noise_std", SensorParams.noise_std))
     if name == "stiffness":
-        from plants.contact import Wall
-
         return float(preset.environment.get("stiffness", Wall.stiffness))
     raise UncertaintyError(f"no nominal value for {name!r}")
 
@@ -209,8 +203,6 @@ def apply(preset: Preset, values: dict[str, float]) -> Preset:
         elif name == "stiffness":
             env["stiffness"] = value
         elif name == "rubber_factor":
-            from plants.contact import RubberSheet
-
             base = RubberSheet(**{k: v for k, v in env.items() if k in ("c1", "c3")})
             env["c1"], env["c3"] = base.c1 * value, base.c3 * value
         elif name == "noise_std":
@@ -226,8 +218,6 @@ def apply(preset: Preset, values: dict[str, float]) -> Preset:
 
 def _arm_values(preset: Preset) -> dict:
     """The arm's resolved per-joint coulomb, viscous and rotor inertia (defaults filled)."""
-    from app.io.preset_build import build_plant
-
     arm = build_plant(preset)
     ratio = float(preset.plant.get("gear_ratio", 100.0))
     return {"coulomb": arm.coulomb.copy(), "viscous": arm.viscous.copy(),

@@ -30,13 +30,15 @@ the IK form is compiled whole).
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pinocchio as pin
 
 from app.run.arm_lanes import DT, ArmLane, JointControl
 from app.run.joint_servo_kernel import servo_command_into, servo_commit_into
 from app.run.loop import StepSample
-from controllers import LABELS, CartesianAdmittance, Gains, log3, make_controller
+from controllers import LABELS, Admittance, CartesianAdmittance, Gains, log3, make_controller
 from plants.arm import Arm, ArmParams
 from plants.hand import HandParams, SpringHand
 
@@ -52,8 +54,6 @@ _RATIO_L = np.array([1250.0] * 3 + [2000.0] * 3)
 
 def task_gains(scale: float = 1.0) -> Gains:
     """The task-space gains of the module's table (``scale`` multiplies K, B, L, M)."""
-    import warnings
-
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # J > H²/4, Table I's own choice
         return Gains(K=scale * _RATIO_K * _LAMBDA, B=scale * _RATIO_B * _LAMBDA,
@@ -75,8 +75,6 @@ class AxisServos:
     """
 
     def __init__(self, servo) -> None:
-        from controllers import Admittance
-
         self.servo = servo
         unused = Admittance(1.0, 1.0, servo.dt, 6)  # the kernel's layout has one; not stepped
         unused.reset(np.zeros(6))
