@@ -57,8 +57,8 @@ import math
 import numpy as np
 import pinocchio as pin
 
-from plants import _numba_cache
 from plants import arm_physics as _kernel
+from plants import numba_cache
 from plants.arm_buffers import (
     ENV_GIVEN,
     EP_F_GIVEN,
@@ -289,7 +289,7 @@ class Arm(ArmContact, ArmReferencePath):
         self.buffers.X = np.zeros((4, nv))
         self.hand_target: np.ndarray | None = None
         if self.compiled:  # compile, or load from numba's cache, the kernels once per process
-            _numba_cache.warm_once(_kernel)
+            numba_cache.warm_once(_kernel)
         self.reset()
 
     def _add_payload(self, mass: float):

@@ -35,7 +35,7 @@ import time
 import numpy as np
 
 import plants.arm_buffers
-from plants import _numba_cache, arm_friction_kernel, arm_kinematics
+from plants import arm_friction_kernel, arm_kinematics, numba_cache
 from plants.arm_buffers import (
     ENV_GIVEN,
     ENV_POLE,
@@ -361,8 +361,8 @@ def ground_into(KIN, oR, op, v, EP, act, JF, ideal):
 
 
 # numba's cache checks only this file; the buffers' named indices are compiled in as constants,
-# so a change of plants.arm_buffers must make the cache stale too (plants/_numba_cache.py).
-_numba_cache.depends_on(_numba_cache.kernels_of(sys.modules[__name__]), plants.arm_buffers,
+# so a change of plants.arm_buffers must make the cache stale too (plants/numba_cache.py).
+numba_cache.depends_on(numba_cache.kernels_of(sys.modules[__name__]), plants.arm_buffers,
                         arm_friction_kernel, arm_kinematics)
 
 #: Rough CPU seconds to compile these kernels on a cold cache (app/run/warm.py's progress).

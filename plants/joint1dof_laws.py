@@ -7,7 +7,7 @@ equal to the plant, bit for bit). The Coulomb step is one source for both langua
 :func:`plants.coulomb.coulomb_velocity`, plain Python (in a module of its own, so that the
 plant loads no numba), which the plant calls and :func:`coulomb_step` compiles.
 ``inline="always"``: each is part of its caller's code (a caller declares this file and
-``plants/coulomb.py`` in ``plants._numba_cache.depends_on``); :func:`warm_up` compiles them
+``plants/coulomb.py`` in ``plants.numba_cache.depends_on``); :func:`warm_up` compiles them
 alone too.
 """
 

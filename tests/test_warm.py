@@ -1,6 +1,6 @@
 """numba's on-disk cache: every kernel is cached and warmed, the cache is found from any
 directory, rebuilt when a kernel's file (or a file it calls into) changes, and a cold start
-says what it compiles (app/run/warm.py, plants/_numba_cache.py)."""
+says what it compiles (app/run/warm.py, plants/numba_cache.py)."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from app.run import warm
-from plants import _numba_cache
+from plants import numba_cache
 
 numba = pytest.importorskip("numba")
 ROOT = Path(__file__).resolve().parents[1]
@@ -57,7 +57,7 @@ def test_every_kernel_is_cached_on_disk_and_compiled_by_its_modules_warm_up():
         "a module with kernels has no warm_up()")
     for (module, name), k in kernels.items():  # (inline="always": part of its callers' code)
         if k.targetoptions.get("inline") != "always":
-            assert _numba_cache._cache_file(k) is not None, f"{module}.{name} lacks cache=True"
+            assert numba_cache._cache_file(k) is not None, f"{module}.{name} lacks cache=True"
     warm.warm_all(modules, say=lambda msg: None)
     assert all(warm.cold_kernels(importlib.import_module(m)) == [] for m in modules)
 
@@ -122,11 +122,11 @@ def test_the_cache_of_the_installed_kernels_lies_next_to_their_sources_and_is_fo
     out = _run("""
         import importlib
         from app.run import warm
-        from plants import _numba_cache
+        from plants import numba_cache
         for name in warm.kernel_modules():
             m = importlib.import_module(name)
-            for k in _numba_cache.kernels_of(m):
-                print(m.__file__, _numba_cache.cache_dir(k), _numba_cache.is_cached(k))
+            for k in numba_cache.kernels_of(m):
+                print(m.__file__, numba_cache.cache_dir(k), numba_cache.is_cached(k))
     """, tmp_path, ROOT)
     rows = [line.split() for line in out.splitlines()]
     assert len(rows) >= 13
@@ -150,7 +150,7 @@ def _write_package(tmp_path, value):
     (pkg / "b.py").write_text(textwrap.dedent("""
         import sys
         from numba import njit
-        from plants import _numba_cache
+        from plants import numba_cache
         import pk.a
         from pk.a import f
 
@@ -158,7 +158,7 @@ def _write_package(tmp_path, value):
         def g(x):
             return 2.0 * f(x)
 
-        _numba_cache.depends_on(_numba_cache.kernels_of(sys.modules[__name__]), pk.a)
+        numba_cache.depends_on(numba_cache.kernels_of(sys.modules[__name__]), pk.a)
 
         def warm_up():
             return g(1.0)
@@ -256,7 +256,7 @@ def test_warm_all_times_a_warm_up_that_returns_nothing(monkeypatch):
     fake = types.ModuleType("fake_cold_kernels")
     fake.warm_up = lambda: calls.append(1)  # returns None
     monkeypatch.setitem(sys.modules, "fake_cold_kernels", fake)
-    monkeypatch.setattr(warm._numba_cache, "kernels_of", lambda m: [fake.warm_up])
+    monkeypatch.setattr(warm.numba_cache, "kernels_of", lambda m: [fake.warm_up])
     monkeypatch.setattr(warm, "cold_kernels", lambda m: ["k"])  # cold: the compiling path
     said = []
     seconds = warm.warm_all(["fake_cold_kernels"], say=said.append, tick=60.0)

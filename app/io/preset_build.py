@@ -86,11 +86,11 @@ def build_lanes(preset: Preset, variants=None, dt: float | None = None):
 def _task_lane(preset: Preset, variant: str, servo, plant):
     """A :class:`app.run.task_space.TaskSpaceLane` for ``virtual_object.space = "task"``."""
     from app.run.task_ik import DifferentialIK
-    from app.run.task_space import TaskSpaceLane, _warm_up
+    from app.run.task_space import TaskSpaceLane, warm_task_kernels
 
     obj = preset.virtual_object.task_object
     if getattr(plant, "backend", None) == "numba":
-        _warm_up()
+        warm_task_kernels()
     ik = DifferentialIK(plant.model, plant.tool_frame_id, preset.dt)
     return TaskSpaceLane(LABELS[variant], servo, obj.admittance(preset.dt), plant,
                          preset.scenario.f_d_schedule(), ik=ik, grasp_offset=obj.grasp_offset)

@@ -28,8 +28,8 @@ import numpy as np
 from numba import njit
 
 import plants.arm_friction_kernel
-from plants import _numba_cache
 from plants import jit as _plants_jit
+from plants import numba_cache
 from plants.arm_friction_kernel import chol_solve_into, cholesky_into
 
 if not _plants_jit.AVAILABLE:  # PSMC_TUNER_NUMBA=0: the plants' helpers are plain Python, and
@@ -115,8 +115,8 @@ def replay_windows(Mlink, u, q_log, v_log, starts, W, A, D, Fc, h, sweeps, out_q
 
 
 # numba's cache checks only this file; _sliding_solve compiles plants.arm_friction_kernel's
-# Cholesky helpers in, so a change there must make its cache stale too (plants/_numba_cache.py).
-_numba_cache.depends_on(_numba_cache.kernels_of(sys.modules[__name__]), plants.arm_friction_kernel)
+# Cholesky helpers in, so a change there must make its cache stale too (plants/numba_cache.py).
+numba_cache.depends_on(numba_cache.kernels_of(sys.modules[__name__]), plants.arm_friction_kernel)
 
 
 def warm_up() -> float:

@@ -50,7 +50,7 @@ import plants.joint1dof_laws
 from app.run.control_laws_jit import psmc2_step, spid_step, virtual_object
 from app.run.loop import Lane, Trace
 from controllers import PSMC2, SPID, Admittance
-from plants import _numba_cache
+from plants import numba_cache
 from plants.contact import NoContact, RubberSheet, Wall
 from plants.hand import BackAndForth
 from plants.joint1dof import Joint1DOF
@@ -219,8 +219,8 @@ def _run_parallel(C, S, fd, fd_row, hoff, h_row, noise, z_row, DB, OP, OPD, OTAU
 
 # numba's cache checks only this file; the kernels compile the helpers of
 # app.run.control_laws_jit, plants.joint1dof_laws and plants.coulomb in, so a change there
-# must make their cache stale too (plants/_numba_cache.py).
-_numba_cache.depends_on(_numba_cache.kernels_of(sys.modules[__name__]), app.run.control_laws_jit,
+# must make their cache stale too (plants/numba_cache.py).
+numba_cache.depends_on(numba_cache.kernels_of(sys.modules[__name__]), app.run.control_laws_jit,
                         plants.joint1dof_laws, plants.coulomb)
 
 

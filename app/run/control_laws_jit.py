@@ -24,7 +24,7 @@ The scalar helpers take the coefficients as the controllers' ``scalar_coefficien
 them, the state as their ``scalar_state`` and ``e = p_d − p``, and return the new values; the
 caller keeps (and ages) its state, so the same helper serves one lane (the 1-DOF kernel) and
 N lanes (the batch). ``inline="always"``: each is compiled into its caller; a caller's module
-declares this file in ``plants._numba_cache.depends_on`` so that a change here makes its cache
+declares this file in ``plants.numba_cache.depends_on`` so that a change here makes its cache
 stale. No ``fastmath``: the operations run in :mod:`controllers`'s order.
 """
 

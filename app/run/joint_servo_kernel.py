@@ -83,7 +83,7 @@ from app.run.kernel_buffers import (
     N_CP,
     N_CS,
 )
-from plants import _numba_cache
+from plants import numba_cache
 from plants.arm_buffers import (
     EP_HAND_ON,
     N_EP,
@@ -291,9 +291,9 @@ def lane_sample(C, A, M, nle, target, has_target, out):
 
 # numba's cache checks only this file; these kernels compile plants.arm_physics's (and the
 # friction and kinematics kernels it calls) in, so its
-# changes must make their cache stale too (plants/_numba_cache.py); so must the buffers' named
+# changes must make their cache stale too (plants/numba_cache.py); so must the buffers' named
 # indices (plants.arm_buffers, app.run.kernel_buffers), compiled in as constants.
-_numba_cache.depends_on(_numba_cache.kernels_of(sys.modules[__name__]), plants.arm_physics,
+numba_cache.depends_on(numba_cache.kernels_of(sys.modules[__name__]), plants.arm_physics,
                         app.run.control_laws_jit,
                         plants.arm_friction_kernel, plants.arm_kinematics, plants.arm_buffers,
                         app.run.kernel_buffers)

@@ -83,7 +83,7 @@ from app.run.kernel_buffers import (
     TS_X_D,
 )
 from app.run.so3_kernel import _rot_error, exp3_into, log3_into  # noqa: F401 - as before
-from plants import _numba_cache
+from plants import numba_cache
 from plants.arm_buffers import (
     EP_HAND_ON,
     N_EP,
@@ -492,7 +492,7 @@ def task_lane_sample(C, T, A, M, nle, target, has_target, out):
 # numba's cache checks only this file; task_lane_step compiles plants.arm_physics's kernels in
 # (and the friction and kinematics kernels they call).
 # The buffers' named indices (plants.arm_buffers) are compiled in as constants.
-_numba_cache.depends_on(_numba_cache.kernels_of(sys.modules[__name__]), plants.arm_physics,
+numba_cache.depends_on(numba_cache.kernels_of(sys.modules[__name__]), plants.arm_physics,
                         plants.arm_friction_kernel, plants.arm_kinematics, so3_kernel,
                         app.run.joint_servo_kernel, app.run.control_laws_jit, plants.arm_buffers,
                         app.run.kernel_buffers)

@@ -54,7 +54,7 @@ from controllers import (
     make_controller,
     torque_about_tool,
 )
-from plants import _numba_cache
+from plants import numba_cache
 from plants.arm import Arm, ArmParams
 from plants.arm_buffers import (
     ENV_GIVEN,
@@ -333,7 +333,7 @@ def make_task_lane(variant: str, gains: Gains, virtual_object: TaskObject | tupl
               hand=SpringHand(hand or HandParams()),
               sensor=ForceSensor(sensor, dt) if sensor is not None else None, backend=backend)
     if arm.backend == "numba":
-        _warm_up()
+        warm_task_kernels()
     solver = DifferentialIK(arm.model, arm.tool_frame_id, dt, ik or IKParams())
     return TaskSpaceLane(name=name or LABELS.get(variant, variant),
                          servo=make_controller(variant, gains, dt, arm.dof),
@@ -347,10 +347,10 @@ def make_task_lanes(variants: Sequence[str], gains: Gains, virtual_object=None,
     return [make_task_lane(v, gains, virtual_object, **kwargs) for v in variants]
 
 
-def _warm_up() -> None:
+def warm_task_kernels() -> None:
     """Compile (or load from numba's cache) the task-space kernels once per process."""
     if _tk.AVAILABLE:
-        _numba_cache.warm_once(_tk)
+        numba_cache.warm_once(_tk)
 
 
 def orientation_drift(arm_or_model, frame_id: int | None, q: np.ndarray) -> np.ndarray:

@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 from typing import Callable
 
-from plants import _numba_cache
+from plants import numba_cache
 
 #: Packages searched for kernel modules, in the order their kernels compile.
 PACKAGES = ("controllers", "plants", "app")
@@ -55,7 +55,7 @@ def _say(msg: str) -> None:
 
 def cold_kernels(module) -> list[str]:
     """Names of ``module``'s kernels that the next call would compile (not in the cache)."""
-    return [k.__name__ for k in _numba_cache.kernels_of(module) if not _numba_cache.is_cached(k)]
+    return [k.__name__ for k in numba_cache.kernels_of(module) if not numba_cache.is_cached(k)]
 
 
 def _timed(warm_up: Callable[[], object]) -> float:
@@ -80,7 +80,7 @@ def warm_all(modules: list[str] | None = None, say: Callable[[str], None] = _say
             "nothing to compile")
         return {}
     cold = {m.__name__: cold_kernels(m) for m in mods}
-    total = {m.__name__: len(_numba_cache.kernels_of(m)) for m in mods}
+    total = {m.__name__: len(numba_cache.kernels_of(m)) for m in mods}
     estimate = {
         m.__name__: getattr(m, "WARM_UP_COLD_S", DEFAULT_COLD_S_PER_KERNEL * total[m.__name__])
         * len(cold[m.__name__]) / max(1, total[m.__name__])
@@ -93,8 +93,8 @@ def warm_all(modules: list[str] | None = None, say: Callable[[str], None] = _say
         for m in mods:
             seconds[m.__name__] = _timed(m.warm_up)
         if not quiet:
-            where = sorted({str(_numba_cache.cache_dir(k)) for m in mods
-                            for k in _numba_cache.kernels_of(m)})
+            where = sorted({str(numba_cache.cache_dir(k)) for m in mods
+                            for k in numba_cache.kernels_of(m)})
             say(f"numba kernels: all {sum(total.values())} loaded from the cache in "
                 f"{time.perf_counter() - t0:.1f} s ({', '.join(where)})")
         return seconds
