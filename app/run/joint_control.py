@@ -18,6 +18,14 @@ from app.run.kernel_buffers import (
     CP_T,
     CP_T2,
     CP_V_MAX,
+    CS_A1,
+    CS_A2,
+    CS_A3,
+    CS_E1,
+    CS_E2,
+    CS_I,
+    CS_PD1,
+    CS_PD2,
     CS_V_D,
     PSMC2_ROWS,
     PSMC2_STATE,
@@ -197,8 +205,30 @@ class JointControl:
         tau = self.servo.step(p_d, p)  # (36) / (7)
         s = self.servo
         self.results = (None, p_d.copy(), None, None, None, s.sigma, s.tau_star)
-        self.load()  # the new state into CS, the objects' state views of it again
+        self._absorb()  # the new state into CS, the objects' state views of it again
         return tau
+
+    def _absorb(self) -> None:
+        """:meth:`load` after the servo's own step, without the copies: that step shifts its
+        state by reference (``a3, a2, a1 = a2, a1, a``), so each older lag is still the view
+        of the next newer row; written oldest first, every row is read before it is
+        overwritten."""
+        s, CS = self.servo, self.CS
+        if self.spid:
+            CS[CS_I] = s.integral
+            CS[CS_E1] = s.e1
+            CS[CS_PD2] = s.pd2
+            CS[CS_PD1] = s.pd1
+        else:
+            CS[CS_E2] = s.e2
+            CS[CS_E1] = s.e1
+            CS[CS_PD2] = s.pd2
+            CS[CS_PD1] = s.pd1
+            CS[CS_A3] = s.a3
+            CS[CS_A2] = s.a2
+            CS[CS_A1] = s.a1
+        self.vd[:] = self.adm.v_d
+        self._export()
 
 
 def _as_row(f_d, dof: int) -> np.ndarray:
