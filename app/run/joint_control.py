@@ -7,31 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from app.run import joint_servo_kernel as _kernel
-from app.run.kernel_buffers import (
-    CP_C_A,
-    CP_C_B,
-    CP_F,
-    CP_F_SAT,
-    CP_P_MAX,
-    CP_P_MIN,
-    CP_SPID,
-    CP_T,
-    CP_T2,
-    CP_V_MAX,
-    CS_A1,
-    CS_A2,
-    CS_A3,
-    CS_E1,
-    CS_E2,
-    CS_I,
-    CS_PD1,
-    CS_PD2,
-    CS_V_D,
-    PSMC2_ROWS,
-    PSMC2_STATE,
-    SPID_ROWS,
-    SPID_STATE,
-)
+from app.run import kernel_buffers as kb
 from controllers import SPID
 
 _WARMED = False
@@ -91,12 +67,12 @@ class JointControl:
         # desired force fd, views of one array C (what app.run.joint_servo_kernel.lane_sample reads)
         self.C = np.zeros((_kernel.N_C, self.dof))
         self.CP = self.C[: _kernel.N_CP]
-        self.CP[CP_T] = self.dt
+        self.CP[kb.CP_T] = self.dt
         self.CS = self.C[_kernel.N_CP : _kernel.N_CP + _kernel.N_CS]
         self.fd = self.C[_kernel.N_CP + _kernel.N_CS]
         # the lanes' output block (app.run.joint_servo_kernel.lane_sample)
         self.out_shape = (8, self.dof)
-        self.vd = self.CS[CS_V_D]
+        self.vd = self.CS[kb.CS_V_D]
         self.bound_views = None
         self.results = (None,) * 7  # the last step's rows: p_d 1, sigma 5, tau_star 6
         self.load()
@@ -117,14 +93,14 @@ class JointControl:
     def _coefficients(self) -> None:
         """The servo's coefficients, as it computed them, into ``CP``'s rows of its law."""
         s, CP, d = self.servo, self.CP, self.dof
-        rows = SPID_ROWS if self.spid else PSMC2_ROWS
+        rows = kb.SPID_ROWS if self.spid else kb.PSMC2_ROWS
         for row, value in zip(rows, s.coefficient_arrays):
             CP[row] = np.broadcast_to(value, (d,))
         if not self.spid:
-            CP[CP_T2] = s.T2
-        CP[CP_SPID] = 1.0 if self.spid else 0.0
-        self.tau_sat = CP[CP_F] * (1 - 1e-12)
-        CP[CP_F_SAT] = self.tau_sat
+            CP[kb.CP_T2] = s.T2
+        CP[kb.CP_SPID] = 1.0 if self.spid else 0.0
+        self.tau_sat = CP[kb.CP_F] * (1 - 1e-12)
+        CP[kb.CP_F_SAT] = self.tau_sat
         self.synced_gains = s.effective_gains
 
     def _admittance_coefficients(self) -> None:
@@ -132,8 +108,8 @@ class JointControl:
         m = np.broadcast_to(np.asarray(adm.m, float), (self.dof,))
         b = np.broadcast_to(np.asarray(adm.b, float), (self.dof,))
         den = m + b * self.dt
-        self.CP[CP_C_A], self.CP[CP_C_B] = m / den, self.dt / den
-        self.CP[CP_P_MIN], self.CP[CP_P_MAX], self.CP[CP_V_MAX] = adm.limits
+        self.CP[kb.CP_C_A], self.CP[kb.CP_C_B] = m / den, self.dt / den
+        self.CP[kb.CP_P_MIN], self.CP[kb.CP_P_MAX], self.CP[kb.CP_V_MAX] = adm.limits
         self.adm_params = (adm.m, adm.b, adm.limits)
 
     # -- state -------------------------------------------------------------------------
@@ -143,9 +119,9 @@ class JointControl:
         # copied out first: after the servo's own step its pd2, a2, ... are the old views of
         # these rows, which the new values would overwrite before they are read
         if self.spid:
-            CS[list(SPID_STATE)] = np.array([s.pd1, s.pd2, s.e1, s.integral])
+            CS[list(kb.SPID_STATE)] = np.array([s.pd1, s.pd2, s.e1, s.integral])
         else:
-            CS[list(PSMC2_STATE)] = np.array([s.a1, s.a2, s.a3, s.pd1, s.pd2, s.e1, s.e2])
+            CS[list(kb.PSMC2_STATE)] = np.array([s.a1, s.a2, s.a3, s.pd1, s.pd2, s.e1, s.e2])
         self.vd[:] = self.adm.v_d
         self._export()
 
@@ -157,9 +133,9 @@ class JointControl:
         """
         s, adm, CS = self.servo, self.adm, self.CS
         if self.spid:
-            s.pd1, s.pd2, s.e1, s.integral = (CS[row] for row in SPID_STATE)
+            s.pd1, s.pd2, s.e1, s.integral = (CS[row] for row in kb.SPID_STATE)
         else:
-            s.a1, s.a2, s.a3, s.pd1, s.pd2, s.e1, s.e2 = (CS[row] for row in PSMC2_STATE)
+            s.a1, s.a2, s.a3, s.pd1, s.pd2, s.e1, s.e2 = (CS[row] for row in kb.PSMC2_STATE)
         adm.p_d, adm.v_d = s.pd1, self.vd  # p_d(k-1) of the servo is the object's p_d
         self.bound_views = (s.pd1, adm.v_d)
 
@@ -215,18 +191,18 @@ class JointControl:
         overwritten."""
         s, CS = self.servo, self.CS
         if self.spid:
-            CS[CS_I] = s.integral
-            CS[CS_E1] = s.e1
-            CS[CS_PD2] = s.pd2
-            CS[CS_PD1] = s.pd1
+            CS[kb.CS_I] = s.integral
+            CS[kb.CS_E1] = s.e1
+            CS[kb.CS_PD2] = s.pd2
+            CS[kb.CS_PD1] = s.pd1
         else:
-            CS[CS_E2] = s.e2
-            CS[CS_E1] = s.e1
-            CS[CS_PD2] = s.pd2
-            CS[CS_PD1] = s.pd1
-            CS[CS_A3] = s.a3
-            CS[CS_A2] = s.a2
-            CS[CS_A1] = s.a1
+            CS[kb.CS_E2] = s.e2
+            CS[kb.CS_E1] = s.e1
+            CS[kb.CS_PD2] = s.pd2
+            CS[kb.CS_PD1] = s.pd1
+            CS[kb.CS_A3] = s.a3
+            CS[kb.CS_A2] = s.a2
+            CS[kb.CS_A1] = s.a1
         self.vd[:] = self.adm.v_d
         self._export()
 
