@@ -7,6 +7,9 @@ import numpy as np
 import viser
 from browser_util import FakeViserClient, free_port, wait_until
 
+from app.server.app import TunerApp
+from app.sim import Simulation
+
 
 def lane_snap(sim, i: int = 0) -> dict:
     return sim.snapshot()["lanes"][i]
@@ -32,9 +35,6 @@ class Tuner:
     """A TunerApp on a free port (rerun off), its Simulation stepped by the test."""
 
     def __init__(self, preset=None) -> None:
-        from app.server.app import TunerApp
-        from app.sim import Simulation
-
         self.port = free_port()
         self.server = viser.ViserServer(host="127.0.0.1", port=self.port, verbose=False)
         self.sim = Simulation(preset)

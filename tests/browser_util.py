@@ -39,6 +39,7 @@ from typing import Any, Callable, Iterator, Optional
 import numpy as np
 
 from app.bench.soak import stop_process
+from app.server.app import serve
 from app.traces import viewer_process
 
 REPO = Path(__file__).resolve().parents[1]
@@ -341,8 +342,6 @@ def served_app(preset: Optional[str] = None, paused: bool = False) -> Iterator[A
     ``PSMC_BROWSER_FULL_GRAPHICS=1`` (for screenshots with the full look). Every node of
     the scene is the one users get. ``paused``: the sim stops playing, so the page idles
     between the test's actions (every playwright action waits for frames)."""
-    from app.server.app import serve
-
     kwargs = {} if preset is None else {"preset": preset}
     app = serve(host="127.0.0.1", port=free_port(), rerun="off", block=False, **kwargs)
     try:

@@ -17,6 +17,9 @@ from pathlib import Path
 import pytest
 from hypothesis import settings
 
+from app.server.app import TunerApp
+from app.sim import Simulation
+
 # The helper modules beside this file (browser_util, app_util, ...) are imported by their own
 # names, ``from browser_util import ...``: pytest's default import mode puts this folder on
 # sys.path; this line does it under ``--import-mode=importlib`` too.
@@ -39,9 +42,6 @@ def _tuner_app(preset=None, running: bool = False, start_thread: bool = True):
     off) around a new ``Simulation(preset)``; ``running``: its clock thread started and
     playing. Closed, stopped and its server stopped on exit."""
     import viser
-
-    from app.server.app import TunerApp
-    from app.sim import Simulation
 
     server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
     sim = Simulation(preset)
@@ -88,8 +88,6 @@ def served():
 def sim():
     """A headless ``Simulation`` of the default preset (UR5, joint space, PSMC2+AFF), stepped by
     the test (``advance``); a module may define its own ``sim``."""
-    from app.sim import Simulation
-
     s = Simulation()
     yield s
     s.stop()

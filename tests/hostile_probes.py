@@ -25,7 +25,12 @@ from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from browser_util import FakeViserClient, wait_until  # noqa: E402
+if __name__ == "__main__":  # the before/after count: the code in the working directory
+    sys.path.insert(0, os.getcwd())
+from browser_util import FakeViserClient, free_port, wait_until  # noqa: E402
+
+from app.server.app import serve  # noqa: E402
+from app.server.panel_ranges import GAIN_SLIDERS  # noqa: E402
 
 BIG_TEXT = "x" * 1_000_000
 NAN, INF = float("nan"), float("inf")
@@ -267,8 +272,6 @@ def run_probes(app, settle: float = 3.0) -> Outcome:
         g = app.sim.gains
         out.gains_finite = all(np.all(np.isfinite(getattr(g, n))) for n in "KBLMHJF")
         out.gains_changed = g != gains_before
-        from app.server.panel_ranges import GAIN_SLIDERS
-
         out.gains_beyond_sliders = [n for n, (lo, hi, _) in GAIN_SLIDERS.items()
                                     if not np.all((lo <= np.asarray(getattr(g, n)))
                                                   & (np.asarray(getattr(g, n)) <= hi))]
@@ -287,11 +290,6 @@ def run_probes(app, settle: float = 3.0) -> Outcome:
 
 
 def main() -> int:  # pragma: no cover - the before/after measurement
-    sys.path.insert(0, os.getcwd())
-    from browser_util import free_port
-
-    from app.server.app import serve
-
     app = serve(host="127.0.0.1", port=free_port(), rerun="off", block=False)
     try:
         time.sleep(2.0)

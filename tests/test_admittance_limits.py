@@ -13,7 +13,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from controllers import Admittance, GainError
+from app.run.fast1dof import fused_reason
+from controllers import Admittance, GainError, Gains, make_controller
+from plants.joint1dof import Joint1DOF
 
 DT = 1e-3
 
@@ -138,10 +140,6 @@ def test_bad_limits_are_refused(kwargs, text):
 
 
 def test_default_is_unlimited_and_the_1dof_lanes_keep_the_fused_kernel():
-    from app.run.fast1dof import fused_reason
-    from controllers import Gains, make_controller
-    from plants.joint1dof import Joint1DOF
-
     adm = Admittance(1.0, 1.0, DT)
     assert not adm.has_position_limits and not adm.has_speed_limit
     adm.reset([0.0])

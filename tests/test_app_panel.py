@@ -11,6 +11,8 @@ import pytest
 from app_util import assert_same_gains, joint_values, lane_snap, uuid
 from browser_util import wait_until
 
+from app.sim import SimEvent
+
 PAPER_GAINS = dict(K=6e4, B=1e3, L=9e4, M=10.0, H=0.4, J=0.04, F=20.0)  # Sec. VI, 1-DOF
 TABLE_I_MAX = dict(K=1e5, B=600.0, L=3e4, M=8.0, H=0.2, J=0.04, F=25.0)  # Table I, arm
 TABLE_I_MIN_F = 7.0
@@ -242,7 +244,6 @@ def test_app_display_thread_draws_only_while_a_tab_is_open(tuner):
     app.refresh = counted  # the display thread calls self.refresh()
     time.sleep(0.5)  # ~15 frames at 30 Hz if it drew without a tab
     assert frames == []
-    from app.sim import SimEvent
 
     sim.events.put(SimEvent("diverged", "lane X diverged (test)", "X"))
     wait_until(lambda: ("Lane diverged", "lane X diverged (test)") in app.messages, 10,

@@ -7,6 +7,9 @@ import numpy as np
 from app_util import joint_values, uuid
 from browser_util import wait_until
 
+from app.io.export import export_text, parse_json, parse_yaml
+from app.io.presets import load_preset, parse_preset, preset_to_toml
+
 BAD_FILES = {
     "broken.toml": b"[controller\nK = 1.0\n",                         # not TOML
     "unknown.toml": b"[controller]\nKK = 1.0\n",                      # unknown key
@@ -19,8 +22,6 @@ BAD_FILES = {
 
 
 def test_app_bad_import_is_refused_and_changes_nothing(tuner):
-    from app.io.presets import preset_to_toml
-
     sim, app = tuner.sim, tuner.app
     app.sliders["K"].value = 23400.0  # a non-default state to protect
     tab = tuner.client()
@@ -39,8 +40,6 @@ def test_app_bad_import_is_refused_and_changes_nothing(tuner):
 
 def test_app_export_then_import_restores_the_state(tuner):
     """Export (download to the tab) -> change things -> import the file: same state."""
-    from app.io.presets import parse_preset, preset_to_toml
-
     sim, app = tuner.sim, tuner.app
     app.sliders["K"].value = 45600.0
     app.sliders["F"].value = 12.5
@@ -74,9 +73,6 @@ def test_app_export_then_import_restores_the_state(tuner):
 def test_app_export_formats_and_the_bumpless_checkbox(tuner):
     """The Export's format choice downloads that format (it loads back to the same state);
     the bumpless-retune checkbox switches every lane's servo and is exported."""
-    from app.io.export import parse_json, parse_yaml
-    from app.io.presets import preset_to_toml
-
     sim, app = tuner.sim, tuner.app
     app.retune_checkbox.value = True
     assert sim.retune == "bumpless" and sim.lanes[0].lane.servo.retune == "bumpless"
@@ -101,9 +97,6 @@ def test_app_export_formats_and_the_bumpless_checkbox(tuner):
 
 
 def test_app_imports_a_yaml_export(tuner):
-    from app.io.export import export_text
-    from app.io.presets import load_preset
-
     sim, app = tuner.sim, tuner.app
     text = export_text(load_preset("exp4"), "yaml")
     tab = tuner.client()

@@ -6,6 +6,8 @@ from __future__ import annotations
 from app_util import Tuner
 from browser_util import REPO, FakeViserClient, ServerProcess, free_port, wait_until
 
+from app.server.app import serve
+
 
 def test_cli_serve_answers_and_a_bad_preset_is_one_line():
     """`python -m app serve --port P --rerun off` serves the page and streams the scene;
@@ -36,8 +38,6 @@ def test_rerun_that_cannot_start_says_why_in_the_panel(monkeypatch):
     """`serve --rerun spawn` where no window can open: the panel's rerun line says rerun is not
     running and why, and the page, the scene and the simulation work as without rerun."""
     import urllib.request
-
-    from app.server.app import serve
 
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)

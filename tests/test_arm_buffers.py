@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from app.run import kernel_buffers as kb
 from plants import arm_buffers as ab
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -52,20 +53,16 @@ def test_the_scan_sees_a_bare_index():
 
 
 def test_servo_rows_are_distinct_and_fill_the_buffers():
-    from app.run import kernel_buffers as sb
-
-    cp = [v for k, v in vars(sb).items() if k.startswith("CP_") and k not in
+    cp = [v for k, v in vars(kb).items() if k.startswith("CP_") and k not in
           ("CP_TAU_STAR", "CP_SIGMA", "CP_A")]
-    blocks = [r for o in (sb.CP_TAU_STAR, sb.CP_SIGMA, sb.CP_A) for r in range(o, o + sb.N_HIST)]
-    assert sorted(cp + blocks) == list(range(sb.N_CP))
-    cs = [r for o in (sb.CS_A, sb.CS_PD, sb.CS_E) for r in range(o, o + sb.N_LAGS)] + [sb.CS_V_D]
-    assert sorted(cs) == list(range(sb.N_CS))
-    assert sb.N_C == sb.N_CP + sb.N_CS + 1
+    blocks = [r for o in (kb.CP_TAU_STAR, kb.CP_SIGMA, kb.CP_A) for r in range(o, o + kb.N_HIST)]
+    assert sorted(cp + blocks) == list(range(kb.N_CP))
+    cs = [r for o in (kb.CS_A, kb.CS_PD, kb.CS_E) for r in range(o, o + kb.N_LAGS)] + [kb.CS_V_D]
+    assert sorted(cs) == list(range(kb.N_CS))
+    assert kb.N_C == kb.N_CP + kb.N_CS + 1
 
 
 def test_task_slots_are_distinct_and_inside_the_buffers():
-    from app.run import kernel_buffers as kb
-
     wide = {"TP_C_A": 6, "TP_C_B": 6, "TP_GRASP": 3, "TS_X_D": 3, "TS_R_D": 9, "TS_V_D": 3,
             "TS_W_D": 3, "TS_IK_VECTOR": 6}
     for prefix, size in (("TP_", kb.N_TP), ("TS_", kb.N_TS)):

@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 
 from app.experiments import exp4
+from plants.hand import Circle
 
 
 @pytest.fixture(scope="module")
@@ -80,8 +81,6 @@ def test_cli_refuses_bad_duration(capsys):
 
 
 def test_circle_distance():
-    from plants.hand import Circle
-
     c = Circle(center=(0.0, 0.0, 1.0), radius=0.1, normal=(0.0, 0.0, 1.0))
     x = np.array([[0.1, 0.0, 1.0], [0.0, 0.0, 1.0], [0.0, 0.13, 1.04]])
     np.testing.assert_allclose(exp4.circle_distance(x, c), [0.0, 0.1, 0.05], atol=1e-12)

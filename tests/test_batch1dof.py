@@ -12,6 +12,8 @@ import numpy as np
 import pytest
 from run_util import assert_same_traces, exp1_lanes
 
+from app.bench import batch as bench_batch
+from app.bench import runner
 from app.experiments.common import (
     PAPER_GAINS,
     ConstantSchedule,
@@ -173,9 +175,6 @@ def test_warm_up_returns_the_time_it_took():
 
 
 def test_bench_section_reports_lane_steps_per_second_with_its_target():
-    from app.bench import batch as bench_batch
-    from app.bench import runner
-
     ctx = runner.BenchContext(quick=True, repeats=1, scale=0.05)
     rows = bench_batch.many_lanes_section(ctx)
     assert [r.name.split(", ")[1] for r in rows] == ["Exp I on the pole", "Exp I on the rubber"]

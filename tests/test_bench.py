@@ -7,8 +7,9 @@ import re
 
 import pytest
 
-from app.bench import core, runner
+from app.bench import core, runner, server, task
 from app.bench.runner import BenchContext, Row
+from controllers import Gains, make_controller
 
 
 @pytest.fixture
@@ -30,8 +31,6 @@ def test_floor_is_the_same_law_as_the_product(tiny):
 
 
 def test_floor_loop_matches_controller_step_scalar():
-    from controllers import Gains, make_controller
-
     seq = core._inputs(3000)
     ctrl = make_controller("psmc2+aff", Gains(**core.PAPER_GAINS), core.DT, 1)
     ctrl.reset([seq[0][0]], [seq[0][1]])
@@ -98,8 +97,6 @@ def test_main_rejects_bad_repeats(capsys):
 def test_serve_cpu_probe_measures_a_playing_compare_server():
     """The serve-process probe starts serve(compare=True) with no tab open, and what it
     measures is that process simulating its three lanes (CPU time > 0, time advancing)."""
-    from app.bench import server
-
     r = server.serve_cpu("off", compare=True, seconds=1.0, warm=1.0)
     assert r["lanes"] == 3 and r["clients"] == 0 and not r["rerun"]
     assert r["cpu"] > 0.0 and r["wall"] >= 1.0
@@ -107,8 +104,6 @@ def test_serve_cpu_probe_measures_a_playing_compare_server():
 
 
 def test_task_space_section_reports_the_ratio_to_the_joint_step(tiny):
-    from app.bench import task
-
     rows = task.task_section(tiny)
     by_name = {r.name: r for r in rows}
     step = by_name["task-space closed-loop step"]

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
+from app.bench import fit
 from app.bench.runner import EXTENSION_MODULES, BenchContext
 
 
 def test_fit_section_times_both_plants():
-    from app.bench import fit
-
     rows = fit.fit_section(BenchContext(quick=True, repeats=1, scale=0.01))
     assert [r.section for r in rows] == ["fit", "fit"]
     assert all(r.value > 0 and r.unit == "s" and "(--quick)" in r.name for r in rows)

@@ -15,6 +15,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from app import c_reference as cref
+from app.bench import c_step
+from app.bench.runner import BenchContext
+from app.experiments.exp4 import exp4_setup
+from app.io.presets import build_lanes, load_preset
 from controllers import VARIANTS, Admittance, GainError, Gains, make_controller
 
 TOL = 1e-12
@@ -56,8 +60,6 @@ def test_header_and_example_compile_pedantic_and_the_example_settles(tmp_path):
 
 def _closed_loop_1dof(lib, name, variant, retune="paper", switch=None):
     """Exp. I with the C in the loop; returns (max |Δτ|/F, max |Δp_d|, saturated fraction)."""
-    from app.io.presets import build_lanes, load_preset
-
     pr = load_preset(name)
     lane = build_lanes(pr, variants=[variant])[0]
     lane.reset()
@@ -110,8 +112,6 @@ def test_exp1_retune_c_equals_python(lib, retune):
 
 def test_exp4_six_joints_c_equals_python(lib):
     """Exp. IV's UR5 (Table I, per-joint gains), virtual object in the URDF limits."""
-    from app.experiments.exp4 import exp4_setup
-
     setup = exp4_setup(vo_limits=True)
     circle = setup.circle
     dt = 1e-3
@@ -276,9 +276,6 @@ def test_check_zero_pid_and_bad_dt(lib):
 
 
 def test_bench_section_reports_the_c_next_to_the_python():
-    from app.bench import c_step
-    from app.bench.runner import BenchContext
-
     ctx = BenchContext(quick=True, repeats=1, scale=0.01)
     rows = c_step.c_reference_section(ctx)
     names = [r.name for r in rows]

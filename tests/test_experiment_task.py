@@ -22,6 +22,7 @@ import warnings
 import numpy as np
 import pytest
 
+from app.cli import EXPERIMENTS
 from app.experiments import task
 from app.run import task_kernel
 
@@ -91,6 +92,4 @@ def test_cli_refuses_bad_input():
 
 
 def test_console_script_knows_the_experiment():
-    from app.cli import EXPERIMENTS
-
     assert "task" in EXPERIMENTS

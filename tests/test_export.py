@@ -13,6 +13,7 @@ from app.cli import main
 from app.io.export import FORMATS, export_text, write_export
 from app.io.presets import PresetError, list_presets, load_preset, preset_to_toml
 from controllers import GAIN_FIELDS
+from plants.arm import load_robot
 
 
 @pytest.mark.parametrize("name", list_presets())
@@ -27,8 +28,6 @@ def test_round_trip_is_the_identity(tmp_path, name, fmt):
 
 
 def test_yaml_is_a_ros2_parameter_file(tmp_path):
-    from plants.arm import load_robot
-
     preset = load_preset("default")
     data = yaml.safe_load(export_text(preset, "yaml"))
     assert list(data) == ["psmc2_controller"]
@@ -119,8 +118,6 @@ def test_c_header_compiles_against_the_reference(tmp_path, name):
         assert vo.m == float(np.broadcast_to(preset.virtual_object.m, n)[i])
         if preset.plant["kind"] == "arm" and preset.virtual_object.limits == "urdf":
             # the UR5's URDF limits (its first n joints move)
-            from plants.arm import load_robot
-
             model = load_robot("ur5")[0]
             assert (vo.lower, vo.upper) == (model.lowerPositionLimit[i],
                                             model.upperPositionLimit[i])

@@ -11,6 +11,7 @@ import pytest
 from run_util import assert_same_traces, exp1_lanes
 
 import app.experiments.common as common
+from app.bench import core as bench
 from app.experiments.common import (
     PAPER_GAINS,
     ConstantSchedule,
@@ -266,8 +267,6 @@ def test_run_fused_direct_call_fills_buffers_and_leaves_the_objects_as_step_scal
 
 
 def test_bench_kernel_rows_measure_the_same_trace():
-    from app.bench import core as bench
-
     assert bench._fused_mismatch("psmc2+aff", "pole", "ideal", n=300) == 0.0
     assert bench._fused_mismatch("spid+aff", "rubber", "noisy", n=300) == 0.0
     loop, plant = bench._fused_loop("psmc2+aff", "pole", "ideal")

@@ -18,6 +18,7 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib  # type: ignore[no-redef]
 
+from app.cli import main as cli
 from app.io.presets import load_preset, parse_preset
 from app.logs import read_log
 from app.logs.csvlog import write_csv
@@ -174,8 +175,6 @@ def test_the_loop_fit_then_robust_then_tune_then_export(real_1dof_logs, tmp_path
     """README's loop on a fitted preset: `robust` samples the fitted box (its [uncertainty]
     read through the loader), `tune` returns a preset that loads, and the YAML export of it
     loads back with the same gains."""
-    from app.cli import main as cli
-
     prior, prob = _problem(real_1dof_logs, "csv")
     res = fit(prob, ["mass", "coulomb", "viscous"])
     fitted_path = write_outputs(prob, res, tmp_path / "fit", figure=False, margin=0.15)["toml"]

@@ -5,6 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+import app.io.presets
+import app.map.compute
+import app.run.loop
+import app.sim
+import controllers
 import psmc_tuner
 from psmc_tuner import (
     VARIANTS,
@@ -21,12 +26,6 @@ from psmc_tuner import (
 
 def test_every_public_name_is_the_internal_object():
     """Re-exports, not copies: ``psmc_tuner.X is`` the object the internal modules use."""
-    import app.io.presets
-    import app.map.compute
-    import app.run.loop
-    import app.sim
-    import controllers
-
     assert psmc_tuner.controllers is controllers
     assert psmc_tuner.Simulation is app.sim.Simulation
     assert psmc_tuner.load_preset is app.io.presets.load_preset

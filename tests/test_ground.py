@@ -10,6 +10,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from app.io.presets import parse_preset, preset_to_toml
+from app.sim import Simulation
 from plants import arm_physics
 from plants.arm import Arm, ArmParams
 from plants.task_env import ground_plane
@@ -113,9 +115,6 @@ def test_switching_the_ground_live():
 
 
 def test_simulation_switch_and_export():
-    from app.io.presets import parse_preset, preset_to_toml
-    from app.sim import Simulation
-
     sim = Simulation()
     assert sim.ground and all(sl.plant.ground is not None for sl in sim.lanes)
     sim.set_ground(False)

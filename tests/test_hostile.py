@@ -20,6 +20,19 @@ import pytest
 from browser_util import FakeViserClient, free_port, wait_until
 from hostile_probes import SilentTab, run_probes
 
+from app.io.presets import load_preset, preset_to_toml
+from app.server.guard import (
+    MAX_UPLOADS,
+    NUMBER_BOUNDS,
+    STALL_BYTES,
+    STALL_SECONDS,
+    ClientGuard,
+    Refused,
+    check_value,
+    guard_callback,
+)
+from app.server.panel import PanelMixin
+
 
 @pytest.fixture(scope="module")
 def app(served):
@@ -56,8 +69,6 @@ def test_hostile_clients_change_nothing_and_every_refusal_is_shown(app):
 def test_a_good_upload_and_a_good_value_still_work(app):
     """The gate refuses only what is bad: a valid slider value and a valid preset upload
     from a tab go through as before."""
-    from app.io.presets import load_preset, preset_to_toml
-
     with FakeViserClient(app.server.get_port()) as tab:
         wait_until(lambda: app.server.get_clients(), 20, "the tab to connect")
         app.joint_dropdown.value = "all joints"
@@ -119,8 +130,6 @@ def test_a_tab_may_not_pile_up_abandoned_uploads(app):
     import uuid as uuid_mod
 
     from viser import _messages as m
-
-    from app.server.guard import MAX_UPLOADS
 
     button = app.import_button._impl.uuid
     with FakeViserClient(app.server.get_port()) as tab:
@@ -193,8 +202,6 @@ def _raw_tab(port: int) -> socket.socket:
 def test_a_client_that_never_reads_is_dropped_and_the_others_go_on(app):
     """A connection whose send buffer stays full for the stall time is aborted; a tab
     that reads keeps receiving the whole time and stays connected."""
-    from app.server.guard import STALL_BYTES
-
     app.guard.stall_seconds = 2.0
     try:
         with FakeViserClient(app.server.get_port()) as reader:
@@ -219,8 +226,6 @@ def test_a_client_that_never_reads_is_dropped_and_the_others_go_on(app):
             finally:
                 stuck.close()
     finally:
-        from app.server.guard import STALL_SECONDS
-
         app.guard.stall_seconds = STALL_SECONDS
     _settle(app)
 
@@ -295,8 +300,6 @@ def test_a_broken_callback_still_shows_a_notice(fail_notify, fail_sync):
     """The except path of the callbacks' guard: a functools.partial that raises (no
     __name__: the old guard itself failed there) gives a red notice and a re-sync; a
     ValueError a yellow 'Refused'; a failing notify or re-sync does not escape."""
-    from app.server.guard import guard_callback
-
     rec = _Recorder(fail_notify, fail_sync)
     guard_callback(rec, functools.partial(_boom, RuntimeError, 1))(None)
     guard_callback(rec, functools.partial(_boom, ValueError, 2))(None)
@@ -363,8 +366,6 @@ class _H:
     ("GuiUploadButtonHandle", None, {}, "x", False),
 ])
 def test_check_value(kind, value, kw, sent, ok):
-    from app.server.guard import Refused, check_value
-
     h = _H(kind, value, **kw)
     if ok:
         got = check_value(h, sent)
@@ -380,8 +381,6 @@ def test_check_value(kind, value, kw, sent, ok):
 def test_every_number_widget_of_the_panel_has_a_range(app):
     """No number field falls back to the generic bound: each has its own min/max or an
     entry in NUMBER_BOUNDS (a new field without one fails here)."""
-    from app.server.guard import NUMBER_BOUNDS
-
     for h in app.server.gui._gui_input_handle_from_uuid.values():
         if type(h).__name__ in ("GuiNumberHandle", "GuiVector3Handle", "GuiSliderHandle"):
             own = getattr(h, "min", None) is not None and getattr(h, "max", None) is not None
@@ -393,8 +392,6 @@ def test_a_second_guard_on_a_server_replaces_the_first():
     gives viser its own handlers back."""
     import viser
     from viser import _messages as m
-
-    from app.server.guard import ClientGuard
 
     server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
     try:
@@ -417,8 +414,6 @@ def test_overlapping_syncs_leave_the_callbacks_live():
     callbacks are skipped exactly while one of them is still syncing, and run again after
     (restoring a saved flag left them skipped for good: the hostile suite's load hit it)."""
     import threading
-
-    from app.server.panel import PanelMixin
 
     p = PanelMixin.__new__(PanelMixin)
     p._syncing, p._sync_depth, p._sync_lock = False, 0, threading.Lock()

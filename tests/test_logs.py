@@ -10,10 +10,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from app.io.presets import load_preset
 from app.logs import Log, LogError, read_log, resample
 from app.logs.csvlog import write_csv
 from app.logs.log import check_against
 from app.logs.mcaplog import FLOAT64, JOINT_STATE, MSGDEFS, WRENCH, write_mcap
+from app.logs.record import RecordOptions, record
+from app.logs.replay import replay
+from app.run.loop import Trace
+from app.traces.recording import read_rrd_scalars, save_traces_rrd
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -210,9 +215,6 @@ def test_csv_and_mcap_writers_round_trip(tmp_path):
 
 
 def test_rrd_reader_reads_a_lane_this_tool_wrote(tmp_path):
-    from app.run.loop import Trace
-    from app.traces.recording import save_traces_rrd
-
     n = 30
     t = np.arange(n) * 1e-3
     p = np.column_stack([np.sin(t), np.cos(t)])
@@ -236,10 +238,6 @@ def test_rrd_reader_reads_a_lane_this_tool_wrote(tmp_path):
 
 def test_open_loop_replay_of_a_clean_log_reproduces_it():
     """Same plant, same τ, same start: the replay is the log (the plant is deterministic)."""
-    from app.io.presets import load_preset
-    from app.logs.record import RecordOptions, record
-    from app.logs.replay import replay
-
     preset = load_preset("exp1-pole")
     log = record(preset, RecordOptions(duration=2.0))
     res = replay(log, preset, "open")
@@ -269,7 +267,6 @@ def test_cli_record_show_replay_and_bad_logs(tmp_path):
              "--out", str(tmp_path / "rp"))
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "rp" / "replay.rrd").is_file() and (tmp_path / "rp" / "replay.png").is_file()
-    from app.traces.recording import read_rrd_scalars
 
     ents = read_rrd_scalars(tmp_path / "rp" / "replay.rrd")
     assert "/log/j1/p" in ents and "/sim/j1/p" in ents

@@ -12,7 +12,7 @@ from browser_util import wait_until
 
 from app.io.base_joint import to_1dof_preset
 from app.io.presets import for_robot, load_preset
-from app.map.axes import apply
+from app.map.axes import apply, parse_axis
 from app.map.compute import compute_map
 from controllers import GAIN_FIELDS
 
@@ -43,7 +43,6 @@ def test_the_app_state_maps_like_the_1dof_preset():
     """A map of the translated state equals the map of the 1-DOF preset it came from."""
     one = load_preset("exp1-rubber")
     back = to_1dof_preset(for_robot(one, "ur5"))
-    from app.map.axes import parse_axis
 
     x, y = parse_axis("K:2e4:2e5:3", True, one), parse_axis("m:0.3:3:3", True, one)
     a = compute_map(one, x, y, ["psmc2+aff"], 1.0, executor="serial")

@@ -23,8 +23,10 @@ import numpy as np
 import pytest
 from browser_util import FakeViserClient, wait_until
 
-from app.io.presets import load_preset
+from app.io.presets import for_robot, load_preset
+from app.server.panel_ranges import GAIN_SLIDERS, JOINT_UNITS, gain_range_text
 from app.server.plot_range import KEEP_SHARE, MIN_SPAN, nice_step, y_range
+from app.sim import Simulation
 
 
 # ------------------------------------------------------------------------------ plot ranges
@@ -69,8 +71,6 @@ def test_nan_and_empty_data_keep_a_range():
 
 # ------------------------------------------------------------------------------ exp4 plays
 def test_exp4_played_for_300_s_stops_at_its_duration_without_diverging():
-    from app.sim import Simulation
-
     preset = load_preset("exp4")
     sim = Simulation(preset)
     sim.play()
@@ -90,9 +90,6 @@ def test_exp4_played_for_300_s_stops_at_its_duration_without_diverging():
 
 @pytest.mark.parametrize("name", ["default", "exp1-pole"])
 def test_a_free_hand_or_a_force_schedule_plays_on(name):
-    from app.io.presets import for_robot
-    from app.sim import Simulation
-
     sim = Simulation(for_robot(load_preset(name), "ur5"))
     assert sim.scenario.hand_motion == "none" and sim.scenario_end is None
     sim.advance(sim.scenario.duration + 0.5)
@@ -105,8 +102,6 @@ def test_exp4_long_run_the_wrist_drifts_until_joint_3_loses_its_virtual_object()
     duration: for 100 s joint 3 follows its virtual object within 0.2 rad while the wrist
     (joint 4) drifts by more than 0.5 rad in the hand's null space (the joint-space virtual
     object has no spring); by 125 s joint 3's gap exceeds 1 rad (saturated, unlimited)."""
-    from app.sim import Simulation
-
     sim = Simulation(load_preset("exp4"))
     sim.finished = True  # play past the duration
     q4_0 = float(sim.lanes[0].plant.q[3])
@@ -168,8 +163,6 @@ def test_the_coloured_button_is_the_state_in_force(tuner):
 
 
 def test_a_finished_scenario_says_so_in_the_status(tuner):
-    from app.io.presets import for_robot
-
     sim = tuner.sim
     sim.apply_preset(for_robot(load_preset("exp3"), "ur5"))
     sim.advance(sim.scenario.duration + 1.0)
@@ -190,8 +183,6 @@ def test_a_mode_switch_says_the_lanes_restarted_and_folders_follow_the_mode(tune
 
 
 def test_gain_labels_carry_units_and_hint_and_refusal_state_one_range(tuner):
-    from app.server.panel_ranges import GAIN_SLIDERS, JOINT_UNITS, gain_range_text
-
     for name, s in tuner.sliders.items():
         assert s.label == f"{name} [{JOINT_UNITS[name]}]"
         assert gain_range_text(name) in s.hint

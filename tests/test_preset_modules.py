@@ -8,6 +8,8 @@ import importlib
 
 from test_import_cycles import import_graph, modules
 
+import app.io.presets as facade
+
 #: The preset modules in their import order: each may import only ones before it.
 ORDER = ["app.io.preset_fields", "app.io.preset_uncertainty", "app.io.preset_bounds",
          "app.io.preset_schema", "app.io.preset_build", "app.io.preset_files",
@@ -55,8 +57,6 @@ def _defined(path) -> set[str]:
 
 
 def test_the_facade_re_exports_every_public_name():
-    import app.io.presets as facade
-
     paths = modules()
     for name in ORDER:
         mod = importlib.import_module(name)

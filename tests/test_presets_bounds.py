@@ -28,6 +28,7 @@ from app.io.presets import (
     parse_preset,
     preset_to_toml,
 )
+from plants.arm import load_robot
 
 ROOT = Path(__file__).resolve().parents[1]
 HEAD = '[controller]\nvariant = "psmc2+aff"\n'
@@ -122,8 +123,6 @@ def test_q0_within_the_joint_limits():
     """UR5's joints span ±2π (its URDF); π is inside, 7 rad and 1e308 are not, and a q0
     of the wrong length is refused by its length."""
     import math
-
-    from plants.arm import load_robot
 
     model = load_robot("ur5")[0]
     hi = float(model.upperPositionLimit[0])

@@ -12,7 +12,15 @@ import copy
 import numpy as np
 import pytest
 
-from app.io.presets import PresetError, build_lanes, load_preset, parse_preset, preset_to_toml
+from app.io.presets import (
+    PresetError,
+    build_lanes,
+    load_preset,
+    parse_preset,
+    preset_to_toml,
+    scenario_driver,
+)
+from app.sim import SimInputError, Simulation
 from controllers import GainError, Gains, make_controller
 
 SWITCH = 2250  # t = 2.25 s: f_d = -8 N, the robot pressing the pole, τ unsaturated
@@ -99,8 +107,6 @@ def test_arm_lanes_apply_the_bumpless_rule_in_the_fused_kernel_too():
     """Exp. IV's circle on the UR5 (the app's lanes, compiled kernel): three identical lanes,
     one retuned bumpless, one retuned paper-style, one not at all; at the switch the
     bumpless lane's τ equals the untouched lane's, the paper lane's jumps."""
-    from app.io.presets import scenario_driver
-
     pr = load_preset("exp4")
     lanes = [build_lanes(pr, variants=["psmc2+aff"])[0] for _ in range(3)]
     for lane in lanes:
@@ -128,8 +134,6 @@ def test_arm_lanes_apply_the_bumpless_rule_in_the_fused_kernel_too():
 
 
 def test_simulation_switch_and_export():
-    from app.sim import SimInputError, Simulation
-
     sim = Simulation(load_preset("exp1-pole"))
     assert sim.retune == "paper"
     sim.set_retune("bumpless")

@@ -20,8 +20,15 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
+from browser_util import FakeViserClient, ServerProcess, free_port, wait_until
+from test_drag_and_rest import at_rest, drag
 
+from app.io.presets import PresetError, for_robot, load_preset, preset_from_dict, preset_to_toml
+from app.server.app import serve
+from app.sim import Simulation
 from plants import robots
+from plants.arm import Arm, ArmParamError, ArmParams
+from plants.hand import HandParams, SpringHand
 from plants.robots import RobotError, load_robot, robot_info
 
 REPO = Path(__file__).resolve().parents[1]
@@ -189,8 +196,6 @@ def test_relative_mesh_found_in_a_parent_folder(tmp_path):
 def test_urdf_defaults_are_said_once_and_applied(tmp_path):
     """Limits, efforts and velocities missing: ±π rad / ±0.5 m, 100, π rad/s / 1 m/s; the
     tool frame is the last link; friction and armature zero, the file's when given."""
-    from plants.arm import Arm, ArmParams
-
     dynamics = '<dynamics damping="0.7" friction="0.9"/>'
     text = chain_urdf(3, types=["revolute", "prismatic", "continuous"],
                       limits="<limit/>" + dynamics)
@@ -221,8 +226,6 @@ def test_mjcf_arm_written_here(tmp_path):
     """An MJCF arm: hinge, hinge, slide; the slide's range in metres (pinocchio reads it
     as degrees), the hinge without range unbounded, the file's armature, damping and
     frictionloss in the Arm; M(q0)'s first entry from the inertials by hand."""
-    from plants.arm import Arm, ArmParams
-
     path = write(tmp_path, "three.xml", MJCF)
     model, visual, _ = load_robot(path)
     assert model.nv == 3 and robot_info(path).source == "mjcf"
@@ -293,9 +296,6 @@ def test_cli_refuses_in_one_line_with_status_2(tmp_path, name):
 def test_app_refuses_a_bad_robot_and_keeps_running(tmp_path):
     """A preset naming a floating-base or unparsable robot: a one-line refusal, the
     running simulation (its preset and lanes) unchanged."""
-    from app.io.presets import PresetError, load_preset, preset_from_dict
-    from app.sim import Simulation
-
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         sim = Simulation(robot=str(UR3))
@@ -321,8 +321,6 @@ def test_gain_rule_scales_by_the_joint_inertia_ratio(tmp_path):
     the file's arm over the preset's (armature included), computed here by pinocchio on
     both models; F is kept at least at the preset's F / Coulomb ratio times the file's
     friction; H, J and the virtual object are kept, friction and armature dropped."""
-    from app.io.presets import for_robot, load_preset
-
     preset = load_preset("default")
     plant = preset.plant
     ur5, _, _ = load_robot("ur5")
@@ -360,10 +358,6 @@ def test_gain_rule_scales_by_the_joint_inertia_ratio(tmp_path):
 
 # ------------------------------------------------------------------- serve
 def _served(robot: str, **kwargs):
-    from browser_util import free_port
-
-    from app.server.app import serve
-
     return serve(host="127.0.0.1", port=free_port(), rerun="off", block=False, robot=robot,
                  **kwargs)
 
@@ -380,8 +374,6 @@ def test_serve_with_each_robot(tmp_path, case, capsys):
     """``serve --robot FILE`` (in process, as the command runs it): the page answers, the
     arm is simulated with the file's joints and drawn (a node per visual geometry); the
     robot's notes are printed once and shown in the panel."""
-    from browser_util import FakeViserClient, wait_until
-
     kwargs = {}
     if case == "ur3":
         robot, nv = str(UR3), 6
@@ -428,8 +420,6 @@ def test_psmc_tuner_robot_urdf_starts_the_app(tmp_path):
     """``psmc-tuner --robot path/to/some.urdf`` (a subprocess): the app answers."""
     import urllib.request
 
-    from browser_util import ServerProcess
-
     with ServerProcess("--robot", str(UR3), timeout=240) as server:
         with urllib.request.urlopen(server.url, timeout=30) as r:
             assert r.status == 200
@@ -442,11 +432,6 @@ def test_drags_end_at_rest_on_the_ur3_file():
     """The default preset on the UR3's file (gains by the inertia rule, its q0 given),
     the hand 10 and 25 cm along ±x, ±y, ±z, held 2 s, released 6 s: every drag ends at
     rest (tests/test_drag_and_rest.py's criteria) and the tool followed the hand."""
-    from test_drag_and_rest import at_rest, drag
-
-    from app.io.presets import for_robot, load_preset, preset_from_dict
-    from app.sim import Simulation
-
     d = for_robot(load_preset("default"), str(UR3)).to_dict()
     d["plant"]["q0"] = UR3_Q0
     with warnings.catch_warnings():
@@ -470,11 +455,6 @@ def test_app_import_of_a_robot_file_is_refused_in_the_panel(tmp_path):
     good URDF) is a one-line "Refused" notification in the tab, and the file is never
     opened (a client's preset may name no file on the server); the running simulation is
     unchanged. A preset naming the running robot's own file imports."""
-    from browser_util import FakeViserClient, free_port, wait_until
-
-    from app.io.presets import for_robot, load_preset, preset_to_toml
-    from app.server.app import serve
-
     start = for_robot(load_preset("default"), str(UR3))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -523,9 +503,6 @@ def test_one_joint_robot_is_pulled_round_by_the_hand(tmp_path, backend):
     """One continuous joint (pinocchio hands a 1-column Jacobian back as a vector): the
     hand 5 cm along +y of the tool at (0.3, 0, 0.2) turns the joint positively about z,
     with the acceleration k·0.05·0.3 / (0.01 + 1·0.15²) at the start."""
-    from plants.arm import Arm, ArmParams
-    from plants.hand import HandParams, SpringHand
-
     path = write(tmp_path, "one.urdf", ONE_JOINT)
     hand = SpringHand(HandParams(stiffness=100.0, damping=0.0, max_force=1e3))
     arm = Arm(ArmParams(robot=path, ground=False), hand=hand, backend=backend)
@@ -544,15 +521,11 @@ def test_one_joint_robot_is_pulled_round_by_the_hand(tmp_path, backend):
 
 def test_one_joint_robot_in_the_app(tmp_path):
     """The app's simulation on the one-joint file: a drag moves it, released it rests."""
-    from app.sim import Simulation
-
     path = write(tmp_path, "one.urdf", ONE_JOINT)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         sim = Simulation(robot=path)
     try:
-        from test_drag_and_rest import at_rest, drag
-
         r = drag(sim, "psmc2+aff", 0.1, 1, 1)
         assert at_rest(r) and r["hold_error"] < 0.02, r
     finally:
@@ -560,8 +533,6 @@ def test_one_joint_robot_in_the_app(tmp_path):
 
 
 def test_unknown_tool_frame_names_the_links(tmp_path):
-    from plants.arm import Arm, ArmParamError, ArmParams
-
     path = write(tmp_path, "three.urdf", chain_urdf(3))
     with pytest.raises(ArmParamError, match=r"tool_frame = 'hand' .*l0, l1, l2\)$"):
         Arm(ArmParams(robot=path, tool_frame="hand", ground=False), backend="numpy")

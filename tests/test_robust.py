@@ -12,11 +12,14 @@ import numpy as np
 import pytest
 from run_util import json_without_run_details
 
+from app.experiments import exp4
 from app.experiments.common import run_1dof
 from app.experiments.exp1 import lane_metrics
+from app.io.base_joint import to_1dof_preset
 from app.io.presets import (
     PresetError,
     build_lanes,
+    for_robot,
     hand_motion,
     load_preset,
     parse_preset,
@@ -26,6 +29,8 @@ from app.map import cells
 from app.robust import cli as robust_cli
 from app.robust import uncertainty as unc
 from app.robust.compute import compute_robust
+from plants.arm import ArmParams
+from plants.contact import RubberSheet
 
 
 def _with_table(name: str, table: str):
@@ -104,7 +109,6 @@ def test_apply_sets_what_the_table_names():
     assert (q.plant["mass"], q.plant["coulomb"], q.plant["viscous"]) == (7.5, 3.0, 9.0)
     assert q.environment["stiffness"] == 1e5 and q.sensor["noise_std"] == 0.2
     r = unc.apply(load_preset("exp1-rubber"), {"rubber_factor": 2.0})
-    from plants.contact import RubberSheet
 
     assert r.environment["c1"] == 2.0 * RubberSheet.c1
     assert r.environment["c3"] == 2.0 * RubberSheet.c3
@@ -123,7 +127,6 @@ def test_1dof_samples_equal_single_runs_of_run_1dof_to_the_bit():
     box = unc.make_box(p, ["mass:6:10", "coulomb:5:15", "rubber_factor:0.5:2"])
     s = unc.make_samples(p, box, 11, seed=1)
     res = compute_robust(p, box, s, ["psmc2+aff", "psmc+aff"], duration=1.2, executor="serial")
-    from plants.contact import RubberSheet
 
     for v in ("psmc2+aff", "psmc+aff"):
         for i in (0, 3, 10):
@@ -146,9 +149,6 @@ def test_1dof_samples_equal_single_runs_of_run_1dof_to_the_bit():
 
 
 def test_exp4_samples_equal_the_experiment_runner_to_the_bit():
-    from app.experiments import exp4
-    from plants.arm import ArmParams
-
     p = load_preset("exp4")
     box = unc.make_box(p, ["coulomb:0.5:1.5"])
     s = unc.make_samples(p, box, 3)
@@ -227,9 +227,6 @@ def test_cli_bad_input_is_one_line_and_exit_2(args, words, capsys, tmp_path):
 
 
 def test_the_table_follows_the_base_joint_translation():
-    from app.io.base_joint import to_1dof_preset
-    from app.io.presets import for_robot
-
     one = _with_table("exp1-rubber", "mass = [6, 10]\ncoulomb = [5, 15]\nviscous = [2.5, 20]\n")
     arm = for_robot(one, "ur5")  # loads in the app: mass has no arm name and is left out
     assert arm.uncertainty == {"coulomb": (0.5, 1.5), "viscous": (0.5, 4.0)}

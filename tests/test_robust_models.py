@@ -14,8 +14,14 @@ from app.experiments.common import run_1dof
 from app.experiments.exp1 import lane_metrics
 from app.io.presets import build_lanes, hand_motion, load_preset, parse_preset, preset_to_toml
 from app.map import cells
+from app.map.executors import LocalExecutor, SerialExecutor
 from app.robust import uncertainty as unc
 from app.robust.compute import compute_robust
+from app.robust.tune import TuneSetup, evaluate, split_size
+from app.run.arm_lanes import make_arm_lane, run_arm
+from app.run.loop import Lane
+from app.run.loop import run as loop_run
+from controllers import Gains
 from plants.arm import Arm, ArmParamError, ArmParams
 
 G = 9.81
@@ -141,9 +147,6 @@ def test_robust_over_the_payload_on_exp4():
 def test_a_trial_cut_across_workers_equals_one_serial_chunk():
     """tune cuts each trial's samples in one chunk per worker (split_size): the labels and
     metrics are those of one serial chunk, to the bit."""
-    from app.map.executors import LocalExecutor, SerialExecutor
-    from app.robust.tune import TuneSetup, evaluate, split_size
-
     p = load_preset("exp1-rubber")
     box = unc.make_box(p, ["mass:6:10", "coulomb:5:15"])
     setup = TuneSetup(p, box, unc.make_samples(p, box, 9, seed=3), ("K", "m"), (0.25, 4.0),
@@ -163,11 +166,6 @@ def test_a_trial_cut_across_workers_equals_one_serial_chunk():
 def test_every_arm_path_carries_the_payload_alike():
     """The fused lane (numba), the numpy backend and a plain Lane through app.run.loop give
     the same traces with a payload, and they differ from the arm without one."""
-    from app.run.arm_lanes import make_arm_lane, run_arm
-    from app.run.loop import Lane
-    from app.run.loop import run as loop_run
-    from controllers import Gains
-
     gains = Gains(K=np.full(6, 5000.0), B=np.full(6, 50.0), L=np.full(6, 1000.0), M=1.0,
                   H=0.2, J=0.01, F=np.array([40.0, 40.0, 20.0, 8.0, 8.0, 8.0]))
     params = ArmParams(payload=2.0)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from browser_util import wait_until
 
-from app.io.presets import load_preset
+from app.io.presets import load_preset, parse_preset, preset_to_toml
 from app.robust.compute import compute_robust
 from app.server import robust_tab
 
@@ -89,8 +89,6 @@ def test_map_tab_notice_without_contact_and_its_offer(app):
 
 
 def test_ranges_start_from_the_preset_table():
-    from app.io.presets import parse_preset, preset_to_toml
-
     p = parse_preset(preset_to_toml(load_preset("exp1-pole"))
                      + "\n[uncertainty]\nmass = [6, 10]\nstiffness = [1e5, 4e5]\n")
     f = robust_tab.factors_from_table(p)

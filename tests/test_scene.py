@@ -9,7 +9,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from app.server.scene import _wxyz, _wxyz_batch, set_props
+from app.server.scene import FORCE_SCALE, ArmsView, MarksView, _wxyz, _wxyz_batch, set_props
+from app.traces.viewer_process import free_port as _free_port
+from plants.arm import load_robot
 
 
 def test_wxyz_batch_equals_pinocchios_quaternion_up_to_sign():
@@ -29,8 +31,6 @@ def test_wxyz_batch_equals_pinocchios_quaternion_up_to_sign():
 @pytest.fixture()
 def server():
     import viser
-
-    from app.traces.viewer_process import free_port as _free_port
 
     with contextlib.redirect_stdout(io.StringIO()):
         srv = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
@@ -64,9 +64,6 @@ def test_set_props_stores_like_the_setters_and_sends_one_message(server, monkeyp
 def test_compiled_link_poses_equal_pinocchios_geometry_placements(server, robot):
     """The arms are posed by the plant's compiled chain when it is a revolute serial chain:
     the same link placements as pinocchio's updateGeometryPlacements (to float32)."""
-    from app.server.scene import ArmsView
-    from plants.arm import load_robot
-
     model, visual, _ = load_robot(robot)
     offsets = np.array([[0.0, -1.0, 0.0], [0.0, 0.5, 0.2]])
     view = ArmsView(server.scene, model, visual, offsets)
@@ -89,8 +86,6 @@ def test_compiled_link_poses_equal_pinocchios_geometry_placements(server, robot)
 def test_hand_marks_of_all_lanes_in_few_messages(server, monkeypatch):
     """Springs and targets of every lane are one node each (one message a frame), arrows one
     per lane; a frame where nothing moved sends nothing; released hands hide the marks."""
-    from app.server.scene import FORCE_SCALE, MarksView
-
     offsets = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
     marks = MarksView(server.scene, offsets)
     sent = []

@@ -11,6 +11,7 @@ from run_util import exp1_lanes
 from app.experiments.common import (
     run_1dof,
 )
+from app.map.cells import contact_metrics
 from app.run import batch1dof
 from plants.sensor import ForceSensor, SensorError, SensorParams
 
@@ -77,8 +78,6 @@ def test_a_delay_makes_the_contact_loop_less_stable():
     """On the stiff pole the admittance (40) closes a loop through the contact force:
     delaying f by d samples takes phase out of it, so the force error after the f_d steps
     grows with d and, far enough, the robot bounces off the pole."""
-    from app.map.cells import contact_metrics
-
     rms, lost = [], []
     for d in (0, 2, 5):
         (tr,) = run_1dof(_lanes("pole", SensorParams(delay=d), ("psmc2+aff",)), 3.0,

@@ -17,6 +17,14 @@ from pathlib import Path
 import pytest
 from browser_util import free_port
 
+import app.server.bind as bind
+import app.traces.live as live
+import app.traces.viewer_process as viewer_process
+from app.server.app import serve
+from app.server.bind import check_bind, check_memory, is_loopback, machine_memory
+from app.traces.common import rerun_binary
+from app.traces.no_analytics import analytics_off_env
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -73,8 +81,6 @@ def test_a_short_token_is_refused():
 
 def test_check_bind_and_memory_units():
     """The helpers directly: loopback detection, a free port binds, sizes convert."""
-    from app.server.bind import check_bind, check_memory, is_loopback, machine_memory
-
     assert is_loopback("127.0.0.1") and is_loopback("::1") and is_loopback("localhost")
     assert not is_loopback("0.0.0.0") and not is_loopback("192.0.2.1")
     check_bind("127.0.0.1", 0)
@@ -91,9 +97,6 @@ def test_check_bind_and_memory_units():
 def test_the_rerun_viewer_is_started_with_analytics_off(tmp_path):
     """``rerun analytics config`` run with the viewer's environment reports analytics
     disabled, and nothing is written under the (empty) home directory."""
-    from app.traces.common import rerun_binary
-    from app.traces.no_analytics import analytics_off_env
-
     exe = rerun_binary()
     assert exe is not None, "rerun-sdk's rerun binary is missing"
     home = tmp_path / "home"
@@ -113,10 +116,6 @@ def test_the_rerun_viewer_is_started_with_analytics_off(tmp_path):
 def test_both_viewer_children_get_the_analytics_off_environment(mode, monkeypatch):
     """The web viewer's server (``--rerun serve``) and the native viewer (``spawn``) are
     started with analytics_off_env's XDG folders (Popen stopped there: no viewer runs)."""
-    import app.traces.live as live
-    import app.traces.viewer_process as viewer_process
-    from app.traces.no_analytics import analytics_off_env
-
     seen = []
 
     def popen(*args, **kwargs):
@@ -137,9 +136,6 @@ def test_off_loopback_a_token_is_generated_printed_and_required(monkeypatch, cap
     """serve() on an address it takes for non-loopback (patched: binding 0.0.0.0 in a test
     would expose it) generates a token, prints it, and the app's guard requires it."""
     import re
-
-    import app.server.bind as bind
-    from app.server.app import serve
 
     monkeypatch.setattr(bind, "is_loopback", lambda host: False)
     app = serve(host="127.0.0.1", port=free_port(), rerun="off", block=False)

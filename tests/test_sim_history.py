@@ -15,7 +15,11 @@ import threading
 import numpy as np
 from browser_util import free_port
 
+from app.run.arm_lanes import KernelSample
 from app.run.loop import StepSample
+from app.server.app import TunerApp
+from app.server.panel import PanelMixin
+from app.server.panel_ranges import PLOT_SIGNALS, PLOT_WINDOW
 from app.sim import History, SimConfig, Simulation
 
 DT = 1e-3
@@ -87,8 +91,6 @@ def test_plotted_time_axis_increases_and_spans_the_window_while_the_sim_runs_beh
     """The sim thread runs at 10× real time (more than this machine can: it misses
     samples) and logs to a live stream while this thread reads the plots' history, as
     the display thread does, and feeds it to the panel's plot code."""
-    from app.server.panel import PanelMixin
-
     class Plot:
         def __init__(self) -> None:
             self.data = None
@@ -131,9 +133,6 @@ def test_the_page_plots_a_fixed_window_ending_now():
     is re-created, so an auto range could show far more than the window."""
     import viser
 
-    from app.server.app import TunerApp
-    from app.server.panel_ranges import PLOT_SIGNALS, PLOT_WINDOW
-
     server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
     sim = Simulation()
     try:
@@ -156,10 +155,6 @@ def test_the_page_plots_a_fixed_window_ending_now():
 def test_kernel_samples_are_stacked_block_by_block_to_the_same_rows():
     """Samples of the compiled arm lanes carry their signals as one block; the ring stacks
     the blocks and stores the same rows as it does from plain samples of the same values."""
-    from app.run.arm_lanes import KernelSample
-    from app.run.loop import StepSample
-    from app.sim.history import History
-
     rng = np.random.default_rng(3)
     fast, plain = History(300, 4), History(300, 4)
     for k in range(700):  # wraps the ring twice, in chunks and a partial chunk

@@ -10,13 +10,13 @@ import pytest
 from app_util import assert_same_gains, joint_values, lane_snap
 from browser_util import wait_until
 
+from app.sim import Simulation
+
 
 @pytest.fixture(scope="module")
 def shared_sim():
     """One Simulation for the refusal tests: a refused value changes nothing, so they can
     share it (a wrongly accepted one fails its own test first)."""
-    from app.sim import Simulation
-
     s = Simulation()
     yield s
     s.stop()

@@ -14,6 +14,7 @@ from app.run.task_ik import (
     DifferentialIK,
     IKParamError,
     IKParams,
+    dls_damping,
     dls_solve,
     hold_pose,
     pose_error,
@@ -116,8 +117,6 @@ def test_dls_is_the_pseudo_inverse_away_from_singularities(arm):
 
 
 def test_damping_is_bounded_and_continuous_in_sigma_min():
-    from app.run.task_ik import dls_damping
-
     s = np.linspace(0.0, 0.3, 3001)
     lam2 = np.array([dls_damping(v, 0.2, 0.15) for v in s])
     assert lam2[0] == pytest.approx(0.04) and np.all(lam2[s >= 0.15] == 0.0)

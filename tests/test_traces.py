@@ -17,7 +17,9 @@ from app import traces as R
 from app.bench import traces as bench_traces
 from app.bench.soak import stop_process
 from app.run.loop import Trace
+from app.server.app import make_live
 from app.traces import live
+from controllers import LABELS
 
 SIGNALS = ("tau", "f", "f_d", "p", "p_d", "sigma", "saturated")
 
@@ -507,17 +509,13 @@ def test_cli_bad_rerun_memory_is_one_line_even_with_rerun_off():
 def test_serve_hands_rerun_memory_to_the_stream(monkeypatch):
     import types
 
-    import app.traces
-    from app.server.app import make_live
-    from controllers import LABELS
-
     seen = {}
 
     class Recorder:
         def __init__(self, mode, **kwargs):
             seen.update(kwargs, mode=mode)
 
-    monkeypatch.setattr(app.traces, "LiveStream", Recorder)
+    monkeypatch.setattr(R, "LiveStream", Recorder)
     preset = types.SimpleNamespace(variant=next(iter(LABELS)))
     live, error = make_live("serve", preset, memory="64MiB")
     assert error is None and seen["mode"] == "serve" and seen["server_memory_limit"] == "64MiB"

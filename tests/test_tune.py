@@ -10,6 +10,7 @@ import json
 import numpy as np
 import pytest
 
+from app.cli import main as cli_main
 from app.io.presets import load_preset
 from app.robust import tune
 from app.robust import uncertainty as unc
@@ -41,7 +42,6 @@ def test_tuner_finds_the_optimum_of_an_exhaustive_grid(tmp_path):
 def test_tuned_toml_passes_the_preset_check_and_holds_the_best_gains(tmp_path, capsys):
     setup = _setup(budget=6)
     data = tune.run_tune(setup, tmp_path, executor="serial", progress=False)
-    from app.cli import main as cli_main
 
     assert cli_main(["preset", "check", str(tmp_path / "tuned.toml")]) == 0
     assert "OK" in capsys.readouterr().out

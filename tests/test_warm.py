@@ -15,7 +15,8 @@ from pathlib import Path
 import pytest
 
 from app.run import warm
-from plants import _numba_cache
+from app.server import app as server_app
+from plants import _numba_cache, arm_physics
 
 numba = pytest.importorskip("numba")
 ROOT = Path(__file__).resolve().parents[1]
@@ -44,7 +45,6 @@ def _project_kernels():
 
 
 def test_every_kernel_is_cached_on_disk_and_compiled_by_its_modules_warm_up():
-    from plants import arm_physics
     if not arm_physics.AVAILABLE:
         pytest.skip("numba disabled (PSMC_TUNER_NUMBA=0)")
     kernels = _project_kernels()
@@ -217,8 +217,6 @@ def test_warm_all_says_what_it_compiles_and_the_time_left_then_loads(tmp_path, m
 
 
 def test_serve_warms_the_kernels_before_it_builds_the_simulation(monkeypatch):
-    from app.server import app as server_app
-
     calls = []
 
     class Stop(Exception):
@@ -249,8 +247,6 @@ def test_warm_all_times_a_warm_up_that_returns_nothing(monkeypatch):
     formatting it, leaving the kernels after it uncompiled)."""
     import sys
     import types
-
-    from app.run import warm
 
     calls = []
     fake = types.ModuleType("fake_cold_kernels")
