@@ -7,6 +7,9 @@ own top level: keeping it lazy then saves that cost for whoever imports the encl
 server no matplotlib until a figure is drawn). Every other import inside a function, first
 party, third party or standard library, belongs at the module's top.
 
+In ``tests/`` the rule is simpler (below): every first-party import at the top, bar a short
+allow-list.
+
 "Pulls in" is read statically from the import graph (``ast``, no import is run): the
 module-level imports of a module (also in its class bodies and module-level ``if``/``try``, not
 under ``if TYPE_CHECKING:``), those of the packages above it (importing ``app.run.loop`` runs
@@ -258,3 +261,108 @@ def test_the_quick_commands_stay_light():
     loads numpy (the gains' arrays) but no robot model, compiler, viewer or plot."""
     assert _loaded_by("--help") == set()
     assert _loaded_by("preset", "check", "exp1-pole") == {"numpy"}
+
+
+# ------------------------------------------------------------------------------------ tests/
+# In the tests, import time does not matter: pytest imports every test module when it collects
+# them. So every first-party import (the packages, and the helper modules beside this file,
+# ``from browser_util import ...``) goes at the test module's top, and the exceptions are only
+# a test that checks what an import itself does (it reloads a module, sets an environment
+# variable before importing, or looks at what an import loads) or a first-party module that
+# loads an optional dependency at its top (imported after ``pytest.importorskip``). Code run in a
+# subprocess is a string, not seen here.
+
+TESTS = ROOT / "tests"
+
+#: ``"file.py:function"`` -> why that test function imports first-party code inside itself:
+#: (a) it checks the import's own behaviour or a module's state at import, (b) the module
+#: imported loads an optional dependency. None needs it today; keep the list short.
+TESTS_ALLOWED: dict[str, str] = {}
+
+
+def _first_party_of_tests(tests: Path, packages: tuple[str, ...]) -> set[str]:
+    return set(packages) | {p.stem for p in tests.glob("*.py")}
+
+
+def _in_function_imports(tree: ast.AST):
+    """``(node, qualified name of the enclosing function)`` for each import inside a function
+    (not under ``if TYPE_CHECKING:``)."""
+    out = []
+
+    def visit(node: ast.AST, scope: tuple[str, ...], in_function: bool) -> None:
+        for child in ast.iter_child_nodes(node):
+            if _is_type_checking(child):
+                continue
+            if isinstance(child, (ast.Import, ast.ImportFrom)) and in_function:
+                out.append((child, ".".join(scope)))
+            if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+                visit(child, scope + (child.name,),
+                      in_function or not isinstance(child, ast.ClassDef))
+            elif isinstance(child, ast.Lambda):
+                visit(child, scope + ("<lambda>",), True)
+            else:
+                visit(child, scope, in_function)
+
+    visit(tree, (), False)
+    return out
+
+
+def _roots(node: ast.Import | ast.ImportFrom) -> list[str]:
+    """The top-level names an import statement loads from (``.x`` for a relative one)."""
+    if isinstance(node, ast.Import):
+        return [alias.name.split(".")[0] for alias in node.names]
+    return ["." * node.level + (node.module or "").split(".")[0]]
+
+
+def violations_in_tests(tests: Path = TESTS, packages: tuple[str, ...] = PACKAGES,
+                    allowed: dict[str, str] = TESTS_ALLOWED) -> tuple[list[str], list[str]]:
+    """``(violations, stale)``: one line per first-party import inside a test function that is
+    not allowed, and the entries of ``allowed`` that name no such import (any more)."""
+    ours = _first_party_of_tests(tests, packages)
+    out, used = [], set()
+    for path in sorted(tests.glob("*.py")):
+        for node, function in _in_function_imports(ast.parse(path.read_text(), str(path))):
+            if not any(r in ours or r.startswith(".") for r in _roots(node)):
+                continue
+            key = f"{path.name}:{function}"
+            if key in allowed:
+                used.add(key)
+                continue
+            out.append(f"{path.relative_to(tests.parent)}:{node.lineno}: `{ast.unparse(node)}` "
+                       f"inside {function}: move it to the module's top (or, if the test checks "
+                       "what the import does, add it to TESTS_ALLOWED in "
+                       "tests/test_imports_at_top.py with the reason)")
+    return out, sorted(set(allowed) - used)
+
+
+def test_first_party_imports_of_the_tests_are_at_the_top():
+    found, stale = violations_in_tests()
+    assert not found, f"{len(found)} imports belong at the top:\n" + "\n".join(found)
+    assert not stale, f"TESTS_ALLOWED names no in-function import at {stale}"
+
+
+def test_the_tests_rule_catches_a_violation(tmp_path):
+    """A first-party import (a package of ours, or a helper beside the tests) inside a test,
+    a fixture or a helper class's method is caught with its file and line; one at the top, a
+    third-party or standard-library one, one under TYPE_CHECKING and an allowed function's are
+    not; an allowed entry that names no such import is stale."""
+    (tmp_path / "helper_util.py").write_text("import json\n")
+    (tmp_path / "test_a.py").write_text(
+        "import pkg\nfrom helper_util import json\n\n\n"
+        "def test_x():\n    from pkg import mod\n"            # line 6: caught
+        "def test_y():\n    import numpy, os\n"              # line 8: not ours
+        "def test_z():\n    from helper_util import json\n"  # line 10: a helper: caught
+        "class K:\n    def m(self):\n        import pkg.sub\n"  # line 13: caught
+        "def fix():\n    def inner():\n        import pkg\n"     # line 16: caught
+        "def allowed():\n    import pkg\n"                      # line 18: allowed
+        "from typing import TYPE_CHECKING\n"
+        "def typed():\n    if TYPE_CHECKING:\n        import pkg\n")  # line 22: not loaded
+    allowed = {"test_a.py:allowed": "(a)", "test_a.py:test_y": "(a)"}
+    found, stale = violations_in_tests(tmp_path, ("pkg",), allowed)
+    where = [line.split(": ")[0] for line in found]
+    assert where == [f"{tmp_path.name}/test_a.py:{n}" for n in (6, 10, 13, 16)], found
+    assert "inside K.m" in found[2] and "inside fix.inner" in found[3]
+    assert "move it to the module's top" in found[0]
+    assert stale == ["test_a.py:test_y"]
+    assert violations_in_tests(tmp_path, ("pkg",), {})[0][-1].startswith(
+        f"{tmp_path.name}/test_a.py:18:")

@@ -7,7 +7,7 @@ import warnings
 import numpy as np
 import pytest
 
-from app.experiments.exp4 import F_UR5, exp4_setup
+from app.experiments.exp4 import F_UR5, circle_distance, exp4_setup
 from app.run.arm_lanes import run_arm
 from app.run.task_jt import AxisServos, make_jt_lane, task_gains
 from app.run.task_space import TaskObject
@@ -98,7 +98,6 @@ def test_psmc2_follows_the_circle_in_the_transpose_jacobian_form(circle_run):
     lane, _, _, setup = circle_run
     circle = setup.circle
     x = lane.plant.tool_position()
-    from app.experiments.exp4 import circle_distance
 
     assert circle_distance(x[None], circle)[0] < 0.03
 

@@ -9,10 +9,11 @@ import numpy as np
 import pytest
 
 from app.experiments.exp4 import exp4_setup
+from app.run import joint_servo_kernel as ak
 from app.run import task_kernel as tk
-from app.run.arm_lanes import ArmLane, run_arm
+from app.run.arm_lanes import ArmLane, make_arm_lane, run_arm
 from app.run.task_space import TaskObject, TaskSpaceLane, make_task_lane, orientation_drift
-from controllers import CartesianAdmittance, Gains
+from controllers import Admittance, CartesianAdmittance, Gains
 
 pytestmark = pytest.mark.skipif(not tk.AVAILABLE, reason="numba is not installed")
 
@@ -112,8 +113,6 @@ def test_a_drag_along_x_moves_the_tool_along_x(setup, backend):
 
 def test_joint_space_lane_bends_the_same_drag(setup):
     """The reason for task space: the joint-space object swings the tool off the line."""
-    from app.run.arm_lanes import make_arm_lane
-
     lane = make_arm_lane("psmc2+aff", setup.gains, setup.virtual_object,
                          arm_params=setup.arm_params, hand=setup.hand)
     lane.reset()
@@ -200,7 +199,6 @@ def test_live_parameters_are_picked_up(setup):
 def test_task_lane_is_an_arm_lane_and_refuses_a_joint_object(setup):
     lane = _lane(setup)
     assert isinstance(lane, ArmLane) and isinstance(lane, TaskSpaceLane)
-    from controllers import Admittance
 
     with pytest.raises(TypeError, match="CartesianAdmittance"):
         TaskSpaceLane("x", lane.servo, Admittance(1.0, 1.0, 1e-3, 6), lane.plant)
@@ -210,8 +208,6 @@ def test_task_lane_sample_is_task_lane_step_on_the_lane_buffers(setup):
     """app.run.task_kernel.task_lane_sample (what TaskSpaceLane.step calls, on the lane's
     three buffers) gives, bit for bit, what task_lane_step gives on the same state and
     inputs passed as separate arrays; the state is updated in place."""
-    from app.run import joint_servo_kernel as ak
-
     lane = _lane(setup)
     lane.reset()
     arm = lane.plant
