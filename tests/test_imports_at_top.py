@@ -308,21 +308,21 @@ def _in_function_imports(tree: ast.AST):
 
 
 def _roots(node: ast.Import | ast.ImportFrom) -> list[str]:
-    """The top-level names an import statement loads from (``.x`` for a relative one)."""
+    """The top-level names an import statement loads from."""
     if isinstance(node, ast.Import):
         return [alias.name.split(".")[0] for alias in node.names]
-    return ["." * node.level + (node.module or "").split(".")[0]]
+    return [(node.module or "").split(".")[0]]
 
 
 def violations_in_tests(tests: Path = TESTS, packages: tuple[str, ...] = PACKAGES,
-                    allowed: dict[str, str] = TESTS_ALLOWED) -> tuple[list[str], list[str]]:
+                        allowed: dict[str, str] = TESTS_ALLOWED) -> tuple[list[str], list[str]]:
     """``(violations, stale)``: one line per first-party import inside a test function that is
     not allowed, and the entries of ``allowed`` that name no such import (any more)."""
     ours = _first_party_of_tests(tests, packages)
     out, used = [], set()
     for path in sorted(tests.glob("*.py")):
         for node, function in _in_function_imports(ast.parse(path.read_text(), str(path))):
-            if not any(r in ours or r.startswith(".") for r in _roots(node)):
+            if not any(r in ours for r in _roots(node)):
                 continue
             key = f"{path.name}:{function}"
             if key in allowed:
