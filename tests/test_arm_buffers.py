@@ -53,13 +53,16 @@ def test_the_scan_sees_a_bare_index():
 
 
 def test_servo_rows_are_distinct_and_fill_the_buffers():
-    cp = [v for k, v in vars(kb).items() if k.startswith("CP_") and k not in
-          ("CP_TAU_STAR", "CP_SIGMA", "CP_A")]
-    blocks = [r for o in (kb.CP_TAU_STAR, kb.CP_SIGMA, kb.CP_A) for r in range(o, o + kb.N_HIST)]
-    assert sorted(cp + blocks) == list(range(kb.N_CP))
-    cs = [r for o in (kb.CS_A, kb.CS_PD, kb.CS_E) for r in range(o, o + kb.N_LAGS)] + [kb.CS_V_D]
+    cp = [v for k, v in vars(kb).items() if k.startswith("CP_")]
+    assert sorted(cp) == list(range(kb.N_CP))
+    cs = [v for k, v in vars(kb).items() if k.startswith("CS_") and k != "CS_I"]
     assert sorted(cs) == list(range(kb.N_CS))
+    assert kb.CS_I == kb.CS_A1  # SPID's integral: the row of the proxy state a(k-1)
     assert kb.N_C == kb.N_CP + kb.N_CS + 1
+    # the rows of the servos' coefficient_arrays and scalar_state, each a distinct CP / CS row
+    for rows, size in ((kb.PSMC2_ROWS, 11), (kb.SPID_ROWS, 5), (kb.PSMC2_STATE, 7),
+                       (kb.SPID_STATE, 4)):
+        assert len(rows) == len(set(rows)) == size
 
 
 def test_task_slots_are_distinct_and_inside_the_buffers():

@@ -24,7 +24,8 @@ For the rotation axes the servo's ``p_d`` is the object's rotation integrated in
 ω_d(k−1)) / T``, and ``p = p_d − e``. No IK, no joint targets: ``p_d`` of the trace is the
 object's 6 coordinates, ``p`` the tool's, ``τ`` the joint torques.
 
-This form is numpy + pinocchio only (one lane step ≈ 100 µs; the IK form is compiled).
+This form is numpy + pinocchio around two compiled calls for the servos (one lane step ≈ 100 µs;
+the IK form is compiled whole).
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ import numpy as np
 import pinocchio as pin
 
 from app.run.arm_lanes import DT, ArmLane, JointControl
+from app.run.joint_servo_kernel import servo_command_into, servo_commit_into
 from app.run.loop import StepSample
 from controllers import LABELS, Admittance, CartesianAdmittance, Gains, log3, make_controller
 from plants.arm import Arm, ArmParams
@@ -62,40 +64,49 @@ def task_gains(scale: float = 1.0) -> Gains:
 class AxisServos:
     """Six servos (36)/(7) on the Cartesian axes whose proxy takes the applied force.
 
-    The coefficients are those of :class:`app.run.arm_lanes.JointControl` (its numpy
-    layout ``H[group, lag, axis]``, from ``servo.effective_gains``); :meth:`command` gives
-    ``τ*`` clipped to the axis bounds, :meth:`commit` the proxy update (36e) with the force
-    applied.
+    The servo's own coefficients and state in the joint-space lanes' rows ``CP`` and ``CS``
+    (:class:`app.run.joint_control.JointControl`, from ``servo.coefficient_arrays``; its
+    ``a1 ... e2`` are views of them), stepped by the compiled laws of
+    :mod:`app.run.control_laws_jit`: :meth:`command` gives (36a)-(36d) (SPID: (7)), each axis
+    within its F (:func:`app.run.joint_servo_kernel.servo_command_into`); :meth:`commit` the
+    proxy update (36e) with the force applied, then ages the state
+    (:func:`app.run.joint_servo_kernel.servo_commit_into`). With the force applied equal to
+    :meth:`command`'s, the pair is the servo's own ``step``, bit for bit.
     """
 
     def __init__(self, servo) -> None:
         self.servo = servo
         unused = Admittance(1.0, 1.0, servo.dt, 6)  # the kernel's layout has one; not stepped
         unused.reset(np.zeros(6))
-        self._k = JointControl(servo, unused, backend="numpy")
+        self._k = JointControl(servo, unused)
+        self._pending = None
 
     def reset(self, p_d0: np.ndarray, p0: np.ndarray) -> None:
         """At rest (docs/errata.md): past p_d equal p_d0, past errors equal p_d0 − p0."""
         self.servo.reset(p_d0, p0)
         self._k.load()
+        self._pending = None
 
     def command(self, p_d: np.ndarray, e: np.ndarray) -> np.ndarray:
         """(36a)-(36d) from ``p_d(k)`` and ``e(k)``: the axes' wrench, each within its F."""
         k = self._k
         k.sync()
-        H = k.H
-        H[:, 1:] = H[:, :-1]
-        H[1, 0] = p_d
-        H[2, 0] = e
-        R = (k.hist_coef * k.hist).sum(axis=1)
-        self.tau_star, self.sigma, self._r2 = R[0], R[1], R[2]
-        return np.minimum(np.maximum(R[0], k.tau_min), k.tau_max)
+        p_d = np.array(p_d, dtype=np.float64)
+        e = np.array(e, dtype=np.float64)
+        out = np.empty((4, k.dof))  # τ, σ, τ*, carry
+        servo_command_into(k.CP, k.CS, p_d, e, out)
+        self.sigma, self.tau_star = out[1], out[2]
+        self._pending = (p_d, e, out)
+        return out[0].copy()
 
     def commit(self, applied: np.ndarray) -> None:
-        """(36e) with the force applied on each axis (``s w``)."""
+        """(36e) with the force applied on each axis (``s w``); the state aged one sample."""
         k = self._k
-        np.multiply(k.gamma, applied, out=k.H[0, 0])
-        k.H[0, 0] += self._r2
+        p_d, e, out = self._pending
+        self._pending = None
+        servo_commit_into(k.CP, k.CS, p_d, e, np.ascontiguousarray(applied, dtype=np.float64),
+                          out[3])
+        self.servo.sigma, self.servo.tau_star = self.sigma, self.tau_star
 
 
 class TransposeJacobianLane(ArmLane):
