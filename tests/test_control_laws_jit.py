@@ -20,7 +20,11 @@ import numpy as np
 import pytest
 
 from app.run import control_laws_jit as laws
+from app.run.arm_lanes import make_arm_lane
+from app.run.task_jt import AxisServos
+from app.run.task_space import make_task_lane
 from controllers import VARIANTS, Admittance, CartesianAdmittance, Gains, make_controller
+from plants import arm_physics
 
 ROOT = Path(__file__).resolve().parents[1]
 DT = 1e-3
@@ -359,9 +363,6 @@ def test_arm_kernel_servo_equals_controllers_to_the_bit(variant, backend):
     servo_joint per joint, physics), dragged through saturation: τ, σ, τ*, the saturation
     flags and the servo's state equal controllers' own 6-DOF servo fed the same p_d and p.
     The numpy backend (JointControl.step_numpy) too: its state copied in and out each step."""
-    from app.run.arm_lanes import make_arm_lane
-    from plants import arm_physics
-
     if not arm_physics.AVAILABLE:
         pytest.skip("numba is not installed")
     lane = make_arm_lane(variant, ARM_GAINS, (0.5, 0.5), backend=backend)
@@ -377,9 +378,6 @@ def test_arm_kernel_servo_equals_controllers_to_the_bit(variant, backend):
 def test_task_kernel_servo_equals_controllers_to_the_bit(variant):
     """The task-space lane's compiled sample (task_kernel: object, IK, then servo_joint on
     q_d): its servos' τ, σ, τ* and saturation equal controllers' fed q_d and q."""
-    from app.run.task_space import make_task_lane
-    from plants import arm_physics
-
     if not arm_physics.AVAILABLE:
         pytest.skip("numba is not installed")
     lane = make_task_lane(variant, ARM_GAINS, (2.0, 20.0, 0.2, 2.0), backend="numba")
@@ -395,8 +393,6 @@ def test_transpose_jacobian_axes_equal_controllers_when_the_force_is_their_own(v
     """task_jt.AxisServos (command, then commit with the wrench command gave) is the
     servo's own step, bit for bit, through saturation; with a smaller force applied the
     proxy takes that force (PSMC2: the next τ* differs; SPID: the integral ignores it)."""
-    from app.run.task_jt import AxisServos
-
     rng = np.random.default_rng(11)
     servo = make_controller(variant, ARM_GAINS, DT, dof=6)
     ref = make_controller(variant, ARM_GAINS, DT, dof=6)
