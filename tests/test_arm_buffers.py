@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from app.run import kernel_buffers as kb
 from plants import arm_buffers as ab
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -52,23 +53,19 @@ def test_the_scan_sees_a_bare_index():
 
 
 def test_servo_rows_are_distinct_and_fill_the_buffers():
-    from app.run import kernel_buffers as sb
-
-    cp = [v for k, v in vars(sb).items() if k.startswith("CP_")]
-    assert sorted(cp) == list(range(sb.N_CP))
-    cs = [v for k, v in vars(sb).items() if k.startswith("CS_") and k != "CS_I"]
-    assert sorted(cs) == list(range(sb.N_CS))
-    assert sb.CS_I == sb.CS_A1  # SPID's integral: the row of the proxy state a(k-1)
-    assert sb.N_C == sb.N_CP + sb.N_CS + 1
+    cp = [v for k, v in vars(kb).items() if k.startswith("CP_")]
+    assert sorted(cp) == list(range(kb.N_CP))
+    cs = [v for k, v in vars(kb).items() if k.startswith("CS_") and k != "CS_I"]
+    assert sorted(cs) == list(range(kb.N_CS))
+    assert kb.CS_I == kb.CS_A1  # SPID's integral: the row of the proxy state a(k-1)
+    assert kb.N_C == kb.N_CP + kb.N_CS + 1
     # the rows of the servos' coefficient_arrays and scalar_state, each a distinct CP / CS row
-    for rows, size in ((sb.PSMC2_ROWS, 11), (sb.SPID_ROWS, 5), (sb.PSMC2_STATE, 7),
-                       (sb.SPID_STATE, 4)):
+    for rows, size in ((kb.PSMC2_ROWS, 11), (kb.SPID_ROWS, 5), (kb.PSMC2_STATE, 7),
+                       (kb.SPID_STATE, 4)):
         assert len(rows) == len(set(rows)) == size
 
 
 def test_task_slots_are_distinct_and_inside_the_buffers():
-    from app.run import kernel_buffers as kb
-
     wide = {"TP_C_A": 6, "TP_C_B": 6, "TP_GRASP": 3, "TS_X_D": 3, "TS_R_D": 9, "TS_V_D": 3,
             "TS_W_D": 3, "TS_IK_VECTOR": 6}
     for prefix, size in (("TP_", kb.N_TP), ("TS_", kb.N_TS)):
