@@ -258,3 +258,27 @@ def test_warm_all_times_a_warm_up_that_returns_nothing(monkeypatch):
     seconds = warm.warm_all(["fake_cold_kernels"], say=said.append, tick=60.0)
     assert calls == [1] and seconds["fake_cold_kernels"] >= 0.0
     assert any("fake_cold_kernels: 0 s" in s for s in said), said
+
+
+def test_a_light_modules_warm_up_leaves_none_of_its_kernels_cold(tmp_path):
+    """On an empty cache (a fresh NUMBA_CACHE_DIR, in a fresh process), each kernel module that
+    compiles in a few seconds warms every kernel it defines: one its ``warm_up`` forgets stays
+    cold, and ``psmc-tuner warm`` would compile it again at every start (a test that calls it
+    first, in-process, hides that; control_laws_jit's (40a) was such a kernel)."""
+    import importlib
+
+    light = [m for m in warm.kernel_modules()
+             if getattr(importlib.import_module(m), "WARM_UP_COLD_S", 99.0) <= 3.0]
+    assert "app.run.control_laws_jit" in light and "plants.joint1dof_laws" in light
+    env = _env(ROOT)
+    env["NUMBA_CACHE_DIR"] = str(tmp_path / "cache")
+    code = ("import importlib; from app.run import warm\n"
+            f"for name in {light!r}:\n"
+            "    m = importlib.import_module(name); m.warm_up()\n"
+            "    print(name, warm.cold_kernels(m))\n")
+    out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env,
+                         capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.split("\n")
+    assert [ln for ln in lines if ln and not ln.endswith(" []")] == [], out.stdout
+    assert len([ln for ln in lines if ln]) == len(light)

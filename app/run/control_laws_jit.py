@@ -135,6 +135,7 @@ def warm_up() -> float:
     virtual_object_limited(1.0, 1.0, 1e-3, 1.0, -1.0, 1.0, 0.0, 0.0, 1.0, 0.0)
     psmc2_command(*([1.0] * 17))
     psmc2_proxy(*([1.0] * 8))
+    virtual_object_velocity(1.0, 1e-3, 0.0, 1.0, 0.0)
     return time.perf_counter() - t0
 
 
