@@ -16,8 +16,11 @@ bit, and no other compiled module writes a law out):
   :func:`psmc2_step`, for a caller whose applied force is not (36d)'s own (the
   transpose-Jacobian lanes, :mod:`app.run.task_jt`).
 
-The arm's kernels (:mod:`app.run.joint_servo_kernel`, :mod:`app.run.task_kernel`) call
-:func:`psmc2_step` and :func:`spid_step` per joint on the rows of ``CP`` and ``CS`` named in
+The 1-DOF batch (:mod:`app.run.batch1dof`) calls :func:`psmc2_step` and :func:`spid_step`.
+The arm's kernels (:mod:`app.run.joint_servo_kernel`, and through it :mod:`app.run.task_kernel`
+and the transpose-Jacobian lanes) call :func:`psmc2_command` then :func:`psmc2_proxy` (the two
+halves of :func:`psmc2_step`, so that a caller may apply another force than (36d)'s), or
+:func:`spid_step`, per joint on the rows of ``CP`` and ``CS`` named in
 :mod:`app.run.kernel_buffers`, which hold the controllers' own coefficients and state.
 
 The scalar helpers take the coefficients as the controllers' ``scalar_coefficients`` hold
