@@ -9,16 +9,7 @@ import numpy as np
 from app.run import joint_servo_kernel as _kernel
 from app.run import kernel_buffers as kb
 from controllers import SPID
-
-_WARMED = False
-
-
-def _warm_up() -> None:
-    """Compile (or load from numba's on-disk cache) the lane kernels once per process."""
-    global _WARMED
-    if not _WARMED:
-        _kernel.warm_up()
-        _WARMED = True
+from plants import numba_cache
 
 
 class JointControl:
@@ -57,7 +48,7 @@ class JointControl:
         # "numba": app.run.joint_servo_kernel.control_into; "numpy": step_numpy
         self.backend = backend
         if backend == "numba":
-            _warm_up()
+            numba_cache.warm_once(_kernel)  # compile, or load from the cache, once per process
         self.spid = isinstance(servo, SPID)
         self.dt = float(servo.dt)
         self.dof = int(servo.dof)
